@@ -30,6 +30,8 @@ class TrialRecord:
         sim: simulator-only ground truth, name -> ``N`` or ``N x k`` float64 arrays (for example
             ``cut_depth`` in m); never a model input. Empty for real logs.
         metadata: JSON-serialisable trial metadata (object, controller, seed, rates, outcome, ...).
+        aux: controller diagnostics on their own clock, name -> :class:`Series` of width 1 or 3
+            (for example the MPC's per-step ``mpc_latency_s``, one sample per MPC step).
     """
 
     t_ns: np.ndarray
@@ -42,6 +44,7 @@ class TrialRecord:
     desired_position: np.ndarray | None = None
     sim: dict[str, np.ndarray] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
+    aux: dict[str, Series] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
@@ -143,4 +146,5 @@ def record_to_log(record: TrialRecord, mjcf: str | None = None) -> TrialLog:
         series["desired_pose"] = Series(t, np.hstack([record.desired_position, quat]))
     sim = {k: Series(t, v.reshape(len(record), -1)) for k, v in record.sim.items()}
     attachments = {"rig.xml": ("application/xml", mjcf.encode())} if mjcf is not None else {}
-    return TrialLog(series=series, sim=sim, metadata=dict(record.metadata), attachments=attachments)
+    return TrialLog(series=series, sim=sim, aux=dict(record.aux), metadata=dict(record.metadata),
+                    attachments=attachments)

@@ -340,7 +340,7 @@ def read_trial(path: PathLike) -> tuple[TrialRecord, dict[str, bytes]]:
 
     Returns:
         ``(record, attachments)``: the record (times from the ``/cutlab/wrench`` header stamps;
-        ``metadata`` without the format key; aux series are not part of a record) and the
+        ``metadata`` without the format key; aux series keep their own clocks) and the
         attachments' bytes by name (``rig.xml``).
 
     Raises:
@@ -372,6 +372,7 @@ def read_trial(path: PathLike) -> tuple[TrialRecord, dict[str, bytes]]:
         desired_position=xyz("desired_pose"),
         sim=sim,
         metadata=log.metadata,
+        aux=dict(log.aux),
     )
     return record, {name: data for name, (_, data) in log.attachments.items()}
 

@@ -140,6 +140,11 @@ def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
             "outcome": dict(outcome),
         },
     )
+    # Controllers with per-step diagnostics (the MPC's latency, cost, fallbacks) log them as aux
+    # series on their own clock.
+    aux_series = getattr(controller, "aux_series", None)
+    if aux_series is not None:
+        record.aux = aux_series()
     result = TrialResult(outcome=outcome, record=record, mjcf=physics.mjcf)
     if log_path is not None:
         from cutlab.logs.trial_mcap import write_trial

@@ -1,0 +1,315 @@
+"""The MPC controller for the rig's controller interface (DESIGN.md, "MPC").
+
+Start-up as in the paper: the data-collection controller (fixed trajectory) runs until the knife is
+in contact (``|F_s|`` above ``contact_force``) and one full block has been measured since; then the
+MPC takes over. Every ``M`` control steps (one block, 10 Hz at the defaults) it plans the reference
+force ``F_r`` (Y, Z) over ``H_b`` blocks and applies the first block's force through the admittance
+law ``u = K_a (F_s − F_r)`` at every control step; X is held at its set point, ``u_x = −K_p,x e_x``.
+
+Safety: ``F_r`` is clipped to ``±force_bound`` before it is applied; a plan whose cost or forces are
+not finite is replaced by the fallback ``F_r = clip(F_s)`` (the admittance law then commands no
+motion on Y and Z); a stall (less than ``stall_distance`` of Z progress over ``stall_window`` while
+in contact) is detected and logged. Each plan's compute time is measured; with ``apply_latency`` the
+new force takes effect only once that time has passed on the trial's clock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from cutlab.errors import InputError
+from cutlab.mpc.cost import CostWeights, trajectory_cost
+from cutlab.mpc.optimizers import Solution, make_optimizer
+from cutlab.mpc.predictor import BlockPredictor
+from cutlab.rig.controllers import (
+    Action,
+    FixedTrajectoryConfig,
+    FixedTrajectoryController,
+    Observation,
+    TaskContext,
+)
+from cutlab.trial import Series
+
+OPTIMIZERS = ("shooting", "cem", "mppi")
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Configuration of the MPC controller (defaults: the paper's where it gives them)."""
+
+    optimizer: str = "shooting"  # shooting (the paper's) | cem | mppi
+    samples: int = 1000  # K, candidates per MPC step (the same budget for every optimizer)
+    horizon_blocks: int = 0  # H_b; 0: the model's training horizon
+    force_bound: float = 8.0  # N, |F_r| limit on Y and Z (the paper's 8 N)
+    k_a: float = 0.005  # m/(s N), compliance of the admittance law on Y and Z
+    kp_x: float = 2.0  # 1/s, set-point stiffness on X
+    weights: CostWeights = field(default_factory=CostWeights)
+    contact_force: float = 0.5  # N, |F_s| that counts as contact for the start-up
+    stall_window: float = 5.0  # s
+    stall_distance: float = 0.0005  # m of Z progress below which a window is a stall
+    apply_latency: bool = False  # apply each plan only once its compute time has passed
+    carry_hidden: bool = True  # carry the RNN state over measured blocks (False: zeros each step)
+    seed: int = 0  # the optimizers' sampling
+    # Optimizer options (only the chosen optimizer's are used).
+    cem_iterations: int = 4
+    cem_elite_fraction: float = 0.2
+    cem_init_std: float = 4.0  # N
+    mppi_sigma: float = 2.0  # N
+    mppi_lambda: float = 0.1  # temperature relative to the batch's cost spread
+    mppi_iterations: int = 1
+
+    def validate(self) -> MpcConfig:
+        if self.optimizer not in OPTIMIZERS:
+            raise InputError(f"mpc.optimizer = {self.optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
+        if self.samples < 2:
+            raise InputError("mpc.samples: must be at least 2")
+        if self.horizon_blocks < 0:
+            raise InputError("mpc.horizon_blocks: must not be negative")
+        for key in ("force_bound", "k_a", "contact_force", "stall_window", "stall_distance",
+                    "cem_init_std", "mppi_sigma", "mppi_lambda"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"mpc.{key} = {v!r}: must be a positive number")
+        if not 0 < self.cem_elite_fraction <= 1:
+            raise InputError("mpc.cem_elite_fraction: must lie in (0, 1]")
+        self.weights.validate()
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, doc: dict[str, Any], where: str = "mpc") -> MpcConfig:
+        """From a flat or nested table (``weights`` may be a sub-table); unknown keys are errors."""
+        doc = dict(doc)
+        w = doc.pop("weights", {}) or {}
+        names = {f.name for f in dataclasses.fields(cls)} - {"weights"}
+        wnames = {f.name for f in dataclasses.fields(CostWeights)}
+        for key in list(doc):
+            if key in wnames:
+                w[key] = doc.pop(key)
+        unknown = sorted(set(doc) - names) + sorted(set(w) - wnames)
+        if unknown:
+            raise InputError(f"{where}: unknown key(s) {', '.join(unknown)}")
+        return cls(**doc, weights=CostWeights(**w)).validate()
+
+
+@dataclass
+class MpcStep:
+    """What one MPC step did (kept for the trial's log and the recording)."""
+
+    t: float  # s, trial time of the plan
+    reference: np.ndarray  # (3,) N, the chosen F_r (X is 0)
+    cost: float
+    latency_s: float
+    fallback: bool
+    stall: bool
+    predicted: np.ndarray  # (H_b * M, 3) m, the chosen candidate's predicted positions
+
+
+class MpcController:
+    """Learned-dynamics MPC (the ``Controller`` protocol of :mod:`cutlab.rig.controllers`).
+
+    Args:
+        net, meta: the model package (:func:`cutlab.model.package.load_model`).
+        config: the MPC's configuration.
+        startup: the data-collection controller used until contact (defaults as in collection).
+    """
+
+    def __init__(self, net: torch.nn.Module, meta: dict[str, Any], config: MpcConfig | None = None,
+                 startup: FixedTrajectoryConfig | None = None, name: str | None = None):
+        self.config = c = (config or MpcConfig()).validate()
+        self.name = name or ("mpc" if c.optimizer == "shooting" else f"mpc-{c.optimizer}")
+        self.predictor = BlockPredictor(net, meta)
+        self.m = self.predictor.m
+        self.horizon = c.horizon_blocks or int(meta.get("horizon", 10))
+        self.startup = FixedTrajectoryController(startup)
+        self.meta = meta
+        self.steps: list[MpcStep] = []
+
+    # -- Controller protocol ---------------------------------------------------------------------
+    def start_offset(self) -> np.ndarray:
+        return self.startup.start_offset()
+
+    def params(self) -> dict[str, Any]:
+        return {**self.config.to_dict(), "horizon_blocks": self.horizon,
+                "model": {k: self.meta.get(k) for k in ("run_id", "stage", "block_size", "rate_hz", "input")},
+                "startup": dataclasses.asdict(self.startup.config)}
+
+    def reset(self, obs: Observation, context: TaskContext) -> None:
+        c = self.config
+        if abs(1.0 / context.control_dt - self.predictor.rate_hz) > 1e-6 * self.predictor.rate_hz:
+            raise InputError(f"the model runs at {self.predictor.rate_hz:g} Hz but the rig controls at "
+                             f"{1.0 / context.control_dt:g} Hz")
+        self.context = context
+        self.startup.reset(obs, context)
+        self.predictor.reset()
+        gen = torch.Generator().manual_seed(c.seed)
+        opts = {"shooting": {},
+                "cem": {"iterations": c.cem_iterations, "elite_fraction": c.cem_elite_fraction,
+                        "init_std": c.cem_init_std},
+                "mppi": {"sigma": c.mppi_sigma, "lam": c.mppi_lambda, "iterations": c.mppi_iterations},
+                }[c.optimizer]
+        self.optimizer = make_optimizer(c.optimizer, c.samples, self.horizon, c.force_bound, gen, **opts)
+        self.x0 = obs.position[0]
+        self.pos: list[np.ndarray] = []
+        self.force: list[np.ndarray] = []
+        self.contact_index: int | None = None
+        self.takeover_index: int | None = None
+        self.f_r = np.zeros(3)  # the applied reference force
+        self.pending: tuple[float, np.ndarray] | None = None  # (effective time, F_r) under latency
+        self.steps = []
+        self._stall_from: tuple[float, float] | None = None
+
+    def act(self, obs: Observation) -> Action:
+        c = self.config
+        k = len(self.pos)
+        self.pos.append(np.asarray(obs.position, dtype=float))
+        self.force.append(np.asarray(obs.force, dtype=float))
+        if self.takeover_index is None:
+            if self.contact_index is None and float(np.linalg.norm(obs.force)) > c.contact_force:
+                self.contact_index = k
+            # Take over once a full block has been measured since contact (and the RNN can be fed
+            # whole blocks aligned with the takeover).
+            if self.contact_index is not None and k - self.contact_index + 1 >= self.m:
+                self.takeover_index = k + 1 - self.m
+                # Until the first plan takes effect (at once, or after its latency): hold still.
+                self.f_r = np.zeros(3)
+                self.f_r[1:] = np.clip(obs.force[1:], -c.force_bound, c.force_bound)
+                self._warm_up()
+            else:
+                return self.startup.act(obs)
+        if (k + 1 - self.takeover_index) % self.m == 0:
+            self._plan(obs)
+        if self.pending is not None and obs.t + 1e-12 >= self.pending[0]:
+            self.f_r = self.pending[1]
+            self.pending = None
+        u = np.empty(3)
+        u[0] = -c.kp_x * (obs.position[0] - self.x0)
+        u[1:] = c.k_a * (obs.force[1:] - self.f_r[1:])
+        return Action(cmd_vel=u, reference_force=self.f_r.copy())
+
+    # -- planning --------------------------------------------------------------------------------
+    def _block(self, end: int) -> tuple[torch.Tensor, np.ndarray]:
+        """The measured block ending at sample ``end`` (inclusive), normalised (M, 6), and its anchor
+        (the sample before it, m)."""
+        start = end + 1 - self.m
+        p = np.asarray(self.pos[start:end + 1])
+        anchor = self.pos[start - 1] if start > 0 else self.pos[0]
+        f = np.asarray(self.force[start:end + 1])
+        x = self.predictor.norm_state(torch.tensor(p - anchor, dtype=torch.float32),
+                                      torch.tensor(f, dtype=torch.float32))
+        return x, anchor
+
+    def _warm_up(self) -> None:
+        """Feed the RNN the whole blocks measured before the takeover block (aligned with it)."""
+        if not self.config.carry_hidden:
+            return
+        end = self.takeover_index - 1
+        ends = list(range(end, self.m - 2, -self.m))[::-1]
+        with torch.inference_mode():
+            for e in ends:
+                self.predictor.advance(self._block(e)[0])
+
+    def _plan(self, obs: Observation) -> None:
+        c = self.config
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            x0, _ = self._block(len(self.pos) - 1)
+            if not c.carry_hidden:
+                self.predictor.reset()
+            f_now = torch.tensor(obs.force, dtype=torch.float32)
+            held = self.predictor.norm_state(torch.zeros(3), f_now)[3:].expand(self.m, 3)
+            x_in = self.predictor.held_x_input(float(obs.force[0]))
+            x_in_n = float((x_in - self.predictor.mean[6]) / self.predictor.std[6])
+            anchor = torch.tensor(obs.position, dtype=torch.float32)
+            ctx = self.context
+            last: dict[str, torch.Tensor] = {}
+
+            def evaluate(u: torch.Tensor) -> torch.Tensor:
+                n = u.shape[0]
+                v = torch.empty(n, self.horizon, self.m, 3)
+                v[..., 0] = x_in_n
+                v[..., 1:] = ((u - self.predictor.mean[7:]) / self.predictor.std[7:])[:, :, None, :]
+                pos = self.predictor.rollout(x0, v, held, anchor)
+                last["pos"] = pos
+                return trajectory_cost(pos, u, ctx.table_height, ctx.saw_centre_y, c.weights)
+
+            sol: Solution = self.optimizer.solve(evaluate)
+            if sol.index is None and sol.finite:
+                sol.cost = float(evaluate(sol.u.unsqueeze(0))[0])
+                sol.index = 0
+            predicted = last["pos"][sol.index] if sol.index is not None else None
+            if c.carry_hidden:
+                self.predictor.advance(x0)
+        u = sol.u.numpy().astype(float)
+        fallback = not (sol.finite and math.isfinite(sol.cost) and np.all(np.isfinite(u))
+                        and predicted is not None and bool(torch.isfinite(predicted).all()))
+        f_r = np.zeros(3)
+        if fallback:
+            # Hold still on Y and Z: with F_r = F_s the admittance law commands no motion.
+            f_r[1:] = obs.force[1:]
+            self.optimizer.reset()
+        else:
+            f_r[1:] = u[0]
+        f_r[1:] = np.clip(np.nan_to_num(f_r[1:]), -c.force_bound, c.force_bound)
+        latency = time.perf_counter() - t0
+        if c.apply_latency:
+            self.pending = (obs.t + latency, f_r)
+        else:
+            self.f_r = f_r
+        pred = (predicted.reshape(-1, 3).numpy().astype(float) if predicted is not None
+                else np.full((self.horizon * self.m, 3), np.nan))
+        self.steps.append(MpcStep(t=obs.t, reference=f_r, cost=float(sol.cost) if not fallback else math.nan,
+                                  latency_s=latency, fallback=fallback, stall=self._stalled(obs),
+                                  predicted=pred))
+
+    def _stalled(self, obs: Observation) -> bool:
+        """True when Z advanced less than ``stall_distance`` over the last ``stall_window`` (s)."""
+        c = self.config
+        n = round(c.stall_window / self.context.control_dt)
+        if len(self.pos) <= n:
+            return False
+        return bool(self.pos[-1 - n][2] - self.pos[-1][2] < c.stall_distance)
+
+    # -- diagnostics -----------------------------------------------------------------------------
+    def aux_series(self) -> dict[str, Series]:
+        """Per-MPC-step diagnostics for the trial log (``/cutlab/aux/mpc_*``, one sample per step)."""
+        if not self.steps:
+            return {}
+        t = np.round(np.array([s.t for s in self.steps]) * 1e9).astype(np.int64)
+
+        def col(values: list[float]) -> Series:
+            return Series(t, np.asarray(values, dtype=float).reshape(-1, 1))
+
+        return {"mpc_latency_s": col([s.latency_s for s in self.steps]),
+                "mpc_cost": col([s.cost for s in self.steps]),
+                "mpc_fallback": col([float(s.fallback) for s in self.steps]),
+                "mpc_stall": col([float(s.stall) for s in self.steps])}
+
+    def sidecar(self) -> dict[str, np.ndarray]:
+        """Arrays of the ``.mpc.npz`` sidecar (see the evaluation contract): per MPC step."""
+        s = self.steps
+        return {"t_ns": np.round(np.array([x.t for x in s]) * 1e9).astype(np.int64),
+                "predicted": np.array([x.predicted for x in s]).reshape(len(s), self.horizon * self.m, 3),
+                "reference": np.array([x.reference for x in s]).reshape(len(s), 3),
+                "cost": np.array([x.cost for x in s], dtype=float),
+                "latency_s": np.array([x.latency_s for x in s], dtype=float),
+                "fallback": np.array([float(x.fallback) for x in s]),
+                "stall": np.array([float(x.stall) for x in s])}
+
+
+def load_mpc(model_dir: Path | str, config: MpcConfig | None = None, **kw: Any) -> MpcController:
+    """An MPC controller on a run's model package folder (``runs/<id>/model``)."""
+    from cutlab.model.package import load_model
+
+    net, meta = load_model(model_dir)
+    return MpcController(net, meta, config, **kw)

@@ -1,0 +1,174 @@
+"""Sampling optimizers over per-block reference-force sequences ``u`` (H_b, 2) within ``±bound`` N.
+
+Every optimizer draws at most ``samples`` candidates per solve, all scored in batches by one
+``evaluate(u)`` call per batch (``u`` (n, H_b, 2) -> costs (n,)), so that at equal ``samples`` they
+cost the same model evaluations:
+
+- :class:`Shooting` — the paper's method: ``samples`` forces uniform in the box, each held
+  constant over the horizon; the best is applied.
+- :class:`CEM` — cross-entropy method over per-block sequences: ``iterations`` rounds of
+  ``samples / iterations`` Gaussian candidates clipped to the box, refit to the elite.
+- :class:`MPPI` — model-predictive path integral: one batch of Gaussian perturbations of the
+  nominal sequence, averaged with weights ``exp(-(C - C_min) / λ)``.
+
+CEM and MPPI warm-start from the previous solution shifted by one block (the last block repeated).
+Non-finite costs (a NaN from the model) never win: they are treated as infinitely bad, and a solve
+in which no candidate is finite returns ``finite=False`` for the caller's fallback.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+Evaluate = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class Solution:
+    """A solve's result.
+
+    Attributes:
+        u: the chosen sequence (H_b, 2), N, within the bounds.
+        cost: its cost (inf if unknown or non-finite).
+        index: the row of the last ``evaluate`` batch that holds ``u`` (its prediction can be reused),
+            or None when ``u`` was not evaluated as such (MPPI's weighted mean).
+        finite: False when no candidate had a finite cost.
+    """
+
+    u: torch.Tensor
+    cost: float
+    index: int | None
+    finite: bool = True
+
+
+def _finite_costs(c: torch.Tensor) -> torch.Tensor:
+    return torch.where(torch.isfinite(c), c, torch.full_like(c, float("inf")))
+
+
+class Shooting:
+    """Uniform constant-force candidates (the paper's shooting method)."""
+
+    def __init__(self, samples: int, horizon: int, bound: float, generator: torch.Generator):
+        self.samples, self.horizon, self.bound, self.gen = samples, horizon, bound, generator
+
+    def reset(self) -> None:
+        pass
+
+    def solve(self, evaluate: Evaluate) -> Solution:
+        f = (torch.rand(self.samples, 1, 2, generator=self.gen) * 2.0 - 1.0) * self.bound
+        u = f.expand(self.samples, self.horizon, 2)
+        c = _finite_costs(evaluate(u))
+        i = int(torch.argmin(c))
+        return Solution(u[i].clone(), float(c[i]), i, bool(torch.isfinite(c[i])))
+
+
+class _WarmStarted:
+    """Nominal sequence kept between solves and shifted by one block each time."""
+
+    def __init__(self, samples: int, horizon: int, bound: float, generator: torch.Generator,
+                 init_std: float):
+        self.samples, self.horizon, self.bound, self.gen = samples, horizon, bound, generator
+        self.init_std = init_std
+        self.mean = torch.zeros(horizon, 2)
+
+    def reset(self) -> None:
+        self.mean = torch.zeros(self.horizon, 2)
+
+    def _shifted(self) -> torch.Tensor:
+        return torch.cat([self.mean[1:], self.mean[-1:]], dim=0)
+
+    def _gaussian(self, n: int, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+        eps = torch.randn(n, self.horizon, 2, generator=self.gen)
+        return (mean + std * eps).clamp(-self.bound, self.bound)
+
+
+class CEM(_WarmStarted):
+    """Cross-entropy method; the current mean is candidate 0 of every batch."""
+
+    def __init__(self, samples: int, horizon: int, bound: float, generator: torch.Generator,
+                 iterations: int = 4, elite_fraction: float = 0.2, init_std: float = 4.0,
+                 min_std: float = 0.3):
+        super().__init__(samples, horizon, bound, generator, init_std)
+        self.iterations = max(1, min(iterations, samples))
+        self.elite_fraction, self.min_std = elite_fraction, min_std
+        self.std = torch.full((horizon, 2), init_std)
+
+    def reset(self) -> None:
+        super().reset()
+        self.std = torch.full((self.horizon, 2), self.init_std)
+
+    def solve(self, evaluate: Evaluate) -> Solution:
+        mean = self._shifted()
+        # The spread is warm-started too (shifted; the new last block starts wide), so that a
+        # plan keeps being refined across MPC steps rather than re-searched from scratch.
+        std = torch.cat([self.std[1:], torch.full((1, 2), self.init_std)], dim=0).clamp_min(self.min_std)
+        per = self.samples // self.iterations
+        sizes = [per] * self.iterations
+        sizes[-1] += self.samples - per * self.iterations
+        best_u, best_c, best_it, best_i = mean, float("inf"), -1, None
+        for it, n in enumerate(sizes):
+            u = self._gaussian(n, mean, std)
+            u[0] = best_u  # the best so far competes, so refinement is never lost to sampling
+            c = _finite_costs(evaluate(u))
+            n_elite = max(2, round(self.elite_fraction * n))
+            order = torch.argsort(c)
+            if float(c[order[0]]) < best_c:
+                best_c, best_u, best_it, best_i = float(c[order[0]]), u[order[0]].clone(), it, int(order[0])
+            elif it == len(sizes) - 1:
+                best_it, best_i = it, 0  # candidate 0 of the last batch is the best so far
+            if torch.isfinite(c[order[n_elite - 1]]):
+                elite = u[order[:n_elite]]
+                mean = elite.mean(dim=0)
+                std = elite.std(dim=0).clamp_min(self.min_std)
+        finite = best_c < float("inf")
+        if finite:
+            self.mean, self.std = best_u, std
+        else:
+            self.reset()
+        index = best_i if best_it == len(sizes) - 1 else None
+        return Solution(best_u, best_c, index, finite)
+
+
+class MPPI(_WarmStarted):
+    """MPPI with Gaussian exploration ``sigma`` (N) and temperature ``lam`` (cost units); the
+    nominal sequence is candidate 0 so that a good plan is never lost to sampling noise."""
+
+    def __init__(self, samples: int, horizon: int, bound: float, generator: torch.Generator,
+                 sigma: float = 2.0, lam: float = 0.1, iterations: int = 1):
+        super().__init__(samples, horizon, bound, generator, sigma)
+        self.lam = lam
+        self.iterations = max(1, min(iterations, samples))
+
+    def solve(self, evaluate: Evaluate) -> Solution:
+        mean = self._shifted()
+        std = torch.full_like(mean, self.init_std)
+        per = self.samples // self.iterations
+        finite_any = False
+        for it in range(self.iterations):
+            n = per if it < self.iterations - 1 else self.samples - per * (self.iterations - 1)
+            u = self._gaussian(n, mean, std)
+            u[0] = mean
+            c = _finite_costs(evaluate(u))
+            c_min = torch.min(c)
+            if not torch.isfinite(c_min):
+                continue
+            finite_any = True
+            # The temperature is relative to the batch's cost spread, so one λ serves costs of any scale.
+            spread = (torch.median(c[torch.isfinite(c)]) - c_min).clamp_min(1e-9)
+            w = torch.softmax(-(c - c_min) / (self.lam * spread), dim=0)
+            w = torch.nan_to_num(w, nan=0.0)
+            mean = (w[:, None, None] * u).sum(dim=0).clamp(-self.bound, self.bound)
+        self.mean = mean if finite_any else torch.zeros_like(mean)
+        return Solution(self.mean.clone(), float("inf"), None, finite_any)
+
+
+def make_optimizer(name: str, samples: int, horizon: int, bound: float, generator: torch.Generator,
+                   **options: float) -> Shooting | CEM | MPPI:
+    """An optimizer by name (``shooting``, ``cem``, ``mppi``) with its options."""
+    kinds = {"shooting": Shooting, "cem": CEM, "mppi": MPPI}
+    if name not in kinds:
+        raise ValueError(f"unknown optimizer {name!r} (known: {', '.join(kinds)})")
+    return kinds[name](samples, horizon, bound, generator, **options)

@@ -1,0 +1,147 @@
+"""The MPC controller: batched prediction, the ±8 N bound, the NaN fallback, latency and the rig."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from cutlab.logs.trial_mcap import read_trial
+from cutlab.mpc import controller as mpc_controller
+from cutlab.mpc.controller import MpcConfig, MpcController
+from cutlab.mpc.predictor import BlockPredictor, _expand
+from cutlab.rig.config import RigConfig
+from cutlab.rig.controllers import Observation, TaskContext
+from cutlab.rig.objects import get_object
+from cutlab.rig.runner import run_trial
+from tests.mpc.helpers import tiny_meta, tiny_net
+
+CTX = TaskContext(table_height=0.0, saw_centre_y=0.0, object_top=0.03, control_dt=0.01)
+
+
+def _drive(ctrl: MpcController, steps: int, force=(0.0, 1.0, 3.0)) -> list:
+    """Feed synthetic observations: in contact from the start, descending 1 mm/s."""
+    actions = []
+    for k in range(steps):
+        obs = Observation(t=k * 0.01, position=np.array([0.0, 0.0, 0.03 - 1e-5 * k]),
+                          force=np.asarray(force, dtype=float), torque=np.zeros(3))
+        if k == 0:
+            ctrl.reset(obs, CTX)
+        actions.append(ctrl.act(obs))
+    return actions
+
+
+@pytest.mark.parametrize("cell", ["rnn", "lstm"])
+def test_batched_rollout_matches_the_network_rollout(cell):
+    net, meta = tiny_net(cell=cell), tiny_meta(m=10)
+    pred = BlockPredictor(net, meta)
+    gen = torch.Generator().manual_seed(1)
+    past = torch.randn(2, 10, 6, generator=gen)
+    for block in past:  # carried recurrent state
+        pred.advance(block)
+    x0 = torch.randn(10, 6, generator=gen)
+    held = torch.randn(10, 3, generator=gen)
+    v = torch.randn(7, 4, 10, 3, generator=gen)
+    anchor = torch.tensor([0.01, -0.02, 0.03])
+    got = pred.rollout(x0, v, held, anchor)
+    with torch.no_grad():
+        _, h = net.rnn(net.encode(past).unsqueeze(0), None)  # the state after both past blocks
+        ref, _ = net.rollout(x0.expand(7, 10, 6), v, held.expand(7, 4, 10, 3), _expand(h, 7))
+    rel = ref * 1e-3  # tiny_meta: positions have std 1 mm and mean 0
+    offsets = torch.cumsum(rel[:, :, -1:], dim=1) - rel[:, :, -1:]
+    torch.testing.assert_close(got, anchor + offsets + rel, atol=1e-6, rtol=1e-5)
+
+
+def test_takeover_after_contact_and_one_block_then_bounded_forces():
+    cfg = MpcConfig(samples=64, horizon_blocks=3, seed=3)
+    ctrl = MpcController(tiny_net(), tiny_meta(), cfg)
+    acts = _drive(ctrl, 60)
+    # In contact from sample 0: the startup controller acts for samples 0..8, the MPC from 9 on.
+    assert ctrl.takeover_index == 0
+    assert [round(s.t, 2) for s in ctrl.steps] == [0.09, 0.19, 0.29, 0.39, 0.49, 0.59]
+    for a in acts[9:]:
+        assert np.all(np.abs(a.reference_force[1:]) <= 8.0)
+        assert a.reference_force[0] == 0.0
+    # The admittance law: u = K_a (F_s - F_r) on Y and Z.
+    a = acts[30]
+    np.testing.assert_allclose(a.cmd_vel[1:], cfg.k_a * (np.array([1.0, 3.0]) - a.reference_force[1:]))
+    assert all(s.predicted.shape == (30, 3) and np.isfinite(s.predicted).all() for s in ctrl.steps)
+
+
+@pytest.mark.parametrize("optimizer", ["shooting", "cem", "mppi"])
+def test_never_beyond_the_bound_even_when_the_cost_wants_more(optimizer):
+    # A huge cut weight and no effort weight: every plan pushes as hard as it may.
+    cfg = MpcConfig(optimizer=optimizer, samples=64, horizon_blocks=2,
+                    weights=mpc_controller.CostWeights(c_cut=1e6, c_terminal=1e6, c_saw=0.0, c_v=0.0))
+    ctrl = MpcController(tiny_net(seed=5), tiny_meta(pos_std=0.05), cfg)
+    acts = _drive(ctrl, 80, force=(0.0, 30.0, -40.0))  # measured forces far outside the bound
+    refs = np.array([a.reference_force for a in acts[9:]])
+    assert np.abs(refs[:, 1:]).max() <= 8.0
+
+
+def test_nan_from_the_model_falls_back_to_holding_still():
+    net = tiny_net()
+    with torch.no_grad():
+        net.out.bias[0] = float("nan")
+    ctrl = MpcController(net, tiny_meta(), MpcConfig(samples=32, horizon_blocks=2))
+    acts = _drive(ctrl, 40, force=(0.0, 2.0, 12.0))
+    assert ctrl.steps and all(s.fallback for s in ctrl.steps)
+    for a in acts:
+        assert np.all(np.isfinite(a.cmd_vel)) and np.all(np.isfinite(a.reference_force))
+    # F_r = clip(F_s): the admittance law commands no motion on Y, and Z presses at most 8 N.
+    np.testing.assert_allclose(acts[-1].reference_force, [0.0, 2.0, 8.0])
+    np.testing.assert_allclose(acts[-1].cmd_vel[1:], [0.0, ctrl.config.k_a * 4.0])
+    aux = ctrl.aux_series()
+    assert aux["mpc_fallback"].values[:, 0].tolist() == [1.0] * len(ctrl.steps)
+    assert all(math.isnan(v) for v in aux["mpc_cost"].values[:, 0])
+
+
+def test_latency_applied_as_a_delay(monkeypatch):
+    clock = {"t": 0.0}
+
+    def fake_perf_counter() -> float:  # every call advances 12.5 ms: a plan takes 12.5 ms
+        clock["t"] += 0.0125
+        return clock["t"]
+
+    monkeypatch.setattr(mpc_controller.time, "perf_counter", fake_perf_counter)
+    cfg = MpcConfig(samples=16, horizon_blocks=2, apply_latency=True, seed=1)
+    ctrl = MpcController(tiny_net(), tiny_meta(), cfg)
+    acts = _drive(ctrl, 30)
+    plan = ctrl.steps[0]
+    assert plan.latency_s == pytest.approx(0.0125)
+    k_plan = round(plan.t / 0.01)
+    # Planned at step 9: the hold reference at steps 9 and 10, the plan from step 11 (t >= 0.1025).
+    hold = np.array([0.0, 1.0, 3.0])
+    np.testing.assert_allclose(acts[k_plan].reference_force, hold)
+    np.testing.assert_allclose(acts[k_plan + 1].reference_force, hold)
+    np.testing.assert_allclose(acts[k_plan + 2].reference_force, plan.reference)
+    # Without the option the plan acts at once.
+    ctrl2 = MpcController(tiny_net(), tiny_meta(), MpcConfig(samples=16, horizon_blocks=2, seed=1))
+    acts2 = _drive(ctrl2, 30)
+    np.testing.assert_allclose(acts2[k_plan].reference_force, ctrl2.steps[0].reference)
+
+
+def test_rate_mismatch_is_an_input_error():
+    from cutlab.errors import InputError
+
+    meta = tiny_meta()
+    meta["rate_hz"] = 50.0
+    with pytest.raises(InputError, match="50 Hz"):
+        _drive(MpcController(tiny_net(), meta, MpcConfig(samples=8)), 2)
+
+
+def test_mpc_trial_on_the_rig_logs_its_steps(tmp_path):
+    cfg = MpcConfig(samples=32, horizon_blocks=2, seed=0)
+    ctrl = MpcController(tiny_net(), tiny_meta(), cfg)
+    rig = RigConfig(time_limit=8.0)
+    res = run_trial(get_object("cake"), ctrl, seed=7, config=rig, log_path=tmp_path / "t.mcap")
+    assert ctrl.takeover_index is not None and len(ctrl.steps) > 5
+    record, _ = read_trial(tmp_path / "t.mcap")
+    lat = record.aux["mpc_latency_s"]
+    assert len(lat) == len(ctrl.steps) and np.all(lat.values > 0)
+    # Every logged reference force after the takeover is within the bound.
+    after = record.reference_force[ctrl.takeover_index + ctrl.m - 1:]
+    assert np.abs(after[:, 1:]).max() <= 8.0
+    assert res.record.metadata["controller"]["name"] == "mpc"
