@@ -1,0 +1,1 @@
+"""Evaluation campaigns: paired trials of controllers, their statistics and the campaign report."""

@@ -1,0 +1,180 @@
+"""Statistics of an evaluation campaign: paired controller comparisons and per-class summaries.
+
+Every controller runs the same seeds of an object class, so two controllers are compared on the
+per-seed differences ``d = a - b``: a percentile bootstrap of the mean of ``d`` and the Wilcoxon
+signed-rank test (both are valid for the handful of trials per class that a campaign has).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cutlab.errors import InputError
+
+#: Columns of ``results.parquet`` that :func:`summarise` needs.
+REQUIRED_COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_mm_s")
+#: Columns it summarises when present, with the value a missing column stands for.
+OPTIONAL_COLUMNS = {
+    "cut_time_s": math.nan, "peak_force_n": math.nan, "protective_stops": 0, "critical_time_s": math.nan,
+    "mpc_latency_p50_ms": math.nan, "mpc_latency_p99_ms": math.nan,
+}
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Paired comparison of two samples ``a`` and ``b`` (same units as the samples).
+
+    Attributes:
+        n: number of pairs (seeds present, and finite, in both).
+        mean_diff: mean of ``d = a - b``; NaN when ``n == 0``.
+        ci_low, ci_high: percentile bootstrap confidence interval of that mean; NaN when
+            ``n < 2`` (one pair has no spread to resample).
+        wilcoxon_statistic: the signed-rank statistic (scipy's: the smaller rank sum for a
+            two-sided test); NaN when ``n < 2`` or every difference is zero.
+        wilcoxon_p: its two-sided p-value (exact where scipy allows); NaN as the statistic.
+        better: label of the sample with the larger mean (the smaller when lower is better);
+            None when ``n == 0`` or the means are equal.
+    """
+
+    n: int
+    mean_diff: float
+    ci_low: float
+    ci_high: float
+    wilcoxon_statistic: float
+    wilcoxon_p: float
+    better: str | None
+
+    @property
+    def ci_excludes_zero(self) -> bool:
+        """Whether the confidence interval lies strictly on one side of zero."""
+        return bool(self.ci_low > 0.0 or self.ci_high < 0.0)
+
+
+def _paired(a: Any, b: Any) -> np.ndarray:
+    """``a - b`` over the pairs where both are finite. Two pandas Series are paired by index
+    (the seed); anything else by position."""
+    if isinstance(a, pd.Series) and isinstance(b, pd.Series):
+        if not (a.index.is_unique and b.index.is_unique):
+            raise InputError("paired_difference: the seeds (Series index) must be unique")
+        a, b = a.align(b, join="inner")
+    x = np.asarray(a, dtype=np.float64).ravel()
+    y = np.asarray(b, dtype=np.float64).ravel()
+    if x.shape != y.shape:
+        raise InputError(f"paired_difference: samples differ in length ({x.size} vs {y.size})")
+    d = x - y
+    return d[np.isfinite(d)]
+
+
+def _wilcoxon(d: np.ndarray) -> tuple[float, float]:
+    """Signed-rank statistic and two-sided p of ``d``; NaN for fewer than two or all-zero."""
+    if d.size < 2 or not np.any(d != 0.0):
+        return math.nan, math.nan
+    from scipy.stats import wilcoxon
+
+    # "auto": exact distribution for n <= 50 without ties or zeros, an exhaustive permutation
+    # test for n <= 13 with them, the normal approximation beyond.
+    res = wilcoxon(d, zero_method="wilcox", alternative="two-sided", method="auto")
+    return float(res.statistic), float(res.pvalue)
+
+
+def paired_difference(a: Any, b: Any, *, n_boot: int = 10000, confidence: float = 0.95, seed: int = 0,
+                      labels: Sequence[str] = ("a", "b"), higher_is_better: bool = True
+                      ) -> PairedComparison:
+    """Compare ``a`` with ``b`` on their paired differences ``d = a - b``.
+
+    Args:
+        a, b: the two samples: pandas Series indexed by seed (paired by index, seeds missing from
+            either are left out) or equal-length arrays paired by position. Pairs with a
+            non-finite value are left out.
+        n_boot: bootstrap resamples of the ``n`` differences.
+        confidence: level of the percentile interval, in (0, 1).
+        seed: seed of the bootstrap's generator (the same inputs give the same interval).
+        labels: names of ``a`` and ``b`` for :attr:`PairedComparison.better`.
+        higher_is_better: whether the larger mean is the better one (a cutting rate) or the
+            smaller (a time).
+
+    Raises:
+        InputError: unequal lengths, repeated seeds, or ``n_boot``/``confidence`` out of range.
+    """
+    if n_boot < 1:
+        raise InputError(f"paired_difference: n_boot must be >= 1, got {n_boot}")
+    if not 0.0 < confidence < 1.0:
+        raise InputError(f"paired_difference: confidence must be in (0, 1), got {confidence}")
+    d = _paired(a, b)
+    n = int(d.size)
+    if n == 0:
+        return PairedComparison(0, math.nan, math.nan, math.nan, math.nan, math.nan, None)
+    mean = float(d.mean())
+    if n == 1:
+        return PairedComparison(1, mean, math.nan, math.nan, math.nan, math.nan,
+                                _better(mean, labels, higher_is_better))
+    # Resample the centred differences so that a constant difference gives exactly [mean, mean]
+    # (no rounding of n_boot re-summed copies); the percentiles shift by the mean unchanged.
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, size=(n_boot, n))
+    boot = (d - mean)[idx].mean(axis=1)
+    alpha = 1.0 - confidence
+    lo, hi = np.quantile(boot, [alpha / 2.0, 1.0 - alpha / 2.0])
+    stat, p = _wilcoxon(d)
+    return PairedComparison(n, mean, mean + float(lo), mean + float(hi), stat, p,
+                            _better(mean, labels, higher_is_better))
+
+
+def _better(mean: float, labels: Sequence[str], higher_is_better: bool) -> str | None:
+    if mean == 0.0:
+        return None
+    return labels[0] if (mean > 0.0) == higher_is_better else labels[1]
+
+
+def summarise(results: pd.DataFrame) -> pd.DataFrame:
+    """One row per (object, controller) of a campaign's results (``results.parquet`` rows).
+
+    Columns: ``object``, ``controller``, ``trials``, ``completions``, ``rate_mean_mm_s`` and
+    ``rate_std_mm_s`` (over all trials, incomplete ones with their depth-over-contact-time rate;
+    sample std, NaN for one trial), ``rate_mean_completed_mm_s`` (over completed trials only;
+    NaN if none), ``cut_time_mean_s`` (completed trials), ``peak_force_max_n``,
+    ``protective_stops`` (sum), ``critical_time_mean_s``, ``latency_p50_ms`` and
+    ``latency_p99_ms`` (medians over trials of each trial's MPC latency percentiles; NaN for the
+    baseline) and ``seen`` (whether the run's training data held the class, when known).
+    Rows keep the order in which objects and controllers first appear.
+
+    An optional column that is missing counts as NaN (zero protective stops).
+
+    Raises:
+        InputError: a column of :data:`REQUIRED_COLUMNS` is missing.
+    """
+    missing = [c for c in REQUIRED_COLUMNS if c not in results.columns]
+    if missing:
+        raise InputError(f"results: missing columns {missing}")
+    df = results.copy()
+    for column, default in OPTIONAL_COLUMNS.items():
+        if column not in df.columns:
+            df[column] = default
+    df["protective_stops"] = df["protective_stops"].fillna(0)
+    df["completed"] = df["completed"].astype(bool)
+    df["_rate_completed"] = df["cutting_rate_mm_s"].where(df["completed"])
+    grouped = df.groupby(["object", "controller"], sort=False)
+    out = grouped.agg(
+        trials=("seed", "size"),
+        completions=("completed", "sum"),
+        rate_mean_mm_s=("cutting_rate_mm_s", "mean"),
+        rate_std_mm_s=("cutting_rate_mm_s", "std"),
+        rate_mean_completed_mm_s=("_rate_completed", "mean"),
+        cut_time_mean_s=("cut_time_s", "mean"),
+        peak_force_max_n=("peak_force_n", "max"),
+        protective_stops=("protective_stops", "sum"),
+        critical_time_mean_s=("critical_time_s", "mean"),
+        latency_p50_ms=("mpc_latency_p50_ms", "median"),
+        latency_p99_ms=("mpc_latency_p99_ms", "median"),
+    ).reset_index()
+    out["completions"] = out["completions"].astype(int)
+    out["protective_stops"] = out["protective_stops"].astype(int)
+    if "seen" in df.columns:
+        out["seen"] = grouped["seen"].agg(lambda s: bool(s.astype(bool).any())).to_numpy()
+    return out
