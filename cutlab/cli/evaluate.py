@@ -1,0 +1,101 @@
+"""``cutlab eval``: an evaluation campaign of a run's MPC against the tuned baseline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cutlab.cli._state import emit, fail, parse_params, state
+from cutlab.cli.store import _csv, _progress
+from cutlab.errors import CutlabError, InputError
+from cutlab.paths import Home
+
+
+def _mpc_table(path: Path | None, params: dict[str, str]) -> dict:
+    """The MPC table from a TOML file's ``[mpc]`` (or top level) plus ``--mpc KEY=VALUE`` values."""
+    import tomllib
+
+    table: dict = {}
+    if path is not None:
+        try:
+            doc = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(f"{path}: no such file") from None
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise InputError(f"{path}: not a valid TOML file ({exc})") from None
+        table = dict(doc.get("mpc", doc))
+    for key, text in params.items():
+        try:
+            table[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            table[key] = text  # a bare word, e.g. optimizer=cem
+    return table
+
+
+def eval_command(
+    ctx: typer.Context,
+    run: Annotated[str, typer.Option("--run", help="Training run id (see `cutlab runs list`).")],
+    objects: Annotated[str, typer.Option("--objects", help="Comma-separated classes, or 'all'.")] = "all",
+    trials: Annotated[int, typer.Option("--trials", help="Evaluation seeds per class.")] = 5,
+    controllers: Annotated[str, typer.Option(
+        "--controllers", help="Comma-separated: mpc (the paper's shooting), mpc-cem, mpc-mppi, baseline.")
+    ] = "mpc,baseline",
+    name: Annotated[str, typer.Option("--name", help="Campaign name (the id's prefix).")] = "eval",
+    workers: Annotated[int, typer.Option("--workers", help="Worker processes (0: all cores).")] = 0,
+    tuning_candidates: Annotated[int, typer.Option(
+        "--tuning-candidates", help="Candidates of each tuning search.")] = 32,
+    tuning_seeds: Annotated[int, typer.Option("--tuning-seeds", help="Tuning seeds per class.")] = 3,
+    no_tune_mpc: Annotated[bool, typer.Option(
+        "--no-tune-mpc", help="Use the MPC table as given (no K_a / weight search).")] = False,
+    no_tune_baseline: Annotated[bool, typer.Option(
+        "--no-tune-baseline", help="Evaluate the data-collection default instead of a tuned baseline.")
+    ] = False,
+    mpc_config: Annotated[Path | None, typer.Option(
+        "--mpc-config", help="TOML with an [mpc] table (MpcConfig keys).")] = None,
+    mpc: Annotated[list[str] | None, typer.Option(
+        "--mpc", help="MPC override KEY=VALUE (repeatable), e.g. samples=500, apply_latency=true.")] = None,
+    param: Annotated[list[str] | None, typer.Option(
+        "--param", help="Rig override KEY=VALUE for every trial (repeatable).")] = None,
+    objects_file: Annotated[list[Path] | None, typer.Option(
+        "--objects-file", help="Extra object classes (TOML).")] = None,
+) -> None:
+    """Tune the baseline and the MPC on tuning seeds, run objects x seeds x controllers (resumable),
+    write results, report and Rerun recording to reports/<campaign-id>/."""
+    from cutlab.eval.campaign import CampaignConfig, run_campaign
+    from cutlab.eval.controllers import parse_controllers
+    from cutlab.eval.tuning import TuningConfig
+    from cutlab.rig.objects import builtin_objects
+
+    home = Home(state(ctx).home)
+    try:
+        files = tuple(str(p) for p in objects_file or [])
+        names = tuple(builtin_objects()) if objects.strip() == "all" else _csv(objects)
+        cfg = CampaignConfig(
+            run=run, objects=names, trials=trials, controllers=parse_controllers(controllers), name=name,
+            workers=workers, tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds),
+            mpc=_mpc_table(mpc_config, parse_params(mpc)), tune_mpc=not no_tune_mpc,
+            tune_baseline=not no_tune_baseline, rig_overrides=tuple(sorted(parse_params(param).items())),
+            objects_files=files)
+        with _progress(ctx) as bar:
+            tasks: dict[str, int] = {}
+
+            def tick(phase: str, done: int, total: int) -> None:
+                if phase not in tasks:
+                    tasks[phase] = bar.add_task(phase, total=total)
+                bar.update(tasks[phase], completed=done, total=total)
+
+            summary = run_campaign(cfg, home, tick)
+    except CutlabError as exc:
+        fail(ctx, exc)
+    lines = [f"campaign {summary['campaign']}: {summary['ran']} trials run, "
+             f"{summary['skipped']} already there",
+             f"{'object':<12} {'controller':<10} {'done':>5} {'rate mm/s':>14}"]
+    for r in summary["summary"]:
+        lines.append(f"{r['object']:<12} {r['controller']:<10} {r['completed']:>2}/{r['trials']:<2} "
+                     f"{r['rate_mean']:>7.3f} ± {r['rate_std'] or 0:.3f}")
+    lines += ["faster: " + ", ".join(f"{o} {c}" for o, c in summary["faster"].items()),
+              f"report: {summary['report_html']}", f"        {summary['report_md']}",
+              f"rerun:  {summary['recording']}  (cutlab view {summary['recording']})"]
+    emit(ctx, summary, "\n".join(lines))

@@ -1,0 +1,115 @@
+"""A tiny campaign end to end: tuning, paired trials, resume after a kill, results, report, .rrd."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from cutlab.cli import app
+from cutlab.eval.campaign import RESULT_COLUMNS, CampaignConfig, run_campaign
+from cutlab.eval.tuning import TUNING_SEED_BASE, TuningConfig, baseline_candidates
+from cutlab.paths import Home
+from cutlab.viz.recording import verify_recording
+from tests.eval.campaign_helpers import tiny_run
+
+RIG = (("time_limit", "10.0"),)
+MPC = {"samples": 32}
+
+
+class Killed(Exception):
+    pass
+
+
+def _cfg(run: str, **kw) -> CampaignConfig:
+    base = dict(run=run, objects=("cake", "carrot"), trials=2, controllers=("mpc", "baseline"), workers=1,
+                tuning=TuningConfig(candidates=2, seeds=1), mpc=MPC, rig_overrides=RIG)
+    return CampaignConfig(**{**base, **kw})
+
+
+def test_tiny_campaign_resumes_and_reports(tmp_path):
+    home = Home(tmp_path)
+    run = tiny_run(tmp_path)
+    cfg = _cfg(run)
+    finished = []
+
+    def kill_after_two(phase: str, done: int, total: int) -> None:
+        if phase == "trials":
+            finished.append(done)
+            if len(finished) == 3:  # the start report, then two finished trials
+                raise Killed
+
+    with pytest.raises(Killed):
+        run_campaign(cfg, home, kill_after_two)
+    folder = next(home.reports.glob("eval-*"))
+    rows_before = {p.name: p.stat().st_mtime_ns for p in (folder / "trials").glob("*.json")}
+    assert len(rows_before) == 2
+
+    summary = run_campaign(cfg, home)
+    assert (summary["trials"], summary["ran"], summary["skipped"]) == (8, 6, 2)
+    for name, mtime in rows_before.items():  # finished trials were not redone
+        assert (folder / "trials" / name).stat().st_mtime_ns == mtime
+
+    results = pd.read_parquet(folder / "results.parquet")
+    assert list(results.columns) == list(RESULT_COLUMNS)
+    assert len(results) == 8
+    # Paired: every controller saw the same seeds, which are not the tuning seeds.
+    seeds = results.groupby(["object", "controller"])["seed"].apply(sorted)
+    assert all(s == [10_000, 10_001] for s in seeds)
+    assert not set(results["seed"]) & {TUNING_SEED_BASE + i for i in range(3)}
+    assert dict(results.groupby("object")["seen"].first()) == {"cake": True, "carrot": False}
+    mpc = results[results.controller == "mpc"]
+    assert (mpc["mpc_latency_p50_ms"] > 0).all() and (mpc["mpc_steps"] > 0).all()
+    assert results[results.controller == "baseline"]["mpc_latency_p50_ms"].isna().all()
+    for f in results["trial_file"]:
+        assert (folder / f).exists()
+    assert len(list((folder / "trials").glob("*.mpc.npz"))) == 4
+
+    campaign = json.loads((folder / "campaign.json").read_text())
+    assert set(campaign["tuning"]) == {"baseline", "mpc"}
+    assert campaign["tuning"]["mpc"]["objects"] == ["cake"]  # tuned on seen classes only
+    assert campaign["tuning"]["baseline"]["carrot"]["seeds"] == [TUNING_SEED_BASE]
+    assert campaign["controllers"]["baseline"]["cake"] in baseline_candidates(cfg.tuning)
+
+    html = (folder / "report.html").read_text()
+    assert "data:image/png;base64" in html and "carrot" in html
+    assert (folder / "figures" / "cutting-rate.png").exists()
+    verify_recording(folder / "campaign.rrd")
+
+    # Tuning is cached: a second campaign (another name) reuses it and runs only its own trials.
+    again = run_campaign(_cfg(run, name="again", objects=("cake",), trials=1), home)
+    assert again["ran"] == 2
+
+
+def test_campaign_logs_ingest_back(tmp_path):
+    home = Home(tmp_path)
+    run = tiny_run(tmp_path)
+    summary = run_campaign(_cfg(run, objects=("cake",), trials=1, tune_mpc=False, tune_baseline=False), home)
+    assert summary["ran"] == 2
+    trials = summary["folder"] + "/trials"
+    res = CliRunner().invoke(app, ["--home", str(tmp_path), "--json", "ingest", trials])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["added"] == 2 and doc["rejected"] == 0
+
+
+def test_cli_eval_errors_and_json(tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", "nope"])
+    assert res.exit_code == 2 and "no such run" in res.output
+    run = tiny_run(tmp_path)
+    res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--controllers", "mpc,pid"])
+    assert res.exit_code == 2 and "pid" in res.output
+    res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--objects", "cake",
+                              "--mpc", "optimizer=magic"])
+    assert res.exit_code == 2 and "optimizer" in res.output
+    res = runner.invoke(app, ["--home", str(tmp_path), "--json", "eval", "--run", run, "--objects", "cake",
+                              "--trials", "1", "--workers", "1", "--tuning-candidates", "1",
+                              "--tuning-seeds", "1", "--mpc", "samples=16", "--param", "time_limit=10"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["trials"] == 2 and set(doc["faster"]) == {"cake"}
+    assert all(not math.isnan(r["rate_mean"]) for r in doc["summary"])
