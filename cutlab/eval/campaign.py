@@ -260,7 +260,8 @@ def write_campaign_recording(out: Path, results: pd.DataFrame, read_metadata: An
 def _summary(doc: dict[str, Any]) -> dict[str, Any]:
     best, default = doc["best"], doc["default"]
     return {"params": best["params"], "candidate": best["candidate"], "completed": best["completed"],
-            "trials": best["trials"], "mean_rate_mm_s": best["mean_rate_mm_s"],
+            "trials": best["trials"], "depth_fraction": best["depth_fraction"],
+            "mean_rate_mm_s": best["mean_rate_mm_s"], "default_completed": default["completed"],
             "default_mean_rate_mm_s": default["mean_rate_mm_s"], "objects": doc["objects"],
             "seeds": doc["seeds"], "candidates": len(doc["candidates"])}
 

@@ -7,10 +7,13 @@
 - The MPC: one ``K_a`` and one set of cost weights for every class, chosen by the same search over
   the run's seen classes (unseen classes stay unseen), candidate 0 the configured default.
 
-A candidate's score is (completed trials, mean cutting rate) over its tuning trials, compared in that
-order: a faster controller that fails to cut through does not win. Results are cached by a hash of
-everything that decides them (kind, class, candidate list, seeds, rig, model), so a second campaign
-reuses them; finished tuning trials are journalled, so a killed tuning resumes.
+A candidate's score is (completed trials, mean fraction of the height cut, mean cutting rate) over
+its tuning trials, compared in that order: a faster controller that fails to cut through does not
+win, and where nothing cuts through (a carrot's core) the deepest cut wins, not the quickest
+protective stop (whose depth over its short contact time is a high "rate"). Results, with every
+tuning row, are cached by a hash of everything that decides the trials (kind, class, candidate
+list, seeds, rig, model), so a second campaign reuses them; finished tuning trials are journalled,
+so a killed tuning resumes.
 """
 
 from __future__ import annotations
@@ -94,10 +97,25 @@ def mpc_candidates(cfg: TuningConfig, base: dict[str, Any]) -> list[dict[str, An
     return out
 
 
-def score(rows: list[dict[str, Any]]) -> tuple[int, float]:
-    """(completed trials, mean cutting rate in mm/s) of a candidate's tuning trials."""
-    rates = [float(r["cutting_rate_mm_s"]) for r in rows]
-    return sum(bool(r["completed"]) for r in rows), float(np.mean(rates)) if rates else 0.0
+def score(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Completed trials, mean fraction of the height cut and mean cutting rate (mm/s) of a
+    candidate's tuning trials, and its protective stops."""
+    if not rows:
+        return {"completed": 0, "depth_fraction": 0.0, "mean_rate_mm_s": 0.0, "protective_stops": 0}
+    depth = [min(1.0, float(r["cut_depth_mm"]) / float(r["object_height_mm"])) for r in rows]
+    return {"completed": sum(bool(r["completed"]) for r in rows), "depth_fraction": float(np.mean(depth)),
+            "mean_rate_mm_s": float(np.mean([float(r["cutting_rate_mm_s"]) for r in rows])),
+            "protective_stops": int(sum(int(r["protective_stops"]) for r in rows))}
+
+
+def rank_key(entry: dict[str, Any]) -> tuple[int, float, float, int]:
+    """Sort key of a tuning table entry: higher is better (ties: the earlier candidate)."""
+    return entry["completed"], round(entry["depth_fraction"], 6), entry["mean_rate_mm_s"], -entry["candidate"]
+
+
+_ROW_KEYS = ("object", "seed", "outcome", "completed", "cutting_rate_mm_s", "cut_depth_mm",
+             "object_height_mm", "peak_force_n", "protective_stops", "mpc_latency_p50_ms",
+             "mpc_latency_p99_ms")
 
 
 def _hash(doc: Any) -> str:
@@ -167,10 +185,9 @@ def _search(kind: str, groups: dict[str, dict[str, Any]], cache_dir: Path, worke
         table = []
         for ci, spec in enumerate(g["candidates"]):
             rows = [journal.rows[f"{gname}/{ci}/{o}/{s}"] for o in g["objects"] for s in g["seeds"]]
-            completed, rate = score(rows)
-            table.append({"candidate": ci, "params": spec.params, "completed": completed,
-                          "trials": len(rows), "mean_rate_mm_s": rate})
-        best = max(table, key=lambda r: (r["completed"], r["mean_rate_mm_s"], -r["candidate"]))
+            table.append({"candidate": ci, "params": spec.params, "trials": len(rows), **score(rows),
+                          "rows": [{k: r.get(k) for k in _ROW_KEYS} for r in rows]})
+        best = max(table, key=rank_key)
         doc = {"kind": kind, "group": gname, "objects": g["objects"], "seeds": g["seeds"],
                "best": best, "default": table[0], "candidates": table}
         write_text_atomic(path, json.dumps(doc, indent=2, default=float) + "\n")
