@@ -183,8 +183,10 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
         for o in cfg.objects:
             specs[o][name] = ControllerSpec(name, params, str(model_dir))
 
-    campaign = {"id": cid, "name": cfg.name, "protocol": proto, "tuning": tuned,
-                "controllers": {c: {o: specs[o][c].params for o in cfg.objects} for c in cfg.controllers},
+    params = {c: {o: specs[o][c].params for o in cfg.objects} for c in cfg.controllers}
+    campaign = {"id": cid, "name": cfg.name, "run": cfg.run, "objects": list(cfg.objects),
+                "seeds": cfg.seeds(), "controllers": list(cfg.controllers), "protocol": proto,
+                "tuning": tuned, "controller_params": params,
                 "seen": sorted(seen), "rig": _rig_doc(cfg), "versions": _versions()}
     write_text_atomic(out / "campaign.json", json.dumps(campaign, indent=2, default=float) + "\n")
 

@@ -72,8 +72,9 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
     assert set(campaign["tuning"]) == {"baseline", "mpc"}
     assert campaign["tuning"]["mpc"]["objects"] == ["cake"]  # tuned on seen classes only
     assert campaign["tuning"]["baseline"]["carrot"]["seeds"] == [TUNING_SEED_BASE]
-    assert campaign["controllers"]["baseline"]["cake"] in baseline_candidates(cfg.tuning)
+    assert campaign["controller_params"]["baseline"]["cake"] in baseline_candidates(cfg.tuning)
 
+    assert campaign["run"] == run and campaign["controllers"] == ["mpc", "baseline"]
     html = (folder / "report.html").read_text()
     assert "data:image/png;base64" in html and "carrot" in html
     assert (folder / "figures" / "cutting-rate.png").exists()

@@ -1,0 +1,213 @@
+"""``cutlab doctor``: the environment passes here, and each kind of damage is found and explained."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from cutlab import doctor
+from cutlab.cli import app as cutlab_app
+from cutlab.cli import root
+from cutlab.cli.doctor import doctor_command
+from cutlab.logs.trial_mcap import write_trial
+from cutlab.model.train import FORMAT
+from cutlab.paths import Home
+from cutlab.store.ingest import IngestOptions, ingest
+from cutlab.store.trials import TrialStore
+from cutlab.trial import TrialRecord
+
+runner = CliRunner()
+
+ENV_CHECKS = ["python", "torch", "mujoco", "rerun-sdk", "mcap", "mcap-ros2-support", "numpy", "pandas",
+              "pyarrow", "typer", "rerun-cli", "mujoco-headless", "home", "home-writable", "free-disk"]
+
+
+def _app() -> typer.Typer:
+    """The cutlab app if it registers ``doctor``, else a fresh one with the same root callback."""
+    if any(c.name == "doctor" for c in cutlab_app.registered_commands):
+        return cutlab_app
+    app = typer.Typer()
+    app.callback()(root)
+    app.command("doctor")(doctor_command)
+    return app
+
+
+def _doctor(home: Path, *args: str) -> tuple[int, dict]:
+    res = runner.invoke(_app(), ["--json", "--home", str(home), "doctor", *args])
+    return res.exit_code, json.loads(res.stdout)
+
+
+def _by_name(doc: dict) -> dict[str, dict]:
+    return {c["name"]: c for c in doc["checks"]}
+
+
+def _record(seed: int = 0, n: int = 100) -> TrialRecord:
+    """A synthetic 1 s trial at 100 Hz that passes the store's validation."""
+    rng = np.random.default_rng(seed)
+    return TrialRecord(
+        t_ns=np.arange(n, dtype=np.int64) * 10_000_000,
+        position=np.column_stack([np.zeros(n), np.zeros(n), 0.1 - 1e-4 * np.arange(n)]),
+        orientation=np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)),
+        force=rng.normal(size=(n, 3)), torque=rng.normal(size=(n, 3)) * 0.01,
+        metadata={"object": "cake", "source": "sim", "seed": seed,
+                  "controller": {"name": "fixed", "params": {"speed": 0.01}}},
+    )
+
+
+def _store_one(home: Path, src: Path) -> str:
+    write_trial(src, _record())
+    with TrialStore(Home(home)) as store:
+        (result,) = ingest(store, [src], IngestOptions()).results
+    assert result.status == "added", result.reason
+    return result.trial_id
+
+
+def test_fresh_home_environment_passes(tmp_path):
+    code, doc = _doctor(tmp_path / "home")
+    checks = _by_name(doc)
+    assert code == 0 and doc["ok"] is True
+    assert list(checks) == [*ENV_CHECKS, "store", "runs"]
+    assert all(c["status"] in ("ok", "warn") for c in doc["checks"]), doc
+    assert all(c["fix"] == "" for c in doc["checks"] if c["status"] == "ok")
+    assert "no store yet" in checks["store"]["detail"]
+    assert not (tmp_path / "home").exists()  # doctor only looks
+
+
+def test_human_output_one_line_per_check(tmp_path):
+    res = runner.invoke(_app(), ["--home", str(tmp_path), "doctor", "--min-free-gb", "1e12"])
+    assert res.exit_code == 0, res.output  # a warning alone does not fail
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("ok") and "python" in lines[0]
+    warn = next(i for i, line in enumerate(lines) if line.startswith("warn"))
+    assert "free-disk" in lines[warn] and lines[warn + 1].strip().startswith("→")
+    assert lines[-1].endswith("0 failed")
+
+
+def test_stored_trial_passes_then_corruption_fails_naming_the_trial(tmp_path):
+    home = tmp_path / "home"
+    trial_id = _store_one(home, tmp_path / "t.mcap")
+    code, doc = _doctor(home)
+    checks = _by_name(doc)
+    assert code == 0, doc
+    assert [n for n in checks if n.startswith("store")] == ["store-catalog", "store-trials", "store-orphans",
+                                                            "store-scratch"]
+    assert all(checks[n]["status"] == "ok" for n in checks if n.startswith("store")), doc
+    assert "1 of 1 trials verified" in checks["store-trials"]["detail"]
+
+    path = Home(home).trial_path(trial_id)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    code, doc = _doctor(home)
+    trials = _by_name(doc)["store-trials"]
+    assert code == 1 and doc["ok"] is False
+    assert trials["status"] == "fail" and "1 damaged" in trials["detail"]
+    assert trial_id[:12] in trials["fix"] and str(path) in trials["fix"] and "t.mcap" in trials["fix"]
+
+    path.unlink()
+    code, doc = _doctor(home)
+    assert code == 1 and "1 missing" in _by_name(doc)["store-trials"]["detail"]
+    code, doc = _doctor(home, "--no-store")  # the store is not looked at
+    assert code == 0 and _by_name(doc)["store"]["detail"] == "skipped (--no-store)"
+
+
+def test_orphans_and_leftover_temporaries_warn_and_stay(tmp_path):
+    home = tmp_path / "home"
+    _store_one(home, tmp_path / "t.mcap")
+    h = Home(home)
+    orphan_id = write_trial(tmp_path / "o.mcap", _record(seed=1))
+    orphan = h.trial_path(orphan_id)
+    orphan.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(tmp_path / "o.mcap", orphan)
+    junk = h.trials / "notes.txt"
+    junk.write_text("not a trial")
+    leftover = h.tmp / "tmp-999999999-copy.part"  # above any pid_max: its writer is gone
+    leftover.write_bytes(b"half a trial")
+
+    code, doc = _doctor(home)
+    checks = _by_name(doc)
+    assert code == 0, doc  # warnings only
+    assert checks["store-trials"]["status"] == "ok"
+    orphans = checks["store-orphans"]
+    assert orphans["status"] == "warn" and "1 trial file(s) not in the catalog" in orphans["detail"]
+    assert str(orphan) in orphans["fix"] and "ingest" in orphans["fix"] and str(junk) in orphans["detail"]
+    scratch = checks["store-scratch"]
+    assert scratch["status"] == "warn" and "1 leftover temporary" in scratch["detail"]
+    assert "delete" in scratch["fix"]
+    assert leftover.exists() and orphan.exists()  # doctor only looks
+
+
+def test_damaged_catalog_fails(tmp_path):
+    home = tmp_path / "home"
+    Home(home).datasets.mkdir(parents=True)
+    Home(home).catalog.write_bytes(b"this is not an sqlite database" * 100)
+    code, doc = _doctor(home)
+    catalog = _by_name(doc)["store-catalog"]
+    assert code == 1 and catalog["status"] == "fail" and "ingest" in catalog["fix"]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root ignores file permissions")
+def test_unwritable_home_fails(tmp_path):
+    home = tmp_path / "home"
+    home.mkdir()
+    home.chmod(0o500)
+    try:
+        code, doc = _doctor(home)
+    finally:
+        home.chmod(0o700)
+    writable = _by_name(doc)["home-writable"]
+    assert code == 1 and writable["status"] == "fail" and "chmod" in writable["fix"]
+
+
+def test_version_out_of_range_fails_naming_the_range(tmp_path, monkeypatch):
+    real = importlib.metadata.version
+    monkeypatch.setattr(importlib.metadata, "version",
+                        lambda name: "1.0" if name == "mujoco" else real(name))
+    spec = doctor.requirements()["mujoco"]
+    assert spec.startswith(">=")
+    code, doc = _doctor(tmp_path)
+    mujoco = _by_name(doc)["mujoco"]
+    assert code == 1 and mujoco["status"] == "fail"
+    assert "1.0" in mujoco["detail"] and f"mujoco{spec}" in mujoco["fix"]
+
+
+def test_interrupted_and_killed_runs_warn_with_resume(tmp_path):
+    runs = Home(tmp_path).runs
+    for name, doc in {"a-done": {"status": "done"}, "b-stopped": {"status": "interrupted"},
+                      "c-killed": {"status": "running", "pid": 999999999}}.items():
+        (runs / name).mkdir(parents=True)
+        (runs / name / "run.json").write_text(json.dumps({"format": FORMAT, "run_id": name, **doc}))
+    check = doctor.check_runs(Home(tmp_path))
+    assert check.status == "warn" and "3 runs" in check.detail
+    assert "--resume" in check.fix and "b-stopped" in check.fix and "c-killed" in check.fix
+    assert "a-done" not in check.fix
+
+
+@pytest.mark.parametrize("version,spec", [
+    ("3.2", ">=3.2,<5"), ("5.0", ">=3.2,<5"), ("4.99.1", ">=3.2,<5"), ("2.13.0+cpu", ">=2.2"),
+    ("0.41.0", ">=0.41,<0.42"), ("0.42.0", ">=0.41,<0.42"), ("1.4.2", "~=1.4"), ("2.0", "~=1.4"),
+    ("1.4.2", "==1.4.*"), ("1.5", "==1.4.*"), ("3.11.7", ">=3.11,<3.14"), ("1.0", "!=1.0"),
+])
+def test_fallback_specifier_agrees_with_packaging(version, spec):
+    from packaging.specifiers import SpecifierSet
+
+    assert doctor.simple_satisfies(version, spec) == SpecifierSet(spec).contains(version)
+
+
+def test_home_where_no_file_can_be_made_fails(tmp_path, monkeypatch):
+    """The same failure as an unwritable home, also where the tests run as root."""
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(doctor.tempfile, "mkstemp", refuse)
+    code, doc = _doctor(tmp_path)
+    writable = _by_name(doc)["home-writable"]
+    assert code == 1 and writable["status"] == "fail" and "Permission denied" in writable["detail"]
