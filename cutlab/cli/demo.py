@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from cutlab.cli._state import emit, fail, state
+from cutlab.cli.evaluate import phase_ticker, result_lines
 from cutlab.cli.store import _progress
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
@@ -27,21 +28,7 @@ def demo_command(
     home = Home(state(ctx).home)
     try:
         with _progress(ctx) as bar:
-            tasks: dict[str, int] = {}
-
-            def tick(phase: str, done: int, total: int) -> None:
-                if phase not in tasks:
-                    tasks[phase] = bar.add_task(phase, total=total)
-                bar.update(tasks[phase], completed=done, total=total)
-
-            out = run_demo(cfg, home, tick)
+            out = run_demo(cfg, home, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"{'object':<12} {'controller':<10} {'done':>5} {'rate mm/s':>14}"]
-    for r in out["summary"]:
-        lines.append(f"{r['object']:<12} {r['controller']:<10} {r['completed']:>2}/{r['trials']:<2} "
-                     f"{r['rate_mean']:>7.3f} ± {r['rate_std'] or 0:.3f}")
-    lines += ["faster: " + ", ".join(f"{o} {c}" for o, c in out["faster"].items()),
-              f"run:    {out['run']}", f"report: {out['report_html']}", f"        {out['report_md']}",
-              f"rerun:  {out['recording']}  (cutlab view {out['recording']})"]
-    emit(ctx, out, "\n".join(lines))
+    emit(ctx, out, "\n".join([f"run:    {out['run']}", *result_lines(out)]))

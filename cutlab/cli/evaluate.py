@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.progress import Progress, TaskID
 
 from cutlab.cli._state import emit, fail, parse_params, state
 from cutlab.cli.store import _csv, _progress
@@ -79,23 +81,32 @@ def eval_command(
             tune_baseline=not no_tune_baseline, rig_overrides=tuple(sorted(parse_params(param).items())),
             objects_files=files)
         with _progress(ctx) as bar:
-            tasks: dict[str, int] = {}
-
-            def tick(phase: str, done: int, total: int) -> None:
-                if phase not in tasks:
-                    tasks[phase] = bar.add_task(phase, total=total)
-                bar.update(tasks[phase], completed=done, total=total)
-
-            summary = run_campaign(cfg, home, tick)
+            summary = run_campaign(cfg, home, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"campaign {summary['campaign']}: {summary['ran']} trials run, "
-             f"{summary['skipped']} already there",
-             f"{'object':<12} {'controller':<10} {'done':>5} {'rate mm/s':>14}"]
+    head = f"campaign {summary['campaign']}: {summary['ran']} trials run, {summary['skipped']} already there"
+    emit(ctx, summary, "\n".join([head, *result_lines(summary)]))
+
+
+def phase_ticker(bar: Progress) -> Callable[[str, int, int], None]:
+    """A ``progress(phase, done, total)`` callback with one bar per phase."""
+    tasks: dict[str, TaskID] = {}
+
+    def tick(phase: str, done: int, total: int) -> None:
+        if phase not in tasks:
+            tasks[phase] = bar.add_task(phase, total=total)
+        bar.update(tasks[phase], completed=done, total=total)
+
+    return tick
+
+
+def result_lines(summary: dict) -> list[str]:
+    """The campaign's rate table, who was faster, and where the report and recording are."""
+    lines = [f"{'object':<12} {'controller':<10} {'done':>5} {'rate mm/s':>14}"]
     for r in summary["summary"]:
         lines.append(f"{r['object']:<12} {r['controller']:<10} {r['completed']:>2}/{r['trials']:<2} "
                      f"{r['rate_mean']:>7.3f} ± {r['rate_std'] or 0:.3f}")
-    lines += ["faster: " + ", ".join(f"{o} {c}" for o, c in summary["faster"].items()),
-              f"report: {summary['report_html']}", f"        {summary['report_md']}",
+    lines.append("faster: " + ", ".join(f"{o} {c}" for o, c in summary["faster"].items()))
+    lines += [f"report: {summary['report_html']}", f"        {summary['report_md']}",
               f"rerun:  {summary['recording']}  (cutlab view {summary['recording']})"]
-    emit(ctx, summary, "\n".join(lines))
+    return lines
