@@ -236,10 +236,13 @@ class MpcController:
 
             def evaluate(u: torch.Tensor) -> torch.Tensor:
                 n = u.shape[0]
-                v = torch.empty(n, self.horizon, self.m, 3)
+                # Forces held over the horizon (shooting's) stay one block, expanded: the rollout
+                # then runs the input branch once.
+                hb = 1 if u.stride(1) == 0 else self.horizon
+                v = torch.empty(n, hb, self.m, 3)
                 v[..., 0] = x_in_n
-                v[..., 1:] = ((u - self.predictor.mean[7:]) / self.predictor.std[7:])[:, :, None, :]
-                pos = self.predictor.rollout(x0, v, held, anchor)
+                v[..., 1:] = ((u[:, :hb] - self.predictor.mean[7:]) / self.predictor.std[7:])[:, :, None, :]
+                pos = self.predictor.rollout(x0, v.expand(n, self.horizon, self.m, 3), held, anchor)
                 last["pos"] = pos
                 return trajectory_cost(pos, u, ctx.table_height, ctx.saw_centre_y, c.weights)
 

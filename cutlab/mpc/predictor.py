@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet, Hidden
@@ -84,7 +85,9 @@ class BlockPredictor:
 
         Args:
             x0: the latest measured block, normalised, (M, 6); the RNN state before it is ``hidden``.
-            inputs: normalised inputs ``v_1..v_H`` per candidate, (K, H, M, 3).
+            inputs: normalised inputs ``v_1..v_H`` per candidate, (K, H, M, 3). Inputs held over the
+                horizon, given as one block expanded (``inputs.stride(1) == 0``), run the input
+                branch once instead of ``H`` times.
             held_force: the normalised force channels of predicted blocks, (M, 3) (the latest
                 measurement, held).
             anchor: the current absolute position (m), (3,): the last sample of ``x0``.
@@ -92,7 +95,7 @@ class BlockPredictor:
         Returns:
             (K, H, M, 3) absolute positions (m); NaN where the model produced one.
         """
-        net = self.net
+        net, c, m = self.net, self.net.config, self.m
         k, horizon = inputs.shape[0], inputs.shape[1]
         # Block 0's encoder, recurrent and state branches are the same for every candidate: run
         # them once and broadcast, so the batch pays only for what differs (the input branch).
@@ -100,23 +103,97 @@ class BlockPredictor:
         hidden = self.hidden
         rnn_out = None
         if net.rnn is not None:
-            seq = (net.encode(x) if net.config.use_latent else x.flatten(-2)).unsqueeze(1)
+            seq = (net.encode(x) if c.use_latent else x.flatten(-2)).unsqueeze(1)
             y, hidden = net.rnn(seq, hidden)
             rnn_out = y[:, 0].expand(k, -1)
-        hidden = _expand(hidden, k)
-        state_in = net.encode(x) if net.config.state_branch_from == "latent" else x.flatten(-2)
-        parts = [] if rnn_out is None else [rnn_out]
-        parts.append(net.state_fc(state_in).expand(k, -1))
+        state_in = net.encode(x) if c.state_branch_from == "latent" else x.flatten(-2)
+        state_out = net.state_fc(state_in).expand(k, -1)
+        # FC_out by the slot it reads (RNN | FC_state | FC_input), so that no block concatenates: the
+        # input slot's share (with the bias) for every block in one product, or once when held.
+        ru = c.rnn_units if net.rnn is not None else 0
+        w = net.out.weight
+        w_r, w_s, w_i = w[:, :ru].t(), w[:, ru:ru + c.state_branch].t(), w[:, ru + c.state_branch:].t()
+        held = horizon == 1 or inputs.stride(1) == 0
+        v = inputs[:, :1] if held else inputs
         if net.input_fc is not None:
-            parts.append(net.input_fc(inputs[:, 0].flatten(-2)))
-        p = net.out(torch.cat(parts, dim=-1)).unflatten(-1, (self.m, 3))
-        preds = [p]
+            pre = torch.addmm(net.out.bias, net.input_fc(v.flatten(-2)).flatten(0, 1), w_i)
+            pre = pre.unflatten(0, (k, -1))
+        else:
+            pre = net.out.bias.expand(k, v.shape[1], -1)
+
+        def head(b: int, r: torch.Tensor | None, s: torch.Tensor) -> torch.Tensor:
+            p = torch.addmm(pre[:, 0 if held else b], s, w_s)
+            return p if r is None else p.addmm_(r, w_r)
+
+        preds = torch.empty(k, horizon, m * 3)
+        preds[:, 0] = p = head(0, rnn_out, state_out)
+        if horizon > 1:
+            features = self._features(held_force, k)
+            recur = self._recurrence(_expand(hidden, k))
+            for b in range(1, horizon):
+                r_in, s = features(p)
+                preds[:, b] = p = head(b, None if r_in is None else recur(r_in), s)
+        rel = torch.addcmul(self.mean[:3].repeat(m), preds, self.std[:3].repeat(m))  # (K, H, M*3), m
+        # Each block is relative to the previous block's last sample: anchors by cumulative sums,
+        # added to every sample by a (K*H, 3) x (3, 3M) product (a broadcast over M is far slower).
+        last = rel[:, :, -3:]
+        base = anchor + torch.cumsum(last, dim=1) - last
+        tile = torch.eye(3).repeat(1, m)
+        return torch.addmm(rel.flatten(0, 1), base.flatten(0, 1), tile).view(k, horizon, m, 3)
+
+    def _features(self, held_force: torch.Tensor, k: int):
+        """``p`` (K, M*3), a predicted block's normalised positions -> (the RNN's input or None, the
+        FC_state output), its forces the held ones. With the paper's wiring (FC_en and FC_state both
+        read the block), the held forces' share of their first layers is a constant bias and the
+        two layers are one product."""
+        net, c, m = self.net, self.net.config, self.m
+        if c.use_latent and c.state_branch_from == "state":
+            def split(layer: torch.nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
+                wl = layer.weight.unflatten(1, (m, 6))
+                return wl[:, :, :3].flatten(1), layer.bias + wl[:, :, 3:].flatten(1) @ held_force.flatten()
+
+            (we, be), (ws, bs) = split(net.encoder[0]), split(net.state_fc[0])
+            w_ps, b_ps = torch.cat([we, ws]).t(), torch.cat([be, bs])
+            e, enc2 = c.encoder_hidden, net.encoder[2]
+
+            def fused(p: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor]:
+                g = torch.addmm(b_ps, p, w_ps).tanh_()
+                z = torch.addmm(enc2.bias, g[:, :e], enc2.weight.t()).tanh_() if net.rnn is not None else None
+                return z, g[:, e:]
+
+            return fused
         f = held_force.unsqueeze(0).expand(k, -1, -1)
-        for b in range(1, horizon):
-            p, hidden = net.step(torch.cat([p, f], dim=-1), inputs[:, b], hidden)
-            preds.append(p)
-        rel = torch.stack(preds, dim=1) * self.std[:3] + self.mean[:3]  # (K, H, M, 3), m
-        # Each block is relative to the previous block's last sample: anchors by cumulative sums.
-        last = rel[:, :, -1:, :]
-        offsets = torch.cumsum(last, dim=1) - last
-        return anchor + offsets + rel
+
+        def general(p: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor]:
+            x = torch.cat([p.unflatten(-1, (m, 3)), f], dim=-1)
+            lat = net.encode(x) if c.use_latent else None
+            r_in = None if net.rnn is None else (lat if c.use_latent else x.flatten(-2))
+            return r_in, net.state_fc(lat if c.state_branch_from == "latent" else x.flatten(-2))
+
+        return general
+
+    def _recurrence(self, hidden: Hidden):
+        """One step of the recurrent layers on a batch, (K, in) -> (K, units), carrying ``hidden``;
+        a plain tanh RNN as its cell equations (``nn.RNN`` costs more per call than its products)."""
+        rnn = self.net.rnn
+        if rnn is None:
+            return None
+        if isinstance(rnn, nn.RNN) and rnn.nonlinearity == "tanh" and rnn.bias:
+            cells = [(getattr(rnn, f"weight_ih_l{i}").t(), getattr(rnn, f"weight_hh_l{i}").t(),
+                      getattr(rnn, f"bias_ih_l{i}") + getattr(rnn, f"bias_hh_l{i}"))
+                     for i in range(rnn.num_layers)]
+            hs = list(hidden.unbind(0))
+
+            def cell(z: torch.Tensor) -> torch.Tensor:
+                for i, (wi, wh, b) in enumerate(cells):
+                    hs[i] = z = torch.addmm(b, z, wi).addmm_(hs[i], wh).tanh_()
+                return z
+
+            return cell
+        state = {"h": hidden}
+
+        def module(z: torch.Tensor) -> torch.Tensor:
+            y, state["h"] = rnn(z.unsqueeze(1), state["h"])
+            return y[:, 0]
+
+        return module

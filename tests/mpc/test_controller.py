@@ -33,22 +33,38 @@ def _drive(ctrl: MpcController, steps: int, force=(0.0, 1.0, 3.0)) -> list:
     return actions
 
 
-@pytest.mark.parametrize("cell", ["rnn", "lstm"])
-def test_batched_rollout_matches_the_network_rollout(cell):
-    net, meta = tiny_net(cell=cell), tiny_meta(m=10)
-    pred = BlockPredictor(net, meta)
+VARIANTS = [
+    {},  # the paper's wiring (the fused fast path)
+    {"rnn_cell": "lstm"}, {"rnn_cell": "gru"}, {"use_latent": False}, {"state_branch_from": "latent"},
+    {"use_rnn": False}, {"use_input": False}, {"rnn_layers": 1},
+]
+
+
+@pytest.mark.parametrize("held_inputs", [False, True])
+@pytest.mark.parametrize("variant", VARIANTS,
+                         ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "paper")
+def test_batched_rollout_matches_the_network_rollout(variant, held_inputs):
+    from cutlab.model.network import DynamicsConfig, DynamicsNet
+
+    torch.manual_seed(0)
+    net = DynamicsNet(DynamicsConfig(block_size=10, encoder_hidden=8, rnn_units=6, state_branch=6,
+                                     input_branch=6, **variant)).eval()
+    pred = BlockPredictor(net, tiny_meta(m=10))
     gen = torch.Generator().manual_seed(1)
     past = torch.randn(2, 10, 6, generator=gen)
     for block in past:  # carried recurrent state
         pred.advance(block)
     x0 = torch.randn(10, 6, generator=gen)
     held = torch.randn(10, 3, generator=gen)
-    v = torch.randn(7, 4, 10, 3, generator=gen)
+    v = torch.randn(7, 1 if held_inputs else 4, 10, 3, generator=gen).expand(7, 4, 10, 3)
     anchor = torch.tensor([0.01, -0.02, 0.03])
     got = pred.rollout(x0, v, held, anchor)
     with torch.no_grad():
-        _, h = net.rnn(net.encode(past).unsqueeze(0), None)  # the state after both past blocks
-        ref, _ = net.rollout(x0.expand(7, 10, 6), v, held.expand(7, 4, 10, 3), _expand(h, 7))
+        h = None
+        if net.rnn is not None:  # the state after both past blocks
+            seq = net.encode(past) if net.config.use_latent else past.flatten(-2)
+            _, h = net.rnn(seq.unsqueeze(0), None)
+        ref, _ = net.rollout(x0.expand(7, 10, 6), v.contiguous(), held.expand(7, 4, 10, 3), _expand(h, 7))
     rel = ref * 1e-3  # tiny_meta: positions have std 1 mm and mean 0
     offsets = torch.cumsum(rel[:, :, -1:], dim=1) - rel[:, :, -1:]
     torch.testing.assert_close(got, anchor + offsets + rel, atol=1e-6, rtol=1e-5)
