@@ -17,7 +17,7 @@ import torch
 
 from cutlab.atomic import write_bytes_atomic, write_text_atomic
 from cutlab.data.blocks import BlockDataset, load_manifest
-from cutlab.model.package import load_model, normaliser
+from cutlab.model.package import constant_channels, load_model, normaliser
 from cutlab.model.train import windows
 
 EVALUATION = "evaluation.json"
@@ -62,7 +62,12 @@ def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | 
         p = p.reshape(len(x), -1, 3)
         arx_pred.append(p)
         x = np.concatenate([p, sn[:, k + 1, :, 3:]], axis=2)
-    to_m = lambda a: a * std[:3] + mean[:3]  # noqa: E731
+    fixed = constant_channels(meta)[:3]
+
+    def to_m(a: np.ndarray) -> np.ndarray:
+        """Normalised relative positions -> m; channels constant in the data are that constant."""
+        return np.where(fixed, mean[:3], a * std[:3] + mean[:3])
+
     true = to_m(sn[:, 1:, :, :3])
     last = to_m(sn[:, :1, :, :3])
     results = {"model": _rmse_mm(to_m(pred), true),

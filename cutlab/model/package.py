@@ -41,3 +41,14 @@ def normaliser(meta: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     ch = meta["stats"]["channels"]
     order = meta["stats"]["order"]
     return (np.array([ch[c]["mean"] for c in order]), np.array([ch[c]["std"] for c in order]))
+
+
+def constant_channels(meta: dict[str, Any]) -> np.ndarray:
+    """Which of the 9 channels never varied in the data the statistics were fitted on (stats.json
+    order): on the rig X is held exactly, so its relative position is 0 in every block. Such a
+    channel's std is 1 by convention, so a prediction on it would be read in metres: its true value is
+    the constant, and predictions on it are replaced by it."""
+    ch = meta["stats"]["channels"]
+    return np.array([ch[c].get("min") is not None and ch[c].get("min") == ch[c].get("max")
+                     for c in meta["stats"]["order"]])
+

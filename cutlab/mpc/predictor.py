@@ -18,7 +18,7 @@ from torch import nn
 
 from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet, Hidden
-from cutlab.model.package import normaliser
+from cutlab.model.package import constant_channels, normaliser
 
 
 def _expand(hidden: Hidden, k: int) -> Hidden:
@@ -47,6 +47,10 @@ class BlockPredictor:
             raise InputError("model.json: stats must give 9 channels with positive std")
         self.mean = torch.tensor(mean, dtype=torch.float32)
         self.std = torch.tensor(std, dtype=torch.float32)
+        # Positions constant in the training data (X on the rig) are that constant, not a prediction
+        # read with the conventional std of 1 m.
+        fixed = torch.tensor(constant_channels(meta)[:3])
+        self._pos_scale = torch.where(fixed, 0.0, self.std[:3]).repeat(self.m)
         self.hidden: Hidden = None  # the RNN state before the latest measured block
 
     def reset(self) -> None:
@@ -133,7 +137,7 @@ class BlockPredictor:
             for b in range(1, horizon):
                 r_in, s = features(p)
                 preds[:, b] = p = head(b, None if r_in is None else recur(r_in), s)
-        rel = torch.addcmul(self.mean[:3].repeat(m), preds, self.std[:3].repeat(m))  # (K, H, M*3), m
+        rel = torch.addcmul(self.mean[:3].repeat(m), preds, self._pos_scale)  # (K, H, M*3), m
         # Each block is relative to the previous block's last sample: anchors by cumulative sums,
         # added to every sample by a (K*H, 3) x (3, 3M) product (a broadcast over M is far slower).
         last = rel[:, :, -3:]

@@ -161,3 +161,17 @@ def test_mpc_trial_on_the_rig_logs_its_steps(tmp_path):
     after = record.reference_force[ctrl.takeover_index + ctrl.m - 1:]
     assert np.abs(after[:, 1:]).max() <= 8.0
     assert res.record.metadata["controller"]["name"] == "mpc"
+
+
+def test_a_position_constant_in_the_data_is_predicted_as_that_constant():
+    # On the rig X is held exactly: rel_x is 0 in every training block and its std is 1 by
+    # convention. A prediction on it must not be read in metres.
+    meta = tiny_meta(m=10)
+    meta["stats"]["channels"]["rel_x"].update(min=0.0, max=0.0, std=1.0)
+    meta["stats"]["channels"]["rel_y"].update(min=-0.01, max=0.01)
+    pred = BlockPredictor(tiny_net(), meta)
+    v = torch.randn(5, 3, 10, 3, generator=torch.Generator().manual_seed(0))
+    anchor = torch.tensor([0.02, 0.0, 0.03])
+    pos = pred.rollout(torch.zeros(10, 6), v, torch.zeros(10, 3), anchor)
+    assert torch.all(pos[..., 0] == 0.02)
+    assert pos[..., 1].std() > 0  # the varying channels are still predicted
