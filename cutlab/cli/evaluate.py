@@ -55,7 +55,7 @@ def eval_command(
         "--no-tune-baseline", help="Evaluate the data-collection default instead of a tuned baseline.")
     ] = False,
     mpc_config: Annotated[Path | None, typer.Option(
-        "--mpc-config", help="TOML with an [mpc] table (MpcConfig keys).")] = None,
+        "--mpc-config", help="TOML with an \\[mpc] table (MpcConfig keys).")] = None,
     mpc: Annotated[list[str] | None, typer.Option(
         "--mpc", help="MPC override KEY=VALUE (repeatable), e.g. samples=500, apply_latency=true.")] = None,
     param: Annotated[list[str] | None, typer.Option(

@@ -184,8 +184,9 @@ def trials_show(ctx: typer.Context, trial: Annotated[str, typer.Argument(help="I
              f"{row.controller} {json.dumps(row.params)}",
              f"  {row.duration_s:.2f} s, {row.samples} samples, format {row.format}, from "
              f"{row.source_name}", "  topics:"]
-    lines += [f"    {k:<16} {v['samples']:7d} samples at {v['rate_hz']:.1f} Hz" for k, v in series.items()]
-    lines += [f"    {k:<16} {v['samples']:7d} samples" for k, v in extra.items()]
+    w = max([16, *(len(k) for k in series), *(len(k) for k in extra)])
+    lines += [f"    {k:<{w}} {v['samples']:7d} samples at {v['rate_hz']:.1f} Hz" for k, v in series.items()]
+    lines += [f"    {k:<{w}} {v['samples']:7d} samples" for k, v in extra.items()]
     if "outcome" in log.metadata:
         o = log.metadata["outcome"]
         lines.append(f"  outcome {o.get('outcome')}, {o.get('cutting_rate_mm_s', 0):.2f} mm/s, "

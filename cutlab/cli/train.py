@@ -193,7 +193,9 @@ def runs_compare(ctx: typer.Context,
         docs = [read_run(run_dir_of(Home(state(ctx).home), r)) for r in runs]
     except CutlabError as exc:
         fail(ctx, exc)
-    flat = [_flat("", d["config"]) for d in docs]
+    # The data a run learned from is part of what differs: the preprocessing and its input kind.
+    data = [{"pre": d["dataset"].get("pre"), "input": d["dataset"].get("input")} for d in docs]
+    flat = [{**_flat("dataset.", dd), **_flat("", d["config"])} for dd, d in zip(data, docs, strict=True)]
     keys = sorted(set().union(*flat))
     differ = {k: [f.get(k) for f in flat] for k in keys if len({repr(f.get(k)) for f in flat}) > 1}
     rows = [{"run": d["run_id"], "status": d["status"], "dataset": d["dataset"]["ref"],
@@ -209,7 +211,7 @@ def runs_compare(ctx: typer.Context,
     for k, vals in differ.items():
         lines.append(k.ljust(28) + "".join(str(v).ljust(width) for v in vals))
     if not differ:
-        lines.append("(same configuration)")
+        lines.append("(same data and configuration)")
     emit(ctx, out, "\n".join(lines))
 
 

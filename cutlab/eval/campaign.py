@@ -128,14 +128,20 @@ def trial_stem(obj: str, controller: str, seed: int) -> str:
     return f"{obj}-{controller}-s{seed}"
 
 
-def _row_done(row_path: Path, mcap: Path) -> bool:
+def spec_sha(spec: ControllerSpec) -> str:
+    """Hash of what a controller is (name and parameters; not where its model lies)."""
+    return hashlib.sha256(json.dumps([spec.name, spec.params], sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _row_done(row_path: Path, mcap: Path, sha: str) -> bool:
+    """A trial is done when its log and row exist and the row is of this controller (a campaign
+    resumed after its tuning changed redoes the trials of the controllers that changed)."""
     if not (row_path.exists() and mcap.exists()):
         return False
     try:
-        json.loads(row_path.read_text(encoding="utf-8"))
+        return json.loads(row_path.read_text(encoding="utf-8")).get("controller_sha") == sha
     except ValueError:
         return False
-    return True
 
 
 def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = None) -> dict[str, Any]:
@@ -191,13 +197,14 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
     write_text_atomic(out / "campaign.json", json.dumps(campaign, indent=2, default=float) + "\n")
 
     # -- evaluation trials (resumable) -----------------------------------------------------------
-    jobs, total = [], 0
+    jobs, total, sha_of = [], 0, {}
     for o in cfg.objects:
         for seed in cfg.seeds():
             for c in cfg.controllers:
                 total += 1
                 stem = trial_stem(o, c, seed)
-                if _row_done(trials_dir / f"{stem}.json", trials_dir / f"{stem}.mcap"):
+                sha_of[stem] = spec_sha(specs[o][c])
+                if _row_done(trials_dir / f"{stem}.json", trials_dir / f"{stem}.mcap", spec_sha(specs[o][c])):
                     continue
                 jobs.append(TrialJob(o, seed, specs[o][c], str(trials_dir / f"{stem}.mcap"),
                                      cfg.rig_overrides, cfg.objects_files, stem))
@@ -209,6 +216,7 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
         nonlocal done
         row["seen"] = row["object"] in seen
         row["trial_file"] = f"trials/{row['key']}.mcap"
+        row["controller_sha"] = sha_of[row["key"]]
         write_text_atomic(trials_dir / f"{row['key']}.json", json.dumps(row, default=float) + "\n")
         done += 1
         if progress:

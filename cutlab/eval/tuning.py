@@ -35,6 +35,8 @@ from cutlab.eval.controllers import BASELINE, ControllerSpec
 from cutlab.eval.jobs import TrialJob, run_jobs
 from cutlab.rig.controllers import FixedTrajectoryConfig
 
+#: Layout of the cached tuning documents; part of the cache key, so an older layout is recomputed.
+TUNING_FORMAT = 2
 #: Evaluation and tuning seeds never overlap: evaluation seeds count from 10 000, tuning from 20 000.
 TUNING_SEED_BASE = 20_000
 
@@ -155,11 +157,15 @@ def _search(kind: str, groups: dict[str, dict[str, Any]], cache_dir: Path, worke
     for gname, g in groups.items():
         key = _hash({"kind": kind, "id": g["id"], "candidates": [[c.name, c.params] for c in g["candidates"]],
                      "objects": g["objects"], "seeds": g["seeds"], "rig": rig_overrides,
-                     "version": __version__})
+                     "version": __version__, "format": TUNING_FORMAT})
         path = cache_dir / f"{kind}-{gname}-{key}.json"
-        if path.exists():
+        try:
             results[gname] = json.loads(path.read_text(encoding="utf-8"))
             continue
+        except FileNotFoundError:
+            pass
+        except (OSError, ValueError):
+            path.unlink(missing_ok=True)  # our writes are atomic: a damaged cache is recomputed
         journal = _Journal(path.with_suffix(".partial.jsonl"))
         pending[gname] = (path, journal, g)
         for ci, spec in enumerate(g["candidates"]):

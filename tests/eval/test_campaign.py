@@ -114,3 +114,19 @@ def test_cli_eval_errors_and_json(tmp_path):
     doc = json.loads(res.stdout)
     assert doc["trials"] == 2 and set(doc["faster"]) == {"cake"}
     assert all(not math.isnan(r["rate_mean"]) for r in doc["summary"])
+
+
+def test_a_row_of_another_controller_is_not_done(tmp_path):
+    from cutlab.eval.campaign import _row_done, spec_sha
+    from cutlab.eval.controllers import ControllerSpec
+
+    tuned = ControllerSpec("baseline", {"k_a": 0.008})
+    retuned = ControllerSpec("baseline", {"k_a": 0.004})
+    (tmp_path / "t.mcap").write_bytes(b"log")
+    row = tmp_path / "t.json"
+    row.write_text(json.dumps({"controller_sha": spec_sha(tuned)}))
+    assert _row_done(row, tmp_path / "t.mcap", spec_sha(tuned))
+    assert not _row_done(row, tmp_path / "t.mcap", spec_sha(retuned))
+    assert spec_sha(ControllerSpec("mpc", {}, "/a/model")) == spec_sha(ControllerSpec("mpc", {}, "/b/model"))
+    row.write_text("{torn")
+    assert not _row_done(row, tmp_path / "t.mcap", spec_sha(tuned))
