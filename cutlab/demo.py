@@ -103,7 +103,8 @@ def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> d
             progress(phase, done, total)
 
     steps: dict[str, Any] = {}
-    out = home.root / "demo" / f"{cfg.name}-trials"
+    # The raw collection stays under datasets/ (user data, git-ignored) for a later run to resume.
+    out = home.datasets / "demo-collect" / f"{cfg.name}-trials"
     col = collect(CollectConfig(objects=TRAINING_CLASSES, trials_per_object=cfg.trials_per_class,
                                 seed=cfg.seed, out=out, workers=cfg.workers,
                                 rig_overrides=cfg.rig_overrides),
