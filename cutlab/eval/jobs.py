@@ -78,7 +78,7 @@ def run_job(job: TrialJob) -> dict[str, Any]:
 
 
 def sidecar_path(log_path: str | Path) -> Path:
-    """``trials/<stem>.mcap`` -> ``trials/<stem>.mpc.npz``."""
+    """Where the MPC sidecar of a trial log lives: ``trials/<stem>.mcap`` -> ``trials/<stem>.mpc.npz``."""
     p = Path(log_path)
     return p.with_name(p.stem + ".mpc.npz")
 

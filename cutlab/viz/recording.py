@@ -39,6 +39,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from cutlab.errors import CutlabError, InputError
+from cutlab.eval.jobs import sidecar_path
 from cutlab.logs.trial_mcap import read_metadata, read_trial
 from cutlab.rig.config import KnifeConfig
 from cutlab.rig.mjcf import OBJECT_LENGTH
@@ -48,7 +49,6 @@ from cutlab.trial import TrialRecord
 TIMELINE = "trial_time"
 #: First bytes of every .rrd file (Rerun's stream header FourCC).
 RRD_MAGIC = b"RRF2"
-SIDECAR_SUFFIX = ".mpc.npz"
 
 _TABLE_HALF_SIZE = (0.15, 0.15, 0.005)  # m; smaller than the MJCF's table so the object fills the view
 _COLOURS = {
@@ -74,12 +74,6 @@ class TrialEntry:
     label: str
     mcap: Path
     sidecar: Path | None = None
-
-
-def sidecar_path(mcap: Path) -> Path:
-    """Where the MPC sidecar of a trial log lives: ``trials/x.mcap`` -> ``trials/x.mpc.npz``."""
-    mcap = Path(mcap)
-    return mcap.with_name(mcap.stem + SIDECAR_SUFFIX)
 
 
 def entry_for(mcap: Path, sidecar: Path | None = None) -> TrialEntry:
