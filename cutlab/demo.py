@@ -52,8 +52,8 @@ class DemoConfig:
     def full(cls) -> DemoConfig:
         return cls(name="demo", trials_per_class=12,
                    train=TrainConfig(ae_epochs=60, single_epochs=60, full_epochs=40),
-                   eval_objects=TRAINING_CLASSES + UNSEEN_CLASSES, eval_trials=3,
-                   tuning=TuningConfig(candidates=8, seeds=2))
+                   eval_objects=TRAINING_CLASSES + UNSEEN_CLASSES, eval_trials=5,
+                   tuning=TuningConfig(candidates=16, seeds=2))
 
     @classmethod
     def quick(cls) -> DemoConfig:
