@@ -150,7 +150,6 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
     ``progress(phase, done, total)`` reports each phase (tuning, trials, report).
     """
     from cutlab.eval.report import write_report
-    from cutlab.logs.trial_mcap import read_metadata
 
     run_dir = _check(cfg, home)
     run_doc = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
@@ -189,10 +188,10 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
         for o in cfg.objects:
             specs[o][name] = ControllerSpec(name, params, str(model_dir))
 
-    params = {c: {o: specs[o][c].params for o in cfg.objects} for c in cfg.controllers}
+    chosen = {c: {o: specs[o][c].params for o in cfg.objects} for c in cfg.controllers}
     campaign = {"id": cid, "name": cfg.name, "run": cfg.run, "objects": list(cfg.objects),
                 "seeds": cfg.seeds(), "controllers": list(cfg.controllers), "protocol": proto,
-                "tuning": tuned, "controller_params": params,
+                "tuning": tuned, "controller_params": chosen,
                 "seen": sorted(seen), "rig": _rig_doc(cfg), "versions": _versions()}
     write_text_atomic(out / "campaign.json", json.dumps(campaign, indent=2, default=float) + "\n")
 
@@ -204,7 +203,7 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
                 total += 1
                 stem = trial_stem(o, c, seed)
                 sha_of[stem] = spec_sha(specs[o][c])
-                if _row_done(trials_dir / f"{stem}.json", trials_dir / f"{stem}.mcap", spec_sha(specs[o][c])):
+                if _row_done(trials_dir / f"{stem}.json", trials_dir / f"{stem}.mcap", sha_of[stem]):
                     continue
                 jobs.append(TrialJob(o, seed, specs[o][c], str(trials_dir / f"{stem}.mcap"),
                                      cfg.rig_overrides, cfg.objects_files, stem))
@@ -245,7 +244,7 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
                           primary=next(iter(mpc_names), cfg.controllers[0]))
     if progress:
         progress("report", 1, 2)
-    rrd = write_campaign_recording(out, results, read_metadata)
+    rrd = write_campaign_recording(out, results)
     if progress:
         progress("report", 2, 2)
     return {"campaign": cid, "folder": str(out), "trials": total, "ran": len(jobs),
@@ -254,7 +253,8 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
             "faster": report["faster"], "summary": _table(results)}
 
 
-def write_campaign_recording(out: Path, results: pd.DataFrame, read_metadata: Any) -> Path:
+def write_campaign_recording(out: Path, results: pd.DataFrame) -> Path:
+    """``campaign.rrd``: every trial of the results, with its MPC plans where it has them."""
     from cutlab.eval.jobs import sidecar_path
     from cutlab.viz.recording import TrialEntry, write_recording
 
