@@ -7,7 +7,6 @@ model once per process and keep it.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -68,10 +67,6 @@ def build(spec: ControllerSpec) -> Any:
     net, meta = _model(spec.model_dir)
     cfg = MpcConfig.from_dict({**spec.params, "optimizer": MPC_VARIANTS[spec.name]})
     return MpcController(net, meta, cfg, name=spec.name)
-
-
-def as_dict(spec: ControllerSpec) -> dict[str, Any]:
-    return dataclasses.asdict(spec)
 
 
 def model_folder(run_dir: Path) -> Path:

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from cutlab.errors import InputError
+from cutlab.model.network import strict_from_dict
 from cutlab.mpc.cost import CostWeights, trajectory_cost
 from cutlab.mpc.optimizers import Solution, make_optimizer
 from cutlab.mpc.predictor import BlockPredictor
@@ -67,6 +68,14 @@ class MpcConfig:
     mppi_iterations: int = 1
 
     def validate(self) -> MpcConfig:
+        # Values from a TOML table or --mpc KEY=VALUE arrive untyped: check each field's kind first,
+        # so a wrong one is an InputError naming the key, not a TypeError below.
+        kinds = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,)}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            ok = kinds.get(str(f.type))
+            if ok is not None and (not isinstance(v, ok) or (isinstance(v, bool) and f.type != "bool")):
+                raise InputError(f"mpc.{f.name} = {v!r}: expected a value of type {f.type}")
         if self.optimizer not in OPTIMIZERS:
             raise InputError(f"mpc.optimizer = {self.optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
         if self.samples < 2:
@@ -90,16 +99,13 @@ class MpcConfig:
     def from_dict(cls, doc: dict[str, Any], where: str = "mpc") -> MpcConfig:
         """From a flat or nested table (``weights`` may be a sub-table); unknown keys are errors."""
         doc = dict(doc)
-        w = doc.pop("weights", {}) or {}
-        names = {f.name for f in dataclasses.fields(cls)} - {"weights"}
+        w = doc.pop("weights", None) or {}
+        if not isinstance(w, dict):
+            raise InputError(f"{where}.weights: expected a table")
         wnames = {f.name for f in dataclasses.fields(CostWeights)}
-        for key in list(doc):
-            if key in wnames:
-                w[key] = doc.pop(key)
-        unknown = sorted(set(doc) - names) + sorted(set(w) - wnames)
-        if unknown:
-            raise InputError(f"{where}: unknown key(s) {', '.join(unknown)}")
-        return cls(**doc, weights=CostWeights(**w)).validate()
+        w = {**w, **{k: doc.pop(k) for k in list(doc) if k in wnames}}
+        weights = strict_from_dict(CostWeights, w, f"{where} weights")
+        return strict_from_dict(cls, {**doc, "weights": weights}, where).validate()
 
 
 @dataclass

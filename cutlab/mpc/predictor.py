@@ -52,6 +52,7 @@ class BlockPredictor:
         fixed = torch.tensor(constant_channels(meta)[:3])
         self._pos_scale = torch.where(fixed, 0.0, self.std[:3]).repeat(self.m)
         self.hidden: Hidden = None  # the RNN state before the latest measured block
+        self._b0_cache: tuple[torch.Tensor, Hidden, tuple] | None = None
 
     def reset(self) -> None:
         self.hidden = None
@@ -73,13 +74,29 @@ class BlockPredictor:
 
     # -- recurrent state -------------------------------------------------------------------------
     def advance(self, state_block: torch.Tensor) -> None:
-        """Feed one measured, normalised block (M, 6) through the recurrent layers."""
-        net = self.net
-        if net.rnn is None:
-            return
-        x = state_block.unsqueeze(0)
-        seq = (net.encode(x) if net.config.use_latent else x.flatten(-2)).unsqueeze(1)
-        _, self.hidden = net.rnn(seq, self.hidden)
+        """Feed one measured, normalised block (M, 6) through the recurrent layers (reusing the
+        rollout's block 0 when this is the block the last rollouts started from)."""
+        if self.net.rnn is not None:
+            self.hidden = self._block0(state_block)[1]
+
+    def _block0(self, x0: torch.Tensor) -> tuple[torch.Tensor | None, Hidden, torch.Tensor]:
+        """Block 0's recurrent output (1, units) or None, the RNN state after it, and its FC_state
+        output (1, state_branch): the same for every candidate, and for every rollout of one MPC
+        step (CEM's rounds, MPPI's final check) and the advance after it, so computed once."""
+        cached = self._b0_cache
+        if cached is not None and cached[0] is x0 and cached[1] is self.hidden:
+            return cached[2]
+        net, c = self.net, self.net.config
+        x = x0.unsqueeze(0)
+        rnn_out, hidden = None, self.hidden
+        if net.rnn is not None:
+            seq = (net.encode(x) if c.use_latent else x.flatten(-2)).unsqueeze(1)
+            y, hidden = net.rnn(seq, hidden)
+            rnn_out = y[:, 0]
+        state_in = net.encode(x) if c.state_branch_from == "latent" else x.flatten(-2)
+        out = (rnn_out, hidden, net.state_fc(state_in))
+        self._b0_cache = (x0, self.hidden, out)
+        return out
 
     # -- rollout ---------------------------------------------------------------------------------
     @torch.inference_mode()
@@ -103,15 +120,9 @@ class BlockPredictor:
         k, horizon = inputs.shape[0], inputs.shape[1]
         # Block 0's encoder, recurrent and state branches are the same for every candidate: run
         # them once and broadcast, so the batch pays only for what differs (the input branch).
-        x = x0.unsqueeze(0)
-        hidden = self.hidden
-        rnn_out = None
-        if net.rnn is not None:
-            seq = (net.encode(x) if c.use_latent else x.flatten(-2)).unsqueeze(1)
-            y, hidden = net.rnn(seq, hidden)
-            rnn_out = y[:, 0].expand(k, -1)
-        state_in = net.encode(x) if c.state_branch_from == "latent" else x.flatten(-2)
-        state_out = net.state_fc(state_in).expand(k, -1)
+        rnn_out, hidden, state_out = self._block0(x0)
+        rnn_out = None if rnn_out is None else rnn_out.expand(k, -1)
+        state_out = state_out.expand(k, -1)
         # FC_out by the slot it reads (RNN | FC_state | FC_input), so that no block concatenates: the
         # input slot's share (with the bias) for every block in one product, or once when held.
         ru = c.rnn_units if net.rnn is not None else 0

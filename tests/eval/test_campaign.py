@@ -107,6 +107,9 @@ def test_cli_eval_errors_and_json(tmp_path):
     res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--objects", "cake",
                               "--mpc", "optimizer=magic"])
     assert res.exit_code == 2 and "optimizer" in res.output
+    res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--objects", "cake",
+                              "--mpc", "samples=abc"])
+    assert res.exit_code == 2 and "mpc.samples" in res.output
     res = runner.invoke(app, ["--home", str(tmp_path), "--json", "eval", "--run", run, "--objects", "cake",
                               "--trials", "1", "--workers", "1", "--tuning-candidates", "1",
                               "--tuning-seeds", "1", "--mpc", "samples=16", "--param", "time_limit=10"])

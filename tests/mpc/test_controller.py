@@ -68,6 +68,17 @@ def test_batched_rollout_matches_the_network_rollout(variant, held_inputs):
     rel = ref * 1e-3  # tiny_meta: positions have std 1 mm and mean 0
     offsets = torch.cumsum(rel[:, :, -1:], dim=1) - rel[:, :, -1:]
     torch.testing.assert_close(got, anchor + offsets + rel, atol=1e-6, rtol=1e-5)
+    # Advancing over x0 after the rollouts (which computed block 0 once) gives the RNN state after
+    # all three measured blocks.
+    pred.rollout(x0, v, held, anchor)
+    pred.advance(x0)
+    if net.rnn is not None:
+        with torch.no_grad():
+            blocks = torch.cat([past, x0[None]])
+            _, h3 = net.rnn((net.encode(blocks) if net.config.use_latent else blocks.flatten(-2))[None], None)
+        for a, b in zip(h3 if isinstance(h3, tuple) else (h3,),
+                        pred.hidden if isinstance(pred.hidden, tuple) else (pred.hidden,), strict=True):
+            torch.testing.assert_close(b, a, atol=1e-6, rtol=1e-5)
 
 
 def test_takeover_after_contact_and_one_block_then_bounded_forces():
