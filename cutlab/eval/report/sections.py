@@ -1,0 +1,178 @@
+"""The sections of the report drawn from the results table: header, cutting rates, seen/unseen."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from cutlab.eval.report.document import Block, Figure, compact, num, p_value, short
+from cutlab.eval.report.figures import rate_chart
+from cutlab.eval.stats import PairedComparison, paired_difference
+
+
+@dataclass(frozen=True)
+class Context:
+    """What every section needs."""
+
+    campaign_dir: Path
+    results: pd.DataFrame
+    summary: pd.DataFrame
+    objects: list[str]
+    controllers: list[str]
+    colors: dict[str, str]
+    seen: dict[str, bool] | None
+    primary: str
+    baseline: str
+    critical_force: float
+    stop_force: float
+    table_height: float
+    control_rate: float
+
+
+def header(ctx: Context, campaign: dict[str, Any]) -> list[Block]:
+    run = campaign.get("run")
+    if isinstance(run, dict):
+        run = run.get("id") or run.get("run_id") or compact(run)
+    seeds = campaign.get("seeds")
+    if seeds is None:
+        seeds = sorted(ctx.results["seed"].unique().tolist())
+    items = [f"Run: `{run if run is not None else 'unknown'}`",
+             "Objects: " + ", ".join(f"`{o}`" for o in ctx.objects),
+             "Seeds: " + short(compact(seeds)),
+             "Controllers: " + ", ".join(f"`{c}`" for c in ctx.controllers)
+             + f" (primary `{ctx.primary}`, baseline `{ctx.baseline}`)",
+             f"Trials: {len(ctx.results)}"]
+    for key in ("protocol", "versions"):
+        if campaign.get(key):
+            items.append(f"{key.capitalize()}: " + short(compact(campaign[key])))
+    blocks: list[Block] = [("ul", items), ("h3", "Tuned parameters")]
+    tuning = campaign.get("tuning")
+    if isinstance(tuning, dict) and tuning:
+        blocks.append(("ul", [f"`{k}`: " + short(compact(v)) for k, v in tuning.items()]))
+    elif tuning:
+        blocks.append(("p", short(compact(tuning))))
+    else:
+        blocks.append(("p", "None recorded."))
+    return blocks
+
+
+def label(ctx: Context, obj: str) -> str:
+    return f"{obj} (unseen)" if ctx.seen is not None and not ctx.seen.get(obj, True) else obj
+
+
+def paired_comparisons(ctx: Context) -> dict[str, PairedComparison]:
+    """Primary vs baseline cutting rate per class, paired by seed."""
+    out = {}
+    res = ctx.results
+    for obj in ctx.objects:
+        here = res[res["object"] == obj]
+        a = here[here["controller"] == ctx.primary].set_index("seed")["cutting_rate_mm_s"]
+        b = here[here["controller"] == ctx.baseline].set_index("seed")["cutting_rate_mm_s"]
+        if len(a) and len(b):
+            out[obj] = paired_difference(a, b, labels=(ctx.primary, ctx.baseline))
+    return out
+
+
+def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tuple[list[Block], Figure]:
+    by_key = {(r.object, r.controller): r for r in ctx.summary.itertuples()}
+    rows = []
+    for obj in ctx.objects:
+        cells = [label(ctx, obj)]
+        for ctrl in ctx.controllers:
+            r = by_key.get((obj, ctrl))
+            if r is None:
+                cells.append("–")
+                continue
+            spread = f" ± {num(r.rate_std_mm_s)}" if math.isfinite(r.rate_std_mm_s) else ""
+            cells.append(f"{num(r.rate_mean_mm_s)}{spread} ({r.completions}/{r.trials})")
+        rows.append(cells)
+    unseen = {o for o in ctx.objects if ctx.seen is not None and not ctx.seen.get(o, True)}
+    fig = Figure("figures/cutting-rate.png",
+                  rate_chart(ctx.summary, ctx.objects, ctx.controllers, ctx.colors, ctx.results, unseen),
+                  "Cutting rate per object class and controller (error bars: std over trials; dots: "
+                  "trials; k/n: completed trials; hatched: some trials incomplete"
+                  + ("; starred: unseen class" if unseen else "") + ").")
+    blocks: list[Block] = [
+        ("h2", "Cutting rate"),
+        ("p", "Cutting rate: the height cut through over the time from first contact to cut-through; a "
+              "trial that does not cut through counts with the depth reached over its time in contact. "
+              "Cells: mean ± std over trials (mm/s), completed/total trials."),
+        ("table", ["class", *ctx.controllers], rows),
+        ("fig", fig),
+        ("h3", f"Paired comparison: `{ctx.primary}` vs `{ctx.baseline}`"),
+    ]
+    if not comparisons:
+        blocks.append(("p", f"No class has trials of both `{ctx.primary}` and `{ctx.baseline}`; "
+                            "nothing to compare."))
+        return blocks, fig
+    blocks.append(("p", f"Differences `{ctx.primary}` − `{ctx.baseline}` of the cutting rate (mm/s), "
+                        "paired by seed: mean, 95% percentile bootstrap interval of the mean, two-sided "
+                        "Wilcoxon signed-rank p (exact for small samples; – for fewer than two pairs or "
+                        "no non-zero difference). With n pairs the smallest two-sided p is 2/2^n "
+                        "(0.25 for 3 seeds, 0.0625 for 5)."))
+    table, statements = [], []
+    for obj, c in comparisons.items():
+        clear = "–" if c.n < 2 else ("yes" if c.ci_excludes_zero else "no")
+        table.append([label(ctx, obj), c.n, num(c.mean_diff, "+.2f"),
+                      f"[{num(c.ci_low, '+.2f')}, {num(c.ci_high, '+.2f')}]", p_value(c.wilcoxon_p),
+                      c.better or "tie", clear])
+        if c.better is None:
+            statements.append(f"**{obj}**: no difference in mean cutting rate over {c.n} seed(s).")
+            continue
+        other = ctx.baseline if c.better == ctx.primary else ctx.primary
+        head = f"**{obj}**: `{c.better}` cut faster than `{other}` by {abs(c.mean_diff):.2f} mm/s"
+        if c.n < 2:
+            statements.append(f"{head} on the one paired seed (no interval or test from one pair).")
+            continue
+        verdict = ("the interval excludes zero" if c.ci_excludes_zero else
+                   "the interval includes zero, so the difference is not clear at this sample size")
+        statements.append(f"{head} on average over {c.n} seeds (95% CI [{num(c.ci_low, '+.2f')}, "
+                          f"{num(c.ci_high, '+.2f')}]; {verdict}; Wilcoxon p = {p_value(c.wilcoxon_p)}).")
+    blocks += [("table", ["class", "pairs", "mean diff (mm/s)", "95% CI", "Wilcoxon p", "faster",
+                          "CI excludes 0"], table),
+               ("ul", statements)]
+    return blocks, fig
+
+
+def details(ctx: Context) -> list[Block]:
+    rows = [[label(ctx, r.object), r.controller, r.trials, r.completions, num(r.rate_mean_completed_mm_s),
+             num(r.cut_time_mean_s), num(r.peak_force_max_n, ".1f"), r.protective_stops,
+             num(r.critical_time_mean_s), num(r.latency_p50_ms, ".1f"), num(r.latency_p99_ms, ".1f")]
+            for r in ctx.summary.itertuples()]
+    return [("h3", "Per class and controller"),
+            ("table", ["class", "controller", "trials", "completed", "rate, completed only (mm/s)",
+                       "cut time (s)", "peak |F_s| (N)", "protective stops", "critical time (s)",
+                       "MPC latency p50 (ms)", "p99 (ms)"], rows),
+            ("p", "Rate over completed trials only; cut time: mean over completed trials; peak force: "
+                  "maximum over trials; critical time: mean time with |F_s| above "
+                  f"{ctx.critical_force:g} N; latencies: medians over trials of each trial's percentile.")]
+
+
+def seen_section(ctx: Context) -> list[Block]:
+    blocks: list[Block] = [("h2", "Seen and unseen classes")]
+    if ctx.seen is None:
+        return [*blocks, ("p", "The results have no `seen` column: the split is unknown.")]
+    seen = [o for o in ctx.objects if ctx.seen.get(o, True)]
+    unseen = [o for o in ctx.objects if not ctx.seen.get(o, True)]
+    blocks.append(("p", "Seen (in the run's training data): " + (", ".join(seen) or "none")
+                   + ". Unseen: " + (", ".join(unseen) or "none")
+                   + ". Cells: mean over classes of the per-class mean cutting rate (mm/s), "
+                     "each class weighted equally; trials in brackets."))
+    means = ctx.summary.set_index(["object", "controller"])
+    rows = []
+    for ctrl in ctx.controllers:
+        cells: list[Any] = [ctrl]
+        for group in (seen, unseen):
+            keys = [(o, ctrl) for o in group if (o, ctrl) in means.index]
+            if not keys:
+                cells.append("–")
+                continue
+            sub = means.loc[keys]
+            cells.append(f"{num(sub['rate_mean_mm_s'].mean())} ({int(sub['trials'].sum())})")
+        rows.append(cells)
+    blocks.append(("table", ["controller", "seen classes", "unseen classes"], rows))
+    return blocks

@@ -1,0 +1,152 @@
+"""The report's entry point: :func:`write_report` puts the sections together and writes the files."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cutlab.atomic import write_bytes_atomic, write_text_atomic
+from cutlab.errors import InputError
+from cutlab.eval.report.document import Figure, render_html, render_markdown
+from cutlab.eval.report.sections import (
+    Context,
+    details,
+    header,
+    paired_comparisons,
+    rate_section,
+    seen_section,
+)
+from cutlab.eval.report.trial_sections import critical_section, potato_section
+from cutlab.eval.stats import PairedComparison, summarise
+from cutlab.rig.config import RigConfig
+
+_COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_mm_s")
+_PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
+_OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.png")
+#: Where ``campaign["rig"]`` does not give a threshold, the rig's own default holds.
+_RIG_DEFAULTS = RigConfig()
+
+
+def _names(value: Any) -> list[str]:
+    """Names from a campaign list whose items are str or dicts with a ``name``."""
+    if not isinstance(value, list | tuple):
+        return []
+    out = []
+    for item in value:
+        name = item.get("name") if isinstance(item, dict) else item
+        if isinstance(name, str | int) and str(name) not in out:
+            out.append(str(name))
+    return out
+
+
+def _ordered(preferred: list[str], present: Sequence[str]) -> list[str]:
+    """``present`` in the campaign's order, then the rest in order of appearance."""
+    seen = list(dict.fromkeys(present))
+    return [p for p in preferred if p in seen] + [p for p in seen if p not in preferred]
+
+
+def _check(results: pd.DataFrame) -> pd.DataFrame:
+    missing = [c for c in _COLUMNS if c not in results.columns]
+    if missing:
+        raise InputError(f"results: missing columns {missing}")
+    dup = results.duplicated(["object", "controller", "seed"])
+    if dup.any():
+        first = results[dup].iloc[0]
+        raise InputError(f"results: more than one trial of ({first['object']}, {first['controller']}, "
+                         f"seed {first['seed']})")
+    out = results.copy()
+    out["object"] = out["object"].astype(str)
+    out["controller"] = out["controller"].astype(str)
+    return out
+
+
+def _rig_value(campaign: dict[str, Any], key: str) -> float:
+    """``campaign["rig"][key]`` as a number; the :class:`RigConfig` default where it is absent."""
+    default = getattr(_RIG_DEFAULTS, key)
+    rig = campaign.get("rig") or {}
+    value = rig.get(key, default) if isinstance(rig, dict) else default
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"campaign: rig.{key} must be a number, got {value!r}") from None
+
+
+def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: dict[str, Any], *,
+                 baseline: str = "baseline", primary: str = "mpc") -> dict[str, Any]:
+    """Write ``report.md``, ``report.html`` and ``figures/*.png`` of a campaign, atomically.
+
+    Args:
+        campaign_dir: the campaign folder; ``results.trial_file`` paths are relative to it.
+        results: one row per trial (the ``results.parquet`` columns; ``object``, ``controller``,
+            ``seed``, ``completed`` and ``cutting_rate_mm_s`` are required, the rest optional).
+        campaign: the ``campaign.json`` dict: ``id``/``name``, ``run``, ``objects``, ``seeds``,
+            ``controllers``, ``tuning`` (any JSON), ``rig`` (``critical_force``, ``stop_force``,
+            ``table_height``, ``control_rate``), ``protocol``, ``versions``; all optional.
+        baseline, primary: the two controllers of the paired comparison (cutting rate,
+            ``primary - baseline``, paired by seed).
+
+    Returns:
+        ``{"markdown": Path, "html": Path, "figures": [Path], "faster": {object: controller or
+        None}, "comparisons": {object: PairedComparison}}``; ``faster`` names, per class with
+        both controllers, the one with the higher mean cutting rate over the paired seeds.
+
+    Raises:
+        InputError: a required column is missing, a (object, controller, seed) repeats, or a rig
+            threshold is not a number.
+    """
+    campaign_dir = Path(campaign_dir)
+    results = _check(results)
+    objects = _ordered(_names(campaign.get("objects")), results["object"].tolist())
+    controllers = _ordered(_names(campaign.get("controllers")), results["controller"].tolist())
+    summary = summarise(results)
+    order = summary["object"].map(objects.index) * len(controllers) + summary["controller"].map(
+        controllers.index)
+    summary = summary.iloc[np.argsort(order.to_numpy(), kind="stable")].reset_index(drop=True)
+    seen = None
+    if "seen" in results.columns:
+        seen = {o: bool(results.loc[results["object"] == o, "seen"].astype(bool).any()) for o in objects}
+    ctx = Context(
+        campaign_dir=campaign_dir, results=results, summary=summary, objects=objects,
+        controllers=controllers,
+        colors={c: _PALETTE[i % len(_PALETTE)] for i, c in enumerate(controllers)}, seen=seen,
+        primary=primary, baseline=baseline,
+        critical_force=_rig_value(campaign, "critical_force"),
+        stop_force=_rig_value(campaign, "stop_force"),
+        table_height=_rig_value(campaign, "table_height"),
+        control_rate=_rig_value(campaign, "control_rate"),
+    )
+    cid = campaign.get("id") or campaign.get("campaign_id") or campaign_dir.name
+    title = f"Evaluation campaign `{cid}`" + (f": {campaign['name']}" if campaign.get("name") else "")
+    figures: list[Figure] = []
+    comparisons: dict[str, PairedComparison] = {}
+    blocks = header(ctx, campaign)
+    if results.empty:
+        blocks.append(("p", "The campaign has no trials."))
+    else:
+        comparisons = paired_comparisons(ctx)
+        rate_blocks, rate_fig = rate_section(ctx, comparisons)
+        critical_blocks, critical_figs = critical_section(ctx)
+        potato_blocks, potato_figs = potato_section(ctx)
+        blocks += rate_blocks + details(ctx) + seen_section(ctx) + critical_blocks + potato_blocks
+        figures = [rate_fig, *critical_figs, *potato_figs]
+
+    folder = campaign_dir / "figures"
+    written = []
+    for fig in figures:
+        path = campaign_dir / fig.rel
+        write_bytes_atomic(path, fig.png)
+        written.append(path)
+    if folder.is_dir():  # figures of an earlier report of this campaign that this one does not have
+        for pattern in _OWN_FIGURES:
+            for stale in folder.glob(pattern):
+                if stale not in written:
+                    stale.unlink()
+    md_path, html_path = campaign_dir / "report.md", campaign_dir / "report.html"
+    write_text_atomic(md_path, render_markdown(title, blocks))
+    write_text_atomic(html_path, render_html(title, blocks))
+    return {"markdown": md_path, "html": html_path, "figures": written,
+            "faster": {obj: c.better for obj, c in comparisons.items()}, "comparisons": comparisons}
