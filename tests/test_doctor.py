@@ -191,15 +191,16 @@ def test_interrupted_and_killed_runs_warn_with_resume(tmp_path):
     assert "a-done" not in check.fix
 
 
-@pytest.mark.parametrize("version,spec", [
-    ("3.2", ">=3.2,<5"), ("5.0", ">=3.2,<5"), ("4.99.1", ">=3.2,<5"), ("2.13.0+cpu", ">=2.2"),
-    ("0.41.0", ">=0.41,<0.42"), ("0.42.0", ">=0.41,<0.42"), ("1.4.2", "~=1.4"), ("2.0", "~=1.4"),
-    ("1.4.2", "==1.4.*"), ("1.5", "==1.4.*"), ("3.11.7", ">=3.11,<3.14"), ("1.0", "!=1.0"),
+@pytest.mark.parametrize("version,spec,ok", [
+    ("3.2", ">=3.2,<5", True), ("5.0", ">=3.2,<5", False), ("4.99.1", ">=3.2,<5", True),
+    ("2.13.0+cpu", ">=2.2", True), ("0.41.0", ">=0.41,<0.42", True), ("0.42.0", ">=0.41,<0.42", False),
+    ("1.4.2", "~=1.4", True), ("2.0", "~=1.4", False), ("1.4.2", "==1.4.*", True), ("1.5", "==1.4.*", False),
+    ("3.11.7", ">=3.11,<3.14", True), ("1.0", "!=1.0", False),
+    ("0.42.0rc1", ">=0.41", True),  # an installed pre-release is in range like its release
+    ("not a version", ">=1", False), ("1.0", "=>1", False),  # neither PEP 440: not in range
 ])
-def test_fallback_specifier_agrees_with_packaging(version, spec):
-    from packaging.specifiers import SpecifierSet
-
-    assert doctor.simple_satisfies(version, spec) == SpecifierSet(spec).contains(version)
+def test_satisfies_reads_ranges_as_pip_does(version, spec, ok):
+    assert doctor.satisfies(version, spec) is ok
 
 
 def test_home_where_no_file_can_be_made_fails(tmp_path, monkeypatch):
@@ -207,7 +208,7 @@ def test_home_where_no_file_can_be_made_fails(tmp_path, monkeypatch):
     def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(doctor.tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(doctor.environment.tempfile, "mkstemp", refuse)
     code, doc = _doctor(tmp_path)
     writable = _by_name(doc)["home-writable"]
     assert code == 1 and writable["status"] == "fail" and "Permission denied" in writable["detail"]

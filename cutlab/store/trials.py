@@ -82,11 +82,16 @@ def row_for(log: TrialLog, trial_id: str, nbytes: int, fmt: str, source_sha256: 
 class TrialStore:
     """The store under a home folder: files plus catalog."""
 
-    def __init__(self, home: Home):
+    def __init__(self, home: Home, *, side_effects: bool = True):
+        """Open the store under ``home``: make its scratch folder, open the catalog and delete the
+        temporaries of killed processes. ``side_effects=False`` does neither folder nor cleaning (for
+        looking, as ``cutlab doctor`` does: it reports leftover temporaries instead)."""
         self.home = home
-        home.tmp.mkdir(parents=True, exist_ok=True)
+        if side_effects:
+            home.tmp.mkdir(parents=True, exist_ok=True)
         self.catalog = Catalog(home.catalog)
-        self._clean_scratch()
+        if side_effects:
+            self._clean_scratch()
 
     def close(self) -> None:
         self.catalog.close()
