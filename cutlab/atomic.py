@@ -1,32 +1,99 @@
-"""Atomic file writes: a temporary beside the target, flushed and fsynced, then renamed over it.
+"""Durable, atomic writes: every file cutlab writes goes through here.
 
-A reader sees the old file or the new one, never half of one; a killed writer leaves at most a
-``.<name>.<pid>.part`` temporary, which the next write of the same file does not depend on.
+A file is written to a temporary beside its target, flushed and fsynced, renamed over the target,
+and the folder is fsynced so that the rename survives a power cut. A reader sees the old file or
+the new one, never half of one; a killed writer leaves at most a ``.<name>.<pid>.part``
+temporary, which the next write of the same file does not depend on (and which the store's and
+doctor's scratch checks recognise by the pid in its name).
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
 import os
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
+def fsync_dir(folder: Path | str) -> None:
+    """Make a rename in ``folder`` durable (best effort: not every platform opens folders)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def write_durable(path: Path, parts: bytes | Iterable[bytes]) -> str:
+    """Write ``parts`` to ``path`` (no rename: for files inside a folder that is itself renamed into
+    place), flushed and fsynced; returns their sha256."""
+    digest = hashlib.sha256()
+    with open(path, "wb") as f:
+        for part in [parts] if isinstance(parts, bytes | bytearray | memoryview) else parts:
+            f.write(part)
+            digest.update(part)
+        f.flush()
+        os.fsync(f.fileno())
+    return digest.hexdigest()
+
+
+def temporary_beside(path: Path) -> Path:
+    """The temporary a write of ``path`` goes through (its pid tells whether its writer still runs)."""
+    return path.with_name(f".{path.name}.{os.getpid()}.part")
+
+
+def rename_into_place(tmp: Path, final: Path) -> None:
+    """``os.replace`` a finished, fsynced file (or folder) onto ``final`` and fsync its folder."""
+    os.replace(tmp, final)
+    fsync_dir(final.parent)
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path | str) -> Iterator[Path]:
+    """A temporary path for a writer that makes the file itself (a recorder, a copy): when the block
+    ends without an error the file is fsynced and renamed onto ``path``; otherwise it is removed."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+    tmp = temporary_beside(path)
     try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
+        yield tmp
+        with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
-        os.replace(tmp, path)
+        rename_into_place(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    write_bytes_atomic(path, text.encode("utf-8"))
+def write_bytes_atomic(path: Path | str, parts: bytes | Iterable[bytes]) -> str:
+    """Write ``parts`` (bytes, or an iterable of byte strings) to ``path`` atomically; returns sha256."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_beside(path)
+    try:
+        digest = write_durable(tmp, parts)
+        rename_into_place(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    return digest
+
+
+def write_text_atomic(path: Path | str, text: str) -> str:
+    return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def json_bytes(doc: Any, *, sort_keys: bool = True) -> bytes:
+    """The one JSON layout of cutlab's documents: indented by 2, a final newline."""
+    return (json.dumps(doc, indent=2, sort_keys=sort_keys) + "\n").encode("utf-8")
+
+
+def write_json_atomic(path: Path | str, doc: Any, *, sort_keys: bool = True) -> str:
+    return write_bytes_atomic(path, json_bytes(doc, sort_keys=sort_keys))
 
 
 def pid_alive(pid: int) -> bool:

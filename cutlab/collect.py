@@ -8,22 +8,21 @@ resumable and extensible: run again with the same arguments, it finishes the mis
 
 from __future__ import annotations
 
-import json
 import math
 import os
-from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cutlab import __version__
-from cutlab.atomic import write_text_atomic
+from cutlab.config import ConfigError, parse_value
+from cutlab.documents import Document
 from cutlab.errors import InputError
-
-MANIFEST = "collect.json"
+from cutlab.progress import Progress, tell
+from cutlab.rig.config import RigConfig, rig_config
 
 
 @dataclass(frozen=True)
@@ -54,8 +53,47 @@ class CollectConfig:
     out: Path
     workers: int = 0  # 0: all cores
     ranges: ParameterRanges = field(default_factory=ParameterRanges)
-    rig_overrides: tuple[tuple[str, str], ...] = ()
+    rig: RigConfig = field(default_factory=RigConfig)
     objects_files: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class CollectDoc(Document):
+    """``collect.json``: what a collection folder holds (seed, ranges, rig), so that it is never mixed
+    with another collection."""
+
+    FILE = "collect.json"
+
+    seed: int
+    ranges: ParameterRanges
+    cutlab_version: str
+    rig: RigConfig | None = None
+    # Written by cutlab before typed configs: the rig as KEY=VALUE strings.
+    rig_overrides: dict[str, str] | None = None
+
+    def rig_config(self) -> RigConfig:
+        if self.rig is not None:
+            return self.rig
+        return rig_config({k: parse_value(v) for k, v in (self.rig_overrides or {}).items()})
+
+
+@dataclass(frozen=True)
+class CollectedTrial:
+    file: str
+    object: str
+    seed: int
+    outcome: str
+    cutting_rate_mm_s: float
+
+
+@dataclass(frozen=True)
+class CollectResult:
+    out: Path
+    planned: int
+    ran: int
+    skipped: int
+    completed: int
+    trials: tuple[CollectedTrial, ...]
 
 
 @dataclass(frozen=True)
@@ -101,27 +139,18 @@ def plan(config: CollectConfig) -> list[TrialSpec]:
     return specs
 
 
-def _manifest(config: CollectConfig) -> dict[str, Any]:
-    m = {"seed": config.seed, "ranges": asdict(config.ranges),
-         "rig_overrides": dict(config.rig_overrides), "cutlab_version": __version__}
-    return json.loads(json.dumps(m))  # tuples as lists, as they read back from the file
-
-
-def _check_manifest(config: CollectConfig) -> None:
-    """An out folder belongs to one campaign (seed, ranges, rig): refuse to mix another in."""
-    path = config.out / MANIFEST
-    mine = _manifest(config)
-    if path.exists():
-        try:
-            theirs = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(f"{path}: unreadable campaign manifest ({exc})") from None
-        for key in ("seed", "ranges", "rig_overrides"):
-            if theirs.get(key) != mine[key]:
-                raise InputError(f"{config.out}: holds a collection with another {key} "
-                                 f"({json.dumps(theirs.get(key))}); use another --out folder")
+def _check_folder(config: CollectConfig) -> None:
+    """An out folder belongs to one collection (seed, ranges, rig): refuse to mix another in."""
+    mine = CollectDoc(seed=config.seed, ranges=config.ranges, cutlab_version=__version__, rig=config.rig)
+    if CollectDoc.exists_in(config.out):
+        theirs = CollectDoc.load(config.out)
+        for key, a, b in (("seed", theirs.seed, mine.seed), ("ranges", theirs.ranges, mine.ranges),
+                          ("rig", theirs.rig_config(), mine.rig)):
+            if a != b:
+                raise InputError(f"{config.out}: holds a collection with another {key}; use another --out "
+                                 "folder")
         return
-    write_text_atomic(path, json.dumps(mine, indent=2, sort_keys=True) + "\n")
+    mine.save(config.out)
 
 
 def _done(path: Path, spec: TrialSpec) -> bool:
@@ -138,63 +167,51 @@ def _done(path: Path, spec: TrialSpec) -> bool:
     return meta.get("seed") == spec.seed and all(params.get(k) == v for k, v in spec.params.items())
 
 
-def _run_spec(spec: TrialSpec, out: str, rig_overrides: tuple[tuple[str, str], ...],
-              objects_files: tuple[str, ...]) -> dict[str, Any]:
+def _run_spec(spec: TrialSpec, out: str, config: RigConfig, objects_files: tuple[str, ...]) -> dict[str, Any]:
     """Worker: run one trial and write its log (top-level, so process pools can pickle it)."""
-    from cutlab.rig.config import RigConfig, apply_overrides
     from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
     from cutlab.rig.objects import get_object
     from cutlab.rig.runner import run_trial
 
-    config = apply_overrides(RigConfig(), dict(rig_overrides))
     controller = FixedTrajectoryController(FixedTrajectoryConfig(**spec.params))
     obj = get_object(spec.object, objects_files)
     res = run_trial(obj, controller, spec.seed, config, log_path=Path(out) / spec.file_name)
     return {"file": spec.file_name, **res.outcome}
 
 
-def collect(config: CollectConfig,
-            progress: Callable[[int, int, dict[str, Any] | None], None] | None = None
-            ) -> dict[str, Any]:
-    """Run the campaign's missing trials in worker processes; returns a summary.
-
-    ``progress(done, total, outcome)`` is called once at the start (outcome None) and after each
-    trial.
-    """
-    from cutlab.rig.config import RigConfig, apply_overrides
+def collect(config: CollectConfig, progress: Progress | None = None) -> CollectResult:
+    """Run the campaign's missing trials in worker processes; ``progress("collect", done, total)``
+    at the start and after each trial."""
     from cutlab.rig.objects import get_object
 
     if config.trials_per_object < 1:
-        raise InputError("--trials-per-object: must be at least 1")
+        raise ConfigError("collect.trials_per_object", f" = {config.trials_per_object}: must be at least 1")
     if not config.objects:
-        raise InputError("--objects: name at least one object class")
+        raise ConfigError("collect.objects", ": name at least one object class")
     for name in config.objects:
         get_object(name, config.objects_files)  # unknown names fail before any work
-    _ = apply_overrides(RigConfig(), dict(config.rig_overrides)).substeps
-    _check_manifest(config)
+    _ = config.rig.substeps
+    _check_folder(config)
     specs = plan(config)
     todo = [s for s in specs if not _done(config.out / s.file_name, s)]
     skipped = len(specs) - len(todo)
     total = len(specs)
-    if progress:
-        progress(skipped, total, None)
+    tell(progress, "collect", skipped, total)
     outcomes: list[dict[str, Any]] = []
     workers = config.workers or os.cpu_count() or 1
-    args = (str(config.out), config.rig_overrides, config.objects_files)
+    args = (str(config.out), config.rig, config.objects_files)
     if workers == 1 or len(todo) <= 1:
         for spec in todo:
             outcomes.append(_run_spec(spec, *args))
-            if progress:
-                progress(skipped + len(outcomes), total, outcomes[-1])
+            tell(progress, "collect", skipped + len(outcomes), total)
     else:
         with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
             futures = [pool.submit(_run_spec, spec, *args) for spec in todo]
             for fut in as_completed(futures):
                 outcomes.append(fut.result())
-                if progress:
-                    progress(skipped + len(outcomes), total, outcomes[-1])
+                tell(progress, "collect", skipped + len(outcomes), total)
     outcomes.sort(key=lambda o: o["file"])
-    return {"out": str(config.out), "planned": total, "ran": len(outcomes), "skipped": skipped,
-            "completed": sum(bool(o["completed"]) for o in outcomes),
-            "trials": [{k: o[k] for k in ("file", "object", "seed", "outcome", "cutting_rate_mm_s")}
-                       for o in outcomes]}
+    return CollectResult(out=config.out, planned=total, ran=len(outcomes), skipped=skipped,
+                         completed=sum(bool(o["completed"]) for o in outcomes),
+                         trials=tuple(CollectedTrial(o["file"], o["object"], int(o["seed"]), o["outcome"],
+                                                     float(o["cutting_rate_mm_s"])) for o in outcomes))

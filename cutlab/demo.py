@@ -17,20 +17,24 @@ whatever the force), and its MPC lifts the knife off the object; see docs/mpc.md
 
 from __future__ import annotations
 
-import json
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
+from cutlab.errors import InputError
+from cutlab.eval.campaign import CampaignResult, SummaryRow
 from cutlab.eval.tuning import TuningConfig
-from cutlab.model.train import TrainConfig
+from cutlab.model.stages import TrainConfig
+from cutlab.mpc.controller import MpcConfig
 from cutlab.paths import Home
+from cutlab.progress import Progress, tell
+from cutlab.rig.config import RigConfig
+
+if TYPE_CHECKING:
+    from cutlab.store.trials import TrialStore
 
 TRAINING_CLASSES = ("cake", "cucumber", "zucchini", "cheese", "bell_pepper", "red_pepper", "lemon", "banana")
 UNSEEN_CLASSES = ("potato", "carrot")
-
-Progress = Callable[[str, int, int], None]
 
 
 @dataclass(frozen=True)
@@ -43,10 +47,10 @@ class DemoConfig:
     eval_objects: tuple[str, ...]
     eval_trials: int
     tuning: TuningConfig
-    mpc: dict[str, Any] = field(default_factory=dict)
+    mpc: MpcConfig = field(default_factory=MpcConfig)
     workers: int = 0
     seed: int = 0
-    rig_overrides: tuple[tuple[str, str], ...] = ()
+    rig: RigConfig = field(default_factory=RigConfig)
 
     @classmethod
     def full(cls) -> DemoConfig:
@@ -60,11 +64,42 @@ class DemoConfig:
         return cls(name="demo-quick", trials_per_class=3,
                    train=TrainConfig(ae_epochs=15, single_epochs=15, full_epochs=8),
                    eval_objects=("cake", "cucumber", *UNSEEN_CLASSES), eval_trials=1,
-                   tuning=TuningConfig(candidates=3, seeds=1), mpc={"samples": 500},
-                   rig_overrides=(("time_limit", "30.0"),))
+                   tuning=TuningConfig(candidates=3, seeds=1), mpc=MpcConfig(samples=500),
+                   rig=RigConfig(time_limit=30.0))
 
 
-def _dataset(store: Any, name: str, trial_ids: list[str]) -> str:
+@dataclass(frozen=True)
+class DemoSteps:
+    """What each step did (``reused``/``skipped`` counts say what was already there)."""
+
+    collected: int
+    collect_skipped: int
+    ingested: int
+    ingest_duplicates: int
+    dataset: str
+    preprocess: str  # created | exists
+    blocks: Path
+    run: str
+    run_reused: bool
+    eval_ran: int
+    eval_skipped: int
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    home: Path
+    run: Path
+    campaign: str
+    report_html: Path
+    report_md: Path
+    recording: Path
+    results: Path
+    faster: dict[str, str]
+    summary: tuple[SummaryRow, ...]
+    steps: DemoSteps
+
+
+def _dataset(store: TrialStore, name: str, trial_ids: list[str]) -> str:
     """The latest version of ``name`` if it holds exactly ``trial_ids``, else a new version."""
     from cutlab.store.datasets import Selection, create_version
 
@@ -74,77 +109,52 @@ def _dataset(store: Any, name: str, trial_ids: list[str]) -> str:
     return create_version(store, name, Selection(trial_refs=tuple(trial_ids)))["ref"]
 
 
-def _find_run(home: Home, manifest_sha: str, configs: dict[str, Any]) -> Path | None:
-    """A run on these blocks with this config: finished ones first, then an interrupted one."""
-    found = []
-    for run_json in sorted(home.runs.glob("*/run.json")):
-        try:
-            doc = json.loads(run_json.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            continue
-        if doc.get("dataset", {}).get("manifest_sha256") == manifest_sha and doc.get("config") == configs:
-            found.append((doc.get("status") != "done", run_json.parent))
-    return min(found)[1] if found else None
-
-
-def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> dict[str, Any]:
-    """Run (or finish) the demo under ``home``; returns the paths of what it made."""
+def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> DemoResult:
+    """Run (or finish) the demo under ``home``; returns what it made."""
     from cutlab.collect import CollectConfig, collect
-    from cutlab.data.blocks import load_manifest
     from cutlab.eval.campaign import CampaignConfig, run_campaign
     from cutlab.model.network import DynamicsConfig
-    from cutlab.model.train import _configs, create_run, manifest_sha256, train_run
+    from cutlab.model.runs import DONE, RunDoc, create_run, find_run
+    from cutlab.model.stages import RunConfig
+    from cutlab.model.train import train_run
     from cutlab.preprocess import PreprocessConfig, preprocess
+    from cutlab.preprocess.manifest import Manifest
     from cutlab.store.ingest import IngestOptions, ingest
     from cutlab.store.trials import TrialStore
 
-    def tell(phase: str, done: int, total: int) -> None:
-        if progress:
-            progress(phase, done, total)
-
-    steps: dict[str, Any] = {}
     # The raw collection stays under datasets/ (user data, git-ignored) for a later run to resume.
     out = home.datasets / "demo-collect" / f"{cfg.name}-trials"
     col = collect(CollectConfig(objects=TRAINING_CLASSES, trials_per_object=cfg.trials_per_class,
-                                seed=cfg.seed, out=out, workers=cfg.workers,
-                                rig_overrides=cfg.rig_overrides),
-                  lambda d, t, _o: tell("collect", d, t))
-    steps["collect"] = {k: col[k] for k in ("out", "planned", "ran", "skipped")}
+                                seed=cfg.seed, out=out, workers=cfg.workers, rig=cfg.rig), progress)
     with TrialStore(home) as store:
         files = sorted(out.glob("*.mcap"))
-        summary = ingest(store, files, IngestOptions(),
-                         lambda r, n=[0]: (n.__setitem__(0, n[0] + 1), tell("ingest", n[0], len(files))))
+        summary = ingest(store, files, IngestOptions(), progress)
         if summary.rejected:
-            from cutlab.errors import InputError
-
             bad = summary.rejected[0]
             raise InputError(f"{bad.path}: rejected by ingest ({bad.reason})")
         ids = [r.trial_id for r in summary.results]
-        steps["ingest"] = summary.counts()
+        counts = summary.counts()
         ref = _dataset(store, cfg.name, ids)
-        steps["dataset"] = ref
-        tell("preprocess", 0, 1)
+        tell(progress, "preprocess", 0, 1)
         pre = preprocess(store, ref, PreprocessConfig(input_kind="reference_force", seed=cfg.seed))
-        tell("preprocess", 1, 1)
-    folder = Path(pre["folder"])
-    steps["preprocess"] = {"status": pre["status"], "folder": str(folder)}
+        tell(progress, "preprocess", 1, 1)
 
-    manifest = load_manifest(folder)
-    mcfg = DynamicsConfig(block_size=int(manifest["config"]["block_size"]))
-    run_dir = _find_run(home, manifest_sha256(folder), _configs(mcfg, cfg.train))
-    reused = run_dir is not None and json.loads((run_dir / "run.json").read_text())["status"] == "done"
+    config = RunConfig(DynamicsConfig(block_size=Manifest.load(pre.folder).block_size), cfg.train)
+    run_dir = find_run(home, Manifest.file_sha256(pre.folder), config)
+    reused = run_dir is not None and RunDoc.load(run_dir).status == DONE
     if run_dir is None:
-        run_dir = create_run(home, ref, folder, mcfg, cfg.train, ("ae", "single", "full"), cfg.name)
+        run_dir = create_run(home, pre.folder, config, ("ae", "single", "full"), cfg.name)
     if not reused:
-        train_run(home, run_dir, progress=lambda stage, epoch, total: tell(f"train {stage}", epoch, total))
-    steps["train"] = {"run": run_dir.name, "reused": reused}
+        train_run(home, run_dir, progress=lambda stage, epoch, total: tell(progress, f"train {stage}",
+                                                                             epoch, total))
 
-    camp = run_campaign(CampaignConfig(
+    camp: CampaignResult = run_campaign(CampaignConfig(
         run=run_dir.name, objects=cfg.eval_objects, trials=cfg.eval_trials, controllers=("mpc", "baseline"),
-        name=cfg.name, workers=cfg.workers, tuning=cfg.tuning, mpc=cfg.mpc,
-        rig_overrides=cfg.rig_overrides), home, tell)
-    steps["eval"] = {k: camp[k] for k in ("campaign", "folder", "trials", "ran", "skipped")}
-    return {"home": str(home.root), "run": str(run_dir), "campaign": camp["campaign"],
-            "report_html": camp["report_html"], "report_md": camp["report_md"],
-            "recording": camp["recording"], "results": camp["results"], "faster": camp["faster"],
-            "summary": camp["summary"], "steps": steps}
+        name=cfg.name, workers=cfg.workers, tuning=cfg.tuning, mpc=cfg.mpc, rig=cfg.rig), home, progress)
+    steps = DemoSteps(collected=col.ran, collect_skipped=col.skipped, ingested=counts["added"],
+                      ingest_duplicates=counts["duplicate"], dataset=ref, preprocess=pre.status,
+                      blocks=pre.folder, run=run_dir.name, run_reused=reused, eval_ran=camp.ran,
+                      eval_skipped=camp.skipped)
+    return DemoResult(home=home.root, run=run_dir, campaign=camp.campaign, report_html=camp.report_html,
+                      report_md=camp.report_md, recording=camp.recording, results=camp.results,
+                      faster=camp.faster, summary=camp.summary, steps=steps)

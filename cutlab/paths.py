@@ -24,6 +24,12 @@ def check_name(name: str, what: str = "dataset name") -> str:
     return name
 
 
+def sidecar_path(log_path: str | Path) -> Path:
+    """Where the MPC sidecar of a trial log lives: ``trials/<stem>.mcap`` -> ``trials/<stem>.mpc.npz``."""
+    p = Path(log_path)
+    return p.with_name(p.stem + ".mpc.npz")
+
+
 def is_trial_id(text: str) -> bool:
     return bool(_TRIAL_ID_RE.match(text))
 

@@ -11,7 +11,8 @@ from typing import Any
 import typer
 from rich.console import Console
 
-from cutlab.errors import CutlabError, InputError
+from cutlab.config import ConfigError, parse_assignments, to_table
+from cutlab.errors import CutlabError
 
 # soft_wrap: one message stays one line however narrow the terminal (scripts parse them).
 stderr = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -34,9 +35,11 @@ def state(ctx: typer.Context) -> CliState:
 
 
 def emit(ctx: typer.Context, result: Any, human: str | None = None) -> None:
-    """Print a command's result: JSON on stdout with ``--json``, else the human text."""
+    """Print a command's result (a typed result, or JSON data): JSON on stdout with ``--json``,
+    else the human text."""
     if state(ctx).json:
-        sys.stdout.write(json.dumps(result, indent=2, sort_keys=False, default=_json_default) + "\n")
+        sys.stdout.write(json.dumps(to_table(result), indent=2, sort_keys=False, default=_json_default)
+                         + "\n")
     elif human is not None:
         typer.echo(human)
 
@@ -49,20 +52,39 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+#: The flag that sets a config key, for keys whose flag is not ``--`` + the key's last part.
+_FLAGS = {"preprocess.rate_hz": "--rate", "preprocess.input_kind": "--input",
+          "tuning.candidates": "--tuning-candidates", "tuning.seeds": "--tuning-seeds",
+          "train.stages": "--stages"}
+#: Config sections set by KEY=VALUE options.
+_ASSIGNED = {"rig": "--param KEY=VALUE", "controller": "--param controller.KEY=VALUE",
+             "mpc": "--mpc KEY=VALUE or --mpc-config", "model": "--config [model]",
+             "train": "--config [train]"}
+
+
+def flag_of(key: str) -> str | None:
+    """The option a config key comes from (``campaign.trials`` -> ``--trials``)."""
+    if key in _FLAGS:
+        return _FLAGS[key]
+    section, _, rest = key.partition(".")
+    if section in _ASSIGNED:
+        return _ASSIGNED[section]
+    if section in ("preprocess", "campaign", "collect") and rest:
+        return "--" + rest.split(".")[0].replace("_", "-")
+    return None
+
+
 def fail(ctx: typer.Context, error: CutlabError) -> None:
-    """Report a failure on stderr (and as JSON on stdout with ``--json``) and exit."""
+    """Report a failure on stderr (and as JSON on stdout with ``--json``) and exit. A config error
+    also names the option that sets its key."""
+    if isinstance(error, ConfigError) and (flag := flag_of(error.key)):
+        error = type(error)(error.key, f"{error.problem} (set by {flag})")
     stderr.print(f"error: {error}", markup=False)
     if state(ctx).json:
         sys.stdout.write(json.dumps({"error": str(error), "exit_code": error.exit_code}) + "\n")
     raise typer.Exit(code=error.exit_code)
 
 
-def parse_params(items: list[str] | None) -> dict[str, str]:
-    """``KEY=VALUE`` strings into a dict; a malformed item is an :class:`InputError`."""
-    out: dict[str, str] = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise InputError(f"--param {item!r}: expected KEY=VALUE")
-        out[key.strip()] = value.strip()
-    return out
+def parse_params(items: list[str] | None, flag: str = "--param") -> dict[str, Any]:
+    """``KEY=VALUE`` items (values TOML literals, else bare words) as a table of dotted keys."""
+    return parse_assignments(items or [], flag)

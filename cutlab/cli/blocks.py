@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from cutlab.cli._state import emit, fail, state
-from cutlab.errors import CutlabError, InputError
+from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
 blocks_app = typer.Typer(no_args_is_help=True)
@@ -31,6 +31,7 @@ def preprocess_command(
         "--input", help="measured_force (the paper) or reference_force (logged F_r).")] = "measured_force",
 ) -> None:
     """Resample, cut into blocks, split by trial, normalise, write parquet shards (pre-<hash>/)."""
+    from cutlab.cli.evaluate import phase_ticker
     from cutlab.cli.store import _progress
     from cutlab.preprocess import PreprocessConfig, preprocess
     from cutlab.store.trials import TrialStore
@@ -39,38 +40,23 @@ def preprocess_command(
         cfg = PreprocessConfig(block_size=block_size, rate_hz=rate, split=split, split_file=split_file,
                                folds=folds, seed=seed, input_kind=input_kind)
         with TrialStore(Home(state(ctx).home)) as store, _progress(ctx) as bar:
-            task = bar.add_task("reading trials", total=None)
-            summary = preprocess(store, ref, cfg, lambda done, total: bar.update(
-                task, completed=done, total=total))
+            summary = preprocess(store, ref, cfg, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
-    parts = ", ".join(f"{s} {d['blocks']} blocks ({d['trials']} trials)"
-                      for s, d in summary["splits"].items())
-    head = "already preprocessed" if summary["status"] == "exists" else "preprocessed"
-    emit(ctx, summary, f"{head} {summary['dataset']} -> {summary['folder']}: {parts}")
+    parts = ", ".join(f"{s} {d['blocks']} blocks ({d['trials']} trials)" for s, d in summary.splits.items())
+    head = "already preprocessed" if summary.status == "exists" else "preprocessed"
+    emit(ctx, summary, f"{head} {summary.dataset} -> {summary.folder}: {parts}")
 
 
-def _pre_folder(home: Home, ref: str, pre: str | None) -> Path:
+def pre_folder(home: Home, ref: str, pre: str | None) -> Path:
+    """The preprocessing folder of a dataset version ``ref`` (``--pre``: a config-hash prefix)."""
+    from cutlab.preprocess.manifest import find_preprocessing
     from cutlab.store.datasets import resolve_version
     from cutlab.store.trials import TrialStore
 
     with TrialStore(home) as store:
         name, version = resolve_version(store, ref)
-    vdir = home.version_dir(name, version)
-    found = sorted(p for p in vdir.glob("pre-*") if (p / "manifest.json").exists())
-    if pre is not None:
-        pre = pre.removeprefix("pre-")
-        found = [p for p in found if p.name[4:].startswith(pre)]
-        if len(found) != 1:
-            raise InputError(f"--pre {pre!r}: {'no' if not found else 'several'} preprocessings of "
-                             f"{name}@v{version} match")
-    if not found:
-        raise InputError(f"{name}@v{version} has not been preprocessed "
-                         f"(run `cutlab preprocess {name}@v{version}`)")
-    if len(found) > 1:
-        raise InputError(f"{name}@v{version} has {len(found)} preprocessings ("
-                         f"{', '.join(p.name[4:] for p in found)}): choose one with --pre HASH")
-    return found[0]
+    return find_preprocessing(home, name, version, pre)
 
 
 @blocks_app.command("show")
@@ -81,36 +67,37 @@ def blocks_show(
         "--pre", help="Config hash (prefix) of the preprocessing.")] = None,
 ) -> None:
     """Blocks per split and object, channel statistics and the manifest of a preprocessing."""
+    from cutlab.preprocess.manifest import Manifest, Stats, split_order
+
     try:
-        folder = _pre_folder(Home(state(ctx).home), ref, pre)
-        manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
-        stats = json.loads((folder / "stats.json").read_text(encoding="utf-8"))
+        folder = pre_folder(Home(state(ctx).home), ref, pre)
+        manifest = Manifest.load(folder)
+        stats = Stats.load(folder)
     except CutlabError as exc:
         fail(ctx, exc)
     table: dict[str, dict[str, int]] = {}
-    for info in manifest["trials"].values():
-        row = table.setdefault(info["split"], {})
-        row[info["object"]] = row.get(info["object"], 0) + info["blocks"]
-    order = ("train", "val", "test", "all")
-    table = {s: dict(sorted(table[s].items())) for s in sorted(table, key=lambda s: (*order, s).index(s))}
-    cfg = manifest["config"]
-    lines = [f"{manifest['dataset']} {folder.name}: M={cfg['block_size']} at {cfg['rate_hz']:g} Hz, "
+    for info in manifest.trials.values():
+        row = table.setdefault(info.split, {})
+        row[info.object] = row.get(info.object, 0) + info.blocks
+    table = {s: dict(sorted(table[s].items())) for s in sorted(table, key=split_order)}
+    cfg = manifest.config.to_dict()
+    lines = [f"{manifest.dataset} {folder.name}: M={cfg['block_size']} at {cfg['rate_hz']:g} Hz, "
              f"input {cfg['input']}, seed {cfg['seed']}, "
              + ", ".join(f"{k}={json.dumps(cfg[k])}"
                          for k in ("split", "split_file_sha256", "folds") if k in cfg),
              "blocks per split and object:"]
     for s, row in table.items():
         lines.append(f"  {s:<6} {sum(row.values()):7d}  " + ", ".join(f"{o} {n}" for o, n in row.items()))
-    lines.append(f"channel statistics (fitted on {stats['fitted_on']}):")
+    lines.append(f"channel statistics (fitted on {stats.fitted_on}):")
     lines.append(f"  {'channel':<8} {'mean':>11} {'std':>11} {'min':>11} {'q01':>11} {'q50':>11} "
                  f"{'q99':>11} {'max':>11}")
-    for c in stats["order"]:
-        d = stats["channels"][c]
-        q = d["quantiles"]
-        lines.append(f"  {c:<8} " + " ".join(f"{v:11.4g}" for v in (d["mean"], d["std"], d["min"], q["q01"],
-                                                                        q["q50"], q["q99"], d["max"])))
-    lines.append(f"shards: {len(manifest['shards'])} ("
-                 + ", ".join(f"{s['file']} {s['rows']} rows" for s in manifest["shards"]) + ")")
-    lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in manifest["versions"].items()))
-    emit(ctx, {"folder": str(folder), "blocks": table, "stats": stats, "manifest": manifest},
-         "\n".join(lines))
+    for c in stats.order:
+        d = stats.channels[c]
+        q = d.quantiles
+        lines.append(f"  {c:<8} " + " ".join(f"{v:11.4g}" for v in (d.mean, d.std, d.min, q["q01"],
+                                                                        q["q50"], q["q99"], d.max)))
+    lines.append(f"shards: {len(manifest.shards)} ("
+                 + ", ".join(f"{s.file} {s.rows} rows" for s in manifest.shards) + ")")
+    lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in manifest.versions.items()))
+    emit(ctx, {"folder": str(folder), "blocks": table, "stats": stats.to_dict(),
+               "manifest": manifest.to_dict()}, "\n".join(lines))

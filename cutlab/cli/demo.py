@@ -31,10 +31,10 @@ def demo_command(
             out = run_demo(cfg, home, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
-    st = out["steps"]
-    done = (f"collected {st['collect']['ran']} trials ({st['collect']['skipped']} already there), "
-            f"ingested {st['ingest']['added']} ({st['ingest']['duplicate']} already stored), "
-            f"dataset {st['dataset']}, blocks {st['preprocess']['status']}, "
-            f"run {'reused' if st['train']['reused'] else 'trained'}, "
-            f"{st['eval']['ran']} evaluation trials run ({st['eval']['skipped']} already there)")
-    emit(ctx, out, "\n".join([done, f"run:    {out['run']}", *result_lines(out)]))
+    st = out.steps
+    done = (f"collected {st.collected} trials ({st.collect_skipped} already there), "
+            f"ingested {st.ingested} ({st.ingest_duplicates} already stored), "
+            f"dataset {st.dataset}, blocks {st.preprocess}, "
+            f"run {'reused' if st.run_reused else 'trained'}, "
+            f"{st.eval_ran} evaluation trials run ({st.eval_skipped} already there)")
+    emit(ctx, out, "\n".join([done, f"run:    {out.run}", *result_lines(out)]))

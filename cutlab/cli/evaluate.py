@@ -4,36 +4,27 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.progress import Progress, TaskID
 
 from cutlab.cli._state import emit, fail, parse_params, state
 from cutlab.cli.store import _csv, _progress
-from cutlab.errors import CutlabError, InputError
+from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
 
-def _mpc_table(path: Path | None, params: dict[str, str]) -> dict:
-    """The MPC table from a TOML file's ``[mpc]`` (or top level) plus ``--mpc KEY=VALUE`` values."""
-    import tomllib
+def _mpc_config(path: Path | None, params: dict[str, Any]) -> Any:
+    """The MPC configuration from a TOML file's ``[mpc]`` (or top level) table plus ``--mpc`` values."""
+    from cutlab.config import load_table
+    from cutlab.mpc.controller import MpcConfig
 
-    table: dict = {}
+    table: dict[str, Any] = {}
     if path is not None:
-        try:
-            doc = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such file") from None
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise InputError(f"{path}: not a valid TOML file ({exc})") from None
+        doc = load_table(path)
         table = dict(doc.get("mpc", doc))
-    for key, text in params.items():
-        try:
-            table[key] = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            table[key] = text  # a bare word, e.g. optimizer=cem
-    return table
+    return MpcConfig.from_dict({**table, **params})
 
 
 def eval_command(
@@ -68,6 +59,7 @@ def eval_command(
     from cutlab.eval.campaign import CampaignConfig, run_campaign
     from cutlab.eval.controllers import parse_controllers
     from cutlab.eval.tuning import TuningConfig
+    from cutlab.rig.config import rig_config
     from cutlab.rig.objects import builtin_objects
 
     home = Home(state(ctx).home)
@@ -77,36 +69,36 @@ def eval_command(
         cfg = CampaignConfig(
             run=run, objects=names, trials=trials, controllers=parse_controllers(controllers), name=name,
             workers=workers, tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds),
-            mpc=_mpc_table(mpc_config, parse_params(mpc)), tune_mpc=not no_tune_mpc,
-            tune_baseline=not no_tune_baseline, rig_overrides=tuple(sorted(parse_params(param).items())),
-            objects_files=files)
+            mpc=_mpc_config(mpc_config, parse_params(mpc, "--mpc")), tune_mpc=not no_tune_mpc,
+            tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(param)), objects_files=files)
         with _progress(ctx) as bar:
             summary = run_campaign(cfg, home, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
-    head = f"campaign {summary['campaign']}: {summary['ran']} trials run, {summary['skipped']} already there"
+    head = f"campaign {summary.campaign}: {summary.ran} trials run, {summary.skipped} already there"
     emit(ctx, summary, "\n".join([head, *result_lines(summary)]))
 
 
-def phase_ticker(bar: Progress) -> Callable[[str, int, int], None]:
-    """A ``progress(phase, done, total)`` callback with one bar per phase."""
+def phase_ticker(bar: Progress, prefix: str = "") -> Callable[[str, int, int], None]:
+    """A ``progress(phase, done, total)`` callback (:mod:`cutlab.progress`) with one bar per phase."""
     tasks: dict[str, TaskID] = {}
 
     def tick(phase: str, done: int, total: int) -> None:
         if phase not in tasks:
-            tasks[phase] = bar.add_task(phase, total=total)
+            tasks[phase] = bar.add_task(prefix + phase, total=total)
         bar.update(tasks[phase], completed=done, total=total)
 
     return tick
 
 
-def result_lines(summary: dict) -> list[str]:
-    """The campaign's rate table, who was faster, and where the report and recording are."""
+def result_lines(summary: Any) -> list[str]:
+    """The campaign's rate table, who was faster, and where the report and recording are (of a
+    :class:`~cutlab.eval.campaign.CampaignResult` or the demo's result)."""
     lines = [f"{'object':<12} {'controller':<10} {'done':>5} {'rate mm/s':>14}"]
-    for r in summary["summary"]:
-        lines.append(f"{r['object']:<12} {r['controller']:<10} {r['completed']:>2}/{r['trials']:<2} "
-                     f"{r['rate_mean']:>7.3f} ± {r['rate_std'] or 0:.3f}")
-    lines.append("faster: " + ", ".join(f"{o} {c}" for o, c in summary["faster"].items()))
-    lines += [f"report: {summary['report_html']}", f"        {summary['report_md']}",
-              f"rerun:  {summary['recording']}  (cutlab view {summary['recording']})"]
+    for r in summary.summary:
+        lines.append(f"{r.object:<12} {r.controller:<10} {r.completed:>2}/{r.trials:<2} "
+                     f"{r.rate_mean:>7.3f} ± {r.rate_std or 0:.3f}")
+    lines.append("faster: " + ", ".join(f"{o} {c}" for o, c in summary.faster.items()))
+    lines += [f"report: {summary.report_html}", f"        {summary.report_md}",
+              f"rerun:  {summary.recording}  (cutlab view {summary.recording})"]
     return lines

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from cutlab.cli._state import emit, fail, parse_params, stderr
 from cutlab.errors import CutlabError, InputError
-from cutlab.rig.config import RigConfig, apply_overrides
+from cutlab.rig.config import rig_config
 from cutlab.rig.controllers import make_controller
 from cutlab.rig.objects import get_object
 from cutlab.rig.runner import run_trial
@@ -17,7 +17,7 @@ from cutlab.rig.runner import run_trial
 app = typer.Typer(no_args_is_help=True)
 
 
-def _split_params(params: dict[str, str]) -> tuple[dict[str, str], dict[str, str]]:
+def _split_params(params: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """``controller.<field>`` keys for the controller, the rest for the rig."""
     ctrl = {k.removeprefix("controller."): v for k, v in params.items()
             if k.startswith("controller.")}
@@ -44,8 +44,7 @@ def run(
         if seed < 0:
             raise InputError("--seed: must not be negative")
         rig_params, ctrl_params = _split_params(parse_params(param))
-        config = apply_overrides(RigConfig(), rig_params)
-        _ = config.substeps  # validates the rates before a long run
+        config = rig_config(rig_params)
         obj = get_object(object_name, objects_file or [])
         ctrl = make_controller(controller, ctrl_params)
         if log is not None and log.parent and not log.parent.exists():

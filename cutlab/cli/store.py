@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import tomllib
 from pathlib import Path
 from typing import Annotated
 
@@ -45,39 +44,31 @@ def collect_command(
         "--objects-file", help="Extra object classes (TOML).")] = None,
 ) -> None:
     """Collect training trials on the rig with randomised controller gains (resumable)."""
+    from cutlab.cli.evaluate import phase_ticker
     from cutlab.collect import CollectConfig, collect
+    from cutlab.rig.config import rig_config
 
     try:
         cfg = CollectConfig(objects=_csv(objects), trials_per_object=trials_per_object, seed=seed,
-                            out=out, workers=workers,
-                            rig_overrides=tuple(sorted(parse_params(param).items())),
+                            out=out, workers=workers, rig=rig_config(parse_params(param)),
                             objects_files=tuple(str(p) for p in objects_file or []))
         with _progress(ctx) as bar:
-            task = bar.add_task("collecting", total=None)
-
-            def tick(done: int, total: int, outcome: dict | None) -> None:
-                bar.update(task, completed=done, total=total)
-
-            summary = collect(cfg, tick)
+            summary = collect(cfg, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
-    human = (f"{summary['ran']} trials run, {summary['skipped']} already there "
-             f"({summary['planned']} planned) in {summary['out']}; "
-             f"{summary['completed']} of the new ones cut through")
+    human = (f"{summary.ran} trials run, {summary.skipped} already there "
+             f"({summary.planned} planned) in {summary.out}; "
+             f"{summary.completed} of the new ones cut through")
     emit(ctx, summary, human)
 
 
 def _load_topic_map(path: Path | None, flags: dict[str, str | None]) -> dict[str, str] | None:
     mapping: dict[str, str] = {}
     if path is not None:
-        try:
-            raw = path.read_text(encoding="utf-8")
-            data = json.loads(raw) if path.suffix == ".json" else tomllib.loads(raw)
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such file") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise InputError(f"{path}: not a valid topic map ({exc})") from None
-        data = data.get("topics", data) if isinstance(data, dict) else data
+        from cutlab.config import load_table
+
+        data = load_table(path)
+        data = data.get("topics", data)
         if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
             raise InputError(f"{path}: expected a table of role = \"/topic\" entries")
         mapping.update(data)
@@ -117,15 +108,14 @@ def ingest_command(
 
             desc = read_descriptions(descriptions)
         options = IngestOptions(topic_map=tmap, descriptions=desc, object_name=object_name)
-        with TrialStore(_home(ctx)) as store, _progress(ctx) as bar:
-            task = bar.add_task("ingesting", total=None)
+        from cutlab.cli.evaluate import phase_ticker
 
-            def tick(result) -> None:
-                bar.advance(task)
+        with TrialStore(_home(ctx)) as store, _progress(ctx) as bar:
+            def rejected(result) -> None:
                 if result.status == "rejected":
                     stderr.print(f"rejected {result.path}: {result.reason}", markup=False)
 
-            summary = ingest(store, paths, options, tick)
+            summary = ingest(store, paths, options, phase_ticker(bar), rejected)
     except CutlabError as exc:
         fail(ctx, exc)
     counts = summary.counts()

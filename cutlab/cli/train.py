@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -35,63 +34,52 @@ def train_command(
 
     When the full stage ran and the data has a test split (or, with --cv, a held-out fold) the run is
     evaluated there: evaluation.json and error_vs_horizon.png."""
-    from cutlab.cli.blocks import _pre_folder
+    from cutlab.cli.blocks import pre_folder
+    from cutlab.cli.evaluate import phase_ticker
     from cutlab.cli.store import _progress
-    from cutlab.data.blocks import load_manifest
-    from cutlab.model import train as tr
+    from cutlab.model.cv import CvDoc, create_cv, train_cv
+    from cutlab.model.evaluate import EvaluationDoc
+    from cutlab.model.runs import RunDoc, create_run, run_dir_of
+    from cutlab.model.stages import RunConfig, load_config, parse_stages
+    from cutlab.model.train import train_run
+    from cutlab.preprocess.manifest import Manifest
 
     home = Home(state(ctx).home)
     try:
         if resume is not None:
-            run_dir = tr.run_dir_of(home, resume)
+            run_dir = run_dir_of(home, resume)
         else:
             if dataset is None:
                 raise InputError("--dataset NAME@vK is required (or --resume RUN)")
-            order = tr.parse_stages(stages)
-            folder = _pre_folder(home, dataset, pre)
-            manifest = load_manifest(folder)
-            mcfg, tcfg = tr.load_config(config, int(manifest["config"]["block_size"]))
-            create = tr.create_cv if cv else tr.create_run
-            run_dir = create(home, manifest["dataset"], folder, mcfg, tcfg, order, name)
+            order = parse_stages(stages)
+            folder = pre_folder(home, dataset, pre)
+            mcfg, tcfg = load_config(config, Manifest.load(folder).block_size)
+            create = create_cv if cv else create_run
+            run_dir = create(home, folder, RunConfig(mcfg, tcfg), order, name)
         with _progress(ctx) as bar:
-            tasks: dict[str, int] = {}
-
-            def tick(stage: str, epoch: int, total: int) -> None:
-                if stage not in tasks:
-                    tasks[stage] = bar.add_task(f"stage {stage}", total=total)
-                bar.update(tasks[stage], completed=epoch, total=total)
-
-            if tr.read_run(run_dir).get("kind") == "cv":
-                doc = tr.train_cv(home, run_dir, progress=tick)
+            tick = phase_ticker(bar, "stage ")
+            if RunDoc.load(run_dir).kind == "cv":
+                doc = train_cv(home, run_dir, progress=tick)
             else:
-                doc = tr.train_run(home, run_dir, progress=tick)
+                doc = train_run(home, run_dir, progress=tick)
+        ev = EvaluationDoc.load(run_dir) if EvaluationDoc.exists_in(run_dir) else None
+        cvd = CvDoc.load(run_dir) if CvDoc.exists_in(run_dir) else None
     except CutlabError as exc:
         fail(ctx, exc)
-    if doc.get("kind") == "cv":
-        cvd = _read_json(run_dir / "cv.json")
-        lines = [f"cross-validated {doc['run_id']} on {doc['dataset']['ref']}: {doc['folds']} folds "
+    if doc.kind == "cv":
+        lines = [f"cross-validated {doc.run_id} on {doc.dataset.ref}: {doc.folds} folds "
                  f"in {run_dir / 'folds'}"]
         if cvd:
-            lines += [f"mean RMSE mm over {len(cvd['per_fold'])} folds per block "
-                      f"1..{doc['config']['train']['horizon']}:", *_table_lines(cvd["mean_horizon_rmse_mm"])]
-        emit(ctx, {"run_id": doc["run_id"], "folder": str(run_dir), "run": doc, "cv": cvd}, "\n".join(lines))
+            lines += [f"mean RMSE mm over {len(cvd.per_fold)} folds per block "
+                      f"1..{doc.config.train.horizon}:", *_table_lines(cvd.mean_horizon_rmse_mm)]
+        emit(ctx, {"run_id": doc.run_id, "folder": str(run_dir), "run": doc, "cv": cvd}, "\n".join(lines))
         return
-    parts = ", ".join(f"{s} best val {d['best_val']:.4g} (epoch {d['best_epoch']}/{d['epochs']})"
-                      for s, d in doc["stages"].items())
-    text = f"trained {doc['run_id']} on {doc['dataset']['ref']}: {parts}"
-    ev = _read_json(run_dir / "evaluation.json")
+    parts = ", ".join(f"{s} best val {d.best_val:.4g} (epoch {d.best_epoch}/{d.epochs})"
+                      for s, d in doc.stages.items())
+    text = f"trained {doc.run_id} on {doc.dataset.ref}: {parts}"
     if ev:
         text += "\n" + "\n".join(_eval_lines(ev))
-    emit(ctx, {"run_id": doc["run_id"], "folder": str(run_dir), "run": doc, "evaluation": ev}, text)
-
-
-def _read_json(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        return None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: corrupt JSON ({exc})") from None
+    emit(ctx, {"run_id": doc.run_id, "folder": str(run_dir), "run": doc, "evaluation": ev}, text)
 
 
 def _table_lines(table: dict) -> list[str]:
@@ -100,30 +88,24 @@ def _table_lines(table: dict) -> list[str]:
     return format_table(table)
 
 
-def _eval_lines(ev: dict) -> list[str]:
-    where = f"fold {ev['fold']}" if ev.get("fold") is not None else ev["split"]
-    return [f"evaluation on {ev['dataset']} {where} ({ev['windows']} windows), RMSE mm per block "
-            f"1..{ev['horizon']}:", *_table_lines(ev["horizon_rmse_mm"])]
-
-
-def _best(doc: dict) -> dict[str, float | None]:
-    return {s: d.get("best_val") for s, d in doc.get("stages", {}).items()}
+def _eval_lines(ev: Any) -> list[str]:
+    where = f"fold {ev.fold}" if ev.fold is not None else ev.split
+    return [f"evaluation on {ev.dataset} {where} ({ev.windows} windows), RMSE mm per block "
+            f"1..{ev.horizon}:", *_table_lines(ev.horizon_rmse_mm)]
 
 
 @runs_app.command("list")
 def runs_list(ctx: typer.Context) -> None:
     """Training runs: status, dataset, best validation loss per stage."""
-    from cutlab.model.train import read_run
+    from cutlab.model.runs import RunDoc, run_dirs
 
     home = Home(state(ctx).home)
     rows = []
     try:
-        for d in sorted(home.runs.glob("*")) if home.runs.exists() else []:
-            if (d / "run.json").exists():
-                doc = read_run(d)
-                rows.append({"run_id": doc["run_id"], "status": doc["status"],
-                             "dataset": doc["dataset"]["ref"], "created": doc["created"],
-                             "best_val": _best(doc)})
+        for d in run_dirs(home):
+            doc = RunDoc.load(d)
+            rows.append({"run_id": doc.run_id, "status": doc.status, "dataset": doc.dataset.ref,
+                         "created": doc.created, "best_val": doc.best_val()})
     except CutlabError as exc:
         fail(ctx, exc)
     lines = [f"{r['run_id']:<40} {r['status']:<12} {r['dataset']:<16} "
@@ -135,37 +117,41 @@ def runs_list(ctx: typer.Context) -> None:
 @runs_app.command("show")
 def runs_show(ctx: typer.Context, run: Annotated[str, typer.Argument(help="Run id.")]) -> None:
     """A run's configuration, dataset, versions and per-stage results."""
-    from cutlab.model.train import read_run, run_dir_of
+    from cutlab.model.cv import CvDoc
+    from cutlab.model.evaluate import EvaluationDoc
+    from cutlab.model.runs import RunDoc, run_dir_of
 
     try:
         run_dir = run_dir_of(Home(state(ctx).home), run)
-        doc = read_run(run_dir)
-        ev = _read_json(run_dir / "evaluation.json")
-        cvd = _read_json(run_dir / "cv.json")
+        doc = RunDoc.load(run_dir)
+        ev = EvaluationDoc.load(run_dir) if EvaluationDoc.exists_in(run_dir) else None
+        cvd = CvDoc.load(run_dir) if CvDoc.exists_in(run_dir) else None
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"{doc['run_id']}: {doc['status']}, dataset {doc['dataset']['ref']} {doc['dataset']['pre']} "
-             f"(M={doc['dataset']['block_size']} at {doc['dataset']['rate_hz']:g} Hz), seed {doc['seed']}"]
-    for s, d in doc["stages"].items():
-        if "best_val" in d:
-            lines.append(f"  {s:<7} {d['status']:<12} best val {d['best_val']:.4g} "
-                         f"at epoch {d['best_epoch']} of {d['epochs']} ({d['seconds']:.1f} s)")
+    d0 = doc.dataset
+    lines = [f"{doc.run_id}: {doc.status}, dataset {d0.ref} {d0.pre} "
+             f"(M={d0.block_size} at {d0.rate_hz:g} Hz), seed {doc.seed}"]
+    for s, d in doc.stages.items():
+        if d.best_val is not None:
+            lines.append(f"  {s:<7} {d.status:<12} best val {d.best_val:.4g} "
+                         f"at epoch {d.best_epoch} of {d.epochs} ({d.seconds or 0.0:.1f} s)")
         else:
-            lines.append(f"  {s:<7} {d['status']}")
-    lines.append("model: " + ", ".join(f"{k}={v}" for k, v in doc["config"]["model"].items()))
-    lines.append("train: " + ", ".join(f"{k}={v}" for k, v in doc["config"]["train"].items()))
-    lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in doc["versions"].items()))
-    out = dict(doc)
+            lines.append(f"  {s:<7} {d.status}")
+    table = doc.config.table()
+    lines.append("model: " + ", ".join(f"{k}={v}" for k, v in table["model"].items()))
+    lines.append("train: " + ", ".join(f"{k}={v}" for k, v in table["train"].items()))
+    lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in doc.versions.items()))
+    out = doc.to_dict()
     if ev:
         lines += _eval_lines(ev)
-        out["evaluation"] = ev
-    if doc.get("kind") == "cv":
-        lines.append(f"cross-validation: {doc['folds']} folds in folds/<k>/; {doc['holdout']}")
+        out["evaluation"] = ev.to_dict()
+    if doc.kind == "cv":
+        lines.append(f"cross-validation: {doc.folds} folds in folds/<k>/; {doc.holdout}")
         if cvd:
-            lines.append(f"mean RMSE mm over {len(cvd['per_fold'])} folds per block "
-                         f"1..{len(next(iter(cvd['mean_horizon_rmse_mm'].values())))}:")
-            lines += _table_lines(cvd["mean_horizon_rmse_mm"])
-            out["cv"] = cvd
+            lines.append(f"mean RMSE mm over {len(cvd.per_fold)} folds per block "
+                         f"1..{len(next(iter(cvd.mean_horizon_rmse_mm.values())))}:")
+            lines += _table_lines(cvd.mean_horizon_rmse_mm)
+            out["cv"] = cvd.to_dict()
     emit(ctx, out, "\n".join(lines))
 
 
@@ -184,13 +170,12 @@ def _flat(prefix: str, d: dict) -> dict:
 def runs_compare(ctx: typer.Context,
                  runs: Annotated[list[str], typer.Argument(help="Two or more run ids.")]) -> None:
     """Runs side by side: the configuration keys that differ, datasets and best val losses."""
-    from cutlab.errors import InputError
-    from cutlab.model.train import read_run, run_dir_of
+    from cutlab.model.runs import RunDoc, run_dir_of
 
     try:
         if len(runs) < 2:
             raise InputError("runs compare: name at least two runs")
-        docs = [read_run(run_dir_of(Home(state(ctx).home), r)) for r in runs]
+        docs = [RunDoc.load(run_dir_of(Home(state(ctx).home), r)).to_dict() for r in runs]
     except CutlabError as exc:
         fail(ctx, exc)
     # The data a run learned from is part of what differs: the preprocessing and its input kind.
@@ -199,7 +184,7 @@ def runs_compare(ctx: typer.Context,
     keys = sorted(set().union(*flat))
     differ = {k: [f.get(k) for f in flat] for k in keys if len({repr(f.get(k)) for f in flat}) > 1}
     rows = [{"run": d["run_id"], "status": d["status"], "dataset": d["dataset"]["ref"],
-             "best_val": _best(d)} for d in docs]
+             "best_val": {s: v.get("best_val") for s, v in d["stages"].items()}} for d in docs]
     out = {"runs": rows, "config_differences": differ}
     width = max(len(r) for r in runs) + 2
     lines = ["".ljust(28) + "".join(r["run"].ljust(width) for r in rows)]
@@ -228,28 +213,27 @@ def runs_evaluate(
         "--save", help="Write the result to runs/<id>/evaluation-<name>-v<k>-<split>.json.")] = False,
 ) -> None:
     """Multi-step position RMSE (mm) per horizon block vs zero-motion, constant-velocity, linear ARX."""
-    from cutlab.atomic import write_text_atomic
-    from cutlab.cli.blocks import _pre_folder
-    from cutlab.data.blocks import load_manifest
-    from cutlab.model.evaluate import evaluate
-    from cutlab.model.train import run_dir_of
+    from cutlab.cli.blocks import pre_folder
+    from cutlab.model.evaluate import EvaluationDoc, evaluate
+    from cutlab.model.runs import run_dir_of
+    from cutlab.preprocess.manifest import Manifest
 
     home = Home(state(ctx).home)
     try:
         run_dir = run_dir_of(home, run)
-        folder = _pre_folder(home, dataset, pre)
-        ref = load_manifest(folder)["dataset"]
+        folder = pre_folder(home, dataset, pre)
+        ref = Manifest.load(folder).dataset
         out = evaluate(run_dir / "model", folder, split, horizon)
-        doc = {"run_id": run, "dataset": ref, "pre": folder.name, **out}
+        doc = EvaluationDoc.of(run, ref, folder.name, out)
+        result = doc.to_dict()
         if save:
-            name, version = ref.rsplit("@v", 1)
-            path = run_dir / f"evaluation-{name}-v{version}-{split}.json"
-            write_text_atomic(path, json.dumps(doc, indent=2) + "\n")
-            doc["saved"] = str(path)
+            name = EvaluationDoc.file_for(ref, split)
+            doc.save(run_dir, name)
+            result["saved"] = str(run_dir / name)
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"{run} on {ref} {split} ({out['windows']} windows), RMSE mm per block 1..{out['horizon']}:",
-             *_table_lines(out["horizon_rmse_mm"])]
+    lines = [f"{run} on {ref} {split} ({out.windows} windows), RMSE mm per block 1..{out.horizon}:",
+             *_table_lines(out.horizon_rmse_mm)]
     if save:
-        lines.append(f"saved {doc['saved']}")
-    emit(ctx, doc, "\n".join(lines))
+        lines.append(f"saved {result['saved']}")
+    emit(ctx, result, "\n".join(lines))

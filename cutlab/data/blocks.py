@@ -8,7 +8,6 @@ a window starting at row ``i`` is valid when row ``i + H`` has the same trial an
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -19,14 +18,7 @@ import torch
 from torch.utils.data import Dataset
 
 from cutlab.errors import InputError
-
-
-def load_manifest(folder: Path) -> dict[str, Any]:
-    path = Path(folder) / "manifest.json"
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file (not a preprocessed blocks folder)") from None
+from cutlab.preprocess.manifest import Manifest, Stats
 
 
 def window_starts(trial_codes: np.ndarray, block_index: np.ndarray, horizon: int) -> np.ndarray:
@@ -65,23 +57,23 @@ class BlockDataset(Dataset):
         if horizon < 0:
             raise InputError(f"horizon {horizon}: must be >= 0")
         self.folder = Path(folder)
-        self.manifest = load_manifest(self.folder)
-        self.stats = json.loads((self.folder / "stats.json").read_text(encoding="utf-8"))
+        self.manifest = Manifest.load(self.folder)
+        self.stats = Stats.load(self.folder)
         self.horizon = horizon
-        m = int(self.manifest["config"]["block_size"])
-        k = self.manifest["config"].get("folds")
+        m = self.manifest.block_size
+        k = self.manifest.k_folds
         if k is not None:
             if split not in ("all", "train", "val", "test") or (split != "all" and fold is None):
                 raise InputError(f"{self.folder}: a {k}-fold folder serves split 'all', or "
                                  "'train'/'val'/'test' with fold=")
-            files = [s["file"] for s in self.manifest["shards"]]
+            files = [s.file for s in self.manifest.shards]
         else:
             if fold is not None:
                 raise InputError(f"{self.folder}: not a k-fold folder (fold={fold})")
-            known = sorted({s["split"] for s in self.manifest["shards"]})
+            known = sorted({s.split for s in self.manifest.shards})
             if split not in known:
                 raise InputError(f"{self.folder}: no split {split!r} (splits: {', '.join(known)})")
-            files = [s["file"] for s in self.manifest["shards"] if s["split"] == split]
+            files = [s.file for s in self.manifest.shards if s.split == split]
         cols = ["trial_id", "block_index", "fold", "state", "input", "state_raw", "input_raw"]
         table = pa.concat_tables([pq.read_table(self.folder / f, columns=cols) for f in files])
         if k is not None and split != "all":
@@ -118,9 +110,7 @@ class BlockDataset(Dataset):
     def denormalise(self, states: torch.Tensor | np.ndarray, inputs: torch.Tensor | np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
         """Normalised states/inputs back in physical units with stats.json (float64)."""
-        ch = self.stats["channels"]
-        mean = np.array([ch[c]["mean"] for c in self.stats["order"]])
-        std = np.array([ch[c]["std"] for c in self.stats["order"]])
+        mean, std = self.stats.mean(), self.stats.std()
         s = np.asarray(states, dtype=np.float64) * std[:6] + mean[:6]
         v = np.asarray(inputs, dtype=np.float64) * std[6:] + mean[6:]
         return s, v

@@ -12,32 +12,40 @@ whose results row exists is not redone (its log is written before its row, each 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from cutlab import __version__
 from cutlab.atomic import write_bytes_atomic, write_text_atomic
-from cutlab.errors import InputError
-from cutlab.eval.controllers import BASELINE, MPC_VARIANTS, ControllerSpec, model_folder
+from cutlab.config import ConfigError, digest
+from cutlab.documents import Document
+from cutlab.eval.controllers import BASELINE, MPC_VARIANTS, ControllerSpec, check_mpc_base
 from cutlab.eval.jobs import TrialJob, run_jobs
-from cutlab.eval.tuning import TuningConfig, tune_baseline, tune_mpc
-from cutlab.paths import Home, check_name
+from cutlab.eval.tuning import TuningConfig, TuningRun, TuningSummary, tune_baseline, tune_mpc
+from cutlab.model.package import package_folder
+from cutlab.model.runs import RunDoc, run_dir_of
+from cutlab.mpc.controller import MpcConfig
+from cutlab.paths import Home, check_name, sidecar_path
+from cutlab.preprocess.manifest import Manifest
+from cutlab.progress import Progress, tell
+from cutlab.rig.config import RigConfig
+from cutlab.versions import library_versions
 
 #: Evaluation instance seeds: 10 000, 10 001, ... (tuning seeds start at 20 000).
 EVAL_SEED_BASE = 10_000
+#: Layout of campaign.json and of the protocol its id hashes.
+CAMPAIGN_FORMAT = 2
 RESULT_COLUMNS = ("object", "controller", "seed", "completed", "outcome", "cutting_rate_mm_s", "cut_time_s",
                   "cut_depth_mm", "object_height_mm", "peak_force_n", "critical_time_s", "protective_stops",
                   "contact_time_s", "mpc_latency_p50_ms", "mpc_latency_p99_ms", "mpc_steps", "mpc_fallbacks",
                   "mpc_stalls", "seen", "trial_file", "sim_time_s", "wall_time_s")
-
-Progress = Callable[[str, int, int], None]
+RESULTS = "results.parquet"
+RECORDING = "campaign.rrd"
+TRIALS = "trials"
 
 
 @dataclass(frozen=True)
@@ -52,9 +60,11 @@ class CampaignConfig:
         name: campaign name (the id's prefix).
         workers: worker processes (0: all cores).
         tuning: the tuning protocol of both the baseline and the MPC.
-        mpc: the MPC's configuration table before tuning (``cutlab.mpc.controller.MpcConfig`` keys).
+        mpc: the MPC's configuration before tuning (its optimizer is each variant's).
         tune_mpc: tune ``K_a`` and the cost weights (else use ``mpc`` as given).
         tune_baseline: tune the baseline per class (else the data-collection default).
+        rig: the rig every trial runs on.
+        objects_files: extra object classes (TOML files).
     """
 
     run: str
@@ -64,73 +74,126 @@ class CampaignConfig:
     name: str = "eval"
     workers: int = 0
     tuning: TuningConfig = field(default_factory=TuningConfig)
-    mpc: dict[str, Any] = field(default_factory=dict)
+    mpc: MpcConfig = field(default_factory=MpcConfig)
     tune_mpc: bool = True
     tune_baseline: bool = True
-    rig_overrides: tuple[tuple[str, str], ...] = ()
+    rig: RigConfig = field(default_factory=RigConfig)
     objects_files: tuple[str, ...] = ()
 
     def seeds(self) -> list[int]:
         return [EVAL_SEED_BASE + i for i in range(self.trials)]
 
 
+@dataclass(frozen=True)
+class Protocol:
+    """Everything that decides a campaign's trials; the campaign id hashes its typed values."""
+
+    run: str
+    model_manifest: str
+    objects: tuple[str, ...]
+    seeds: tuple[int, ...]
+    controllers: tuple[str, ...]
+    tuning: TuningConfig
+    tune_baseline: bool
+    tune_mpc: bool
+    mpc: MpcConfig
+    rig: RigConfig
+    objects_files: tuple[str, ...]
+    format: int = CAMPAIGN_FORMAT
+
+
+@dataclass(frozen=True)
+class CampaignTuning:
+    """The tuning outcomes of a campaign: the baseline per class, the MPC per variant."""
+
+    baseline: dict[str, TuningSummary] = field(default_factory=dict)
+    mpc: dict[str, TuningSummary] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CampaignDoc(Document):
+    """``campaign.json``: protocol, tuning outcomes, the controllers' parameters, seen classes, versions."""
+
+    FILE = "campaign.json"
+    FORMAT = CAMPAIGN_FORMAT
+
+    id: str
+    name: str
+    run: str
+    objects: tuple[str, ...]
+    seeds: tuple[int, ...]
+    controllers: tuple[str, ...]
+    protocol: Protocol
+    tuning: CampaignTuning
+    controller_params: dict[str, dict[str, dict[str, Any]]]  # controller -> object -> config table
+    seen: tuple[str, ...]
+    rig: RigConfig
+    versions: dict[str, str]
+    format: int = CAMPAIGN_FORMAT
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """What ``run_campaign`` made: where, how many trials ran, who was faster, the summary table."""
+
+    campaign: str
+    folder: Path
+    trials: int
+    ran: int
+    skipped: int
+    results: Path
+    report_md: Path
+    report_html: Path
+    recording: Path
+    faster: dict[str, str]
+    summary: tuple[SummaryRow, ...]
+
+
+@dataclass(frozen=True)
+class SummaryRow:
+    object: str
+    controller: str
+    trials: int
+    completed: int
+    rate_mean: float
+    rate_std: float | None
+    latency_p99_ms: float | None
+
+
 def _check(cfg: CampaignConfig, home: Home) -> Path:
-    from cutlab.mpc.controller import MpcConfig
-    from cutlab.rig.config import RigConfig, apply_overrides
     from cutlab.rig.objects import get_object
 
     check_name(cfg.name, "campaign name")
     if cfg.trials < 1:
-        raise InputError("--trials: must be at least 1")
+        raise ConfigError("campaign.trials", f" = {cfg.trials}: must be at least 1")
     if not cfg.objects:
-        raise InputError("--objects: name at least one object class")
+        raise ConfigError("campaign.objects", ": name at least one object class")
     if not cfg.controllers:
-        raise InputError("--controllers: name at least one controller")
-    if cfg.tuning.candidates < 1 or cfg.tuning.seeds < 1:
-        raise InputError("tuning: candidates and seeds must be at least 1")
+        raise ConfigError("campaign.controllers", ": name at least one controller")
     for name in cfg.objects:
         get_object(name, cfg.objects_files)
-    apply_overrides(RigConfig(), dict(cfg.rig_overrides))
-    MpcConfig.from_dict(cfg.mpc)
-    run_dir = home.runs / check_name(cfg.run, "run id")
-    if not (run_dir / "run.json").exists():
-        raise InputError(f"{run_dir}: no such run (see `cutlab runs list`)")
-    return run_dir
+    check_mpc_base(cfg.mpc.validate())
+    return run_dir_of(home, cfg.run)
 
 
-def seen_objects(home: Home, run_dir: Path) -> set[str]:
-    """Classes in the run's training split (from the preprocessed manifest)."""
-    doc = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
-    folder = home.root / doc["dataset"]["folder"]
-    try:
-        manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{folder}: the run's blocks are unreadable ({exc})") from None
-    return {t["object"] for t in manifest["trials"].values() if t.get("split") in ("train", None)}
+def seen_objects(home: Home, run: RunDoc) -> set[str]:
+    """Classes in the run's training split (from its preprocessing's manifest)."""
+    return Manifest.load(run.blocks_folder(home)).training_objects()
 
 
-def protocol(cfg: CampaignConfig, run_doc: dict[str, Any]) -> dict[str, Any]:
-    """Everything that decides a campaign's trials (its id is this document's hash)."""
-    return {"run": cfg.run, "model_manifest": run_doc["dataset"]["manifest_sha256"],
-            "objects": list(cfg.objects), "seeds": cfg.seeds(), "controllers": list(cfg.controllers),
-            "tuning": {"candidates": cfg.tuning.candidates, "seeds": cfg.tuning.seed_list(),
-                       "seed": cfg.tuning.seed, "baseline": cfg.tune_baseline, "mpc": cfg.tune_mpc},
-            "mpc": cfg.mpc, "rig_overrides": [list(p) for p in cfg.rig_overrides],
-            "objects_files": list(cfg.objects_files)}
+def protocol(cfg: CampaignConfig, run: RunDoc) -> Protocol:
+    return Protocol(run=cfg.run, model_manifest=run.dataset.manifest_sha256, objects=cfg.objects,
+                    seeds=tuple(cfg.seeds()), controllers=cfg.controllers, tuning=cfg.tuning,
+                    tune_baseline=cfg.tune_baseline, tune_mpc=cfg.tune_mpc, mpc=cfg.mpc, rig=cfg.rig,
+                    objects_files=cfg.objects_files)
 
 
-def campaign_id(cfg: CampaignConfig, proto: dict[str, Any]) -> str:
-    digest = hashlib.sha256(json.dumps(proto, sort_keys=True).encode()).hexdigest()
-    return f"{cfg.name}-{digest[:10]}"
+def campaign_id(cfg: CampaignConfig, proto: Protocol) -> str:
+    return f"{cfg.name}-{digest(proto)[:10]}"
 
 
 def trial_stem(obj: str, controller: str, seed: int) -> str:
     return f"{obj}-{controller}-s{seed}"
-
-
-def spec_sha(spec: ControllerSpec) -> str:
-    """Hash of what a controller is (name and parameters; not where its model lies)."""
-    return hashlib.sha256(json.dumps([spec.name, spec.params], sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _row_done(row_path: Path, mcap: Path, sha: str) -> bool:
@@ -144,7 +207,80 @@ def _row_done(row_path: Path, mcap: Path, sha: str) -> bool:
         return False
 
 
-def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = None) -> dict[str, Any]:
+def _tune(cfg: CampaignConfig, home: Home, run: RunDoc, seen: set[str], progress: Progress | None
+          ) -> tuple[dict[str, dict[str, ControllerSpec]], dict[str, TuningSummary],
+                     dict[str, TuningSummary]]:
+    """Per object and controller the spec to evaluate, and the tuning summaries (baseline per class,
+    MPC per variant); tuning is cached under ``reports/tuning/`` across campaigns."""
+    trun = TuningRun(home.reports / "tuning", cfg.workers, cfg.rig, cfg.objects_files)
+    specs: dict[str, dict[str, ControllerSpec]] = {o: {} for o in cfg.objects}
+    tuned_baseline: dict[str, TuningSummary] = {}
+    tuned_mpc: dict[str, TuningSummary] = {}
+    if BASELINE in cfg.controllers:
+        if cfg.tune_baseline:
+            docs = tune_baseline(list(cfg.objects), cfg.tuning, trun, progress)
+            tuned_baseline = {o: d.summary() for o, d in docs.items()}
+        for o in cfg.objects:
+            best = tuned_baseline[o].params if o in tuned_baseline else None
+            specs[o][BASELINE] = ControllerSpec.baseline(best)  # type: ignore[arg-type]
+    mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
+    model_dir = package_folder(run_dir_of(home, cfg.run)) if mpc_names else None
+    for name in mpc_names:
+        spec = ControllerSpec.mpc(name, cfg.mpc, str(model_dir))
+        if cfg.tune_mpc:
+            tuning_objects = [o for o in cfg.objects if o in seen] or list(cfg.objects)
+            doc = tune_mpc(name, tuning_objects, model_dir, f"{cfg.run}:{run.dataset.manifest_sha256}",
+                           spec.config, cfg.tuning, trun, progress)  # type: ignore[arg-type]
+            tuned_mpc[name] = doc.summary()
+            spec = ControllerSpec.mpc(name, doc.best.params, str(model_dir))  # type: ignore[arg-type]
+        for o in cfg.objects:
+            specs[o][name] = spec
+    return specs, tuned_baseline, tuned_mpc
+
+
+def _run_trials(cfg: CampaignConfig, specs: dict[str, dict[str, ControllerSpec]], trials_dir: Path,
+                seen: set[str], progress: Progress | None) -> tuple[int, int]:
+    """The evaluation trials not yet done (resumable per trial); returns (total, ran)."""
+    jobs, total, sha_of = [], 0, {}
+    for o in cfg.objects:
+        for seed in cfg.seeds():
+            for c in cfg.controllers:
+                total += 1
+                stem = trial_stem(o, c, seed)
+                sha_of[stem] = specs[o][c].sha()
+                if _row_done(trials_dir / f"{stem}.json", trials_dir / f"{stem}.mcap", sha_of[stem]):
+                    continue
+                jobs.append(TrialJob(o, seed, specs[o][c], str(trials_dir / f"{stem}.mcap"), cfg.rig,
+                                     cfg.objects_files, stem))
+    done = total - len(jobs)
+    tell(progress, "trials", done, total)
+
+    def finished(row: dict[str, Any]) -> None:
+        nonlocal done
+        row["seen"] = row["object"] in seen
+        row["trial_file"] = f"{TRIALS}/{row['key']}.mcap"
+        row["controller_sha"] = sha_of[row["key"]]
+        write_text_atomic(trials_dir / f"{row['key']}.json", json.dumps(row, default=float) + "\n")
+        done += 1
+        tell(progress, "trials", done, total)
+
+    run_jobs(jobs, cfg.workers, finished)
+    return total, len(jobs)
+
+
+def _results(cfg: CampaignConfig, trials_dir: Path) -> pd.DataFrame:
+    rows = [json.loads((trials_dir / f"{trial_stem(o, c, seed)}.json").read_text(encoding="utf-8"))
+            for o in cfg.objects for seed in cfg.seeds() for c in cfg.controllers]
+    results = pd.DataFrame(rows)
+    for col in RESULT_COLUMNS:
+        if col not in results:
+            results[col] = math.nan
+    results = results[list(RESULT_COLUMNS)]
+    results["cut_time_s"] = results["cut_time_s"].astype(float)
+    return results
+
+
+def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = None) -> CampaignResult:
     """Tune, run the missing evaluation trials, then write results, report and recording.
 
     ``progress(phase, done, total)`` reports each phase (tuning, trials, report).
@@ -152,110 +288,38 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
     from cutlab.eval.report import write_report
 
     run_dir = _check(cfg, home)
-    run_doc = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
-    mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
-    model_dir = model_folder(run_dir) if mpc_names else None
-    proto = protocol(cfg, run_doc)
+    run = RunDoc.load(run_dir)
+    proto = protocol(cfg, run)
     cid = campaign_id(cfg, proto)
     out = home.reports / cid
-    trials_dir = out / "trials"
+    trials_dir = out / TRIALS
+    seen = seen_objects(home, run)
+    specs, tuned_baseline, tuned_mpc = _tune(cfg, home, run, seen, progress)
     trials_dir.mkdir(parents=True, exist_ok=True)
-    seen = seen_objects(home, run_dir)
-    tuning_cache = home.reports / "tuning"
-
-    # -- tuning (cached across campaigns) --------------------------------------------------------
-    tuned: dict[str, Any] = {}
-    specs: dict[str, dict[str, ControllerSpec]] = {o: {} for o in cfg.objects}
-    if BASELINE in cfg.controllers:
-        if cfg.tune_baseline:
-            table = tune_baseline(list(cfg.objects), cfg.tuning, tuning_cache, cfg.workers,
-                                  cfg.rig_overrides, cfg.objects_files, progress)
-            tuned["baseline"] = {o: _summary(d) for o, d in table.items()}
-            for o in cfg.objects:
-                specs[o][BASELINE] = ControllerSpec(BASELINE, table[o]["best"]["params"])
-        else:
-            for o in cfg.objects:
-                specs[o][BASELINE] = ControllerSpec(BASELINE, {})
-    for name in mpc_names:
-        params = dict(cfg.mpc)
-        if cfg.tune_mpc:
-            tuning_objects = [o for o in cfg.objects if o in seen] or list(cfg.objects)
-            model_id = f"{cfg.run}:{run_doc['dataset']['manifest_sha256']}"
-            doc = tune_mpc(name, tuning_objects, model_dir, model_id, params, cfg.tuning, tuning_cache,
-                           cfg.workers, cfg.rig_overrides, cfg.objects_files, progress)
-            tuned[name] = _summary(doc)
-            params = doc["best"]["params"]
-        for o in cfg.objects:
-            specs[o][name] = ControllerSpec(name, params, str(model_dir))
-
-    chosen = {c: {o: specs[o][c].params for o in cfg.objects} for c in cfg.controllers}
-    campaign = {"id": cid, "name": cfg.name, "run": cfg.run, "objects": list(cfg.objects),
-                "seeds": cfg.seeds(), "controllers": list(cfg.controllers), "protocol": proto,
-                "tuning": tuned, "controller_params": chosen,
-                "seen": sorted(seen), "rig": _rig_doc(cfg), "versions": _versions()}
-    write_text_atomic(out / "campaign.json", json.dumps(campaign, indent=2, default=float) + "\n")
-
-    # -- evaluation trials (resumable) -----------------------------------------------------------
-    jobs, total, sha_of = [], 0, {}
-    for o in cfg.objects:
-        for seed in cfg.seeds():
-            for c in cfg.controllers:
-                total += 1
-                stem = trial_stem(o, c, seed)
-                sha_of[stem] = spec_sha(specs[o][c])
-                if _row_done(trials_dir / f"{stem}.json", trials_dir / f"{stem}.mcap", sha_of[stem]):
-                    continue
-                jobs.append(TrialJob(o, seed, specs[o][c], str(trials_dir / f"{stem}.mcap"),
-                                     cfg.rig_overrides, cfg.objects_files, stem))
-    done = total - len(jobs)
-    if progress:
-        progress("trials", done, total)
-
-    def finished(row: dict[str, Any]) -> None:
-        nonlocal done
-        row["seen"] = row["object"] in seen
-        row["trial_file"] = f"trials/{row['key']}.mcap"
-        row["controller_sha"] = sha_of[row["key"]]
-        write_text_atomic(trials_dir / f"{row['key']}.json", json.dumps(row, default=float) + "\n")
-        done += 1
-        if progress:
-            progress("trials", done, total)
-
-    run_jobs(jobs, cfg.workers, finished)
-
-    # -- results, report, recording ------------------------------------------------------------
-    rows = []
-    for o in cfg.objects:
-        for seed in cfg.seeds():
-            for c in cfg.controllers:
-                row = json.loads((trials_dir / f"{trial_stem(o, c, seed)}.json").read_text(encoding="utf-8"))
-                rows.append(row)
-    results = pd.DataFrame(rows)
-    for col in RESULT_COLUMNS:
-        if col not in results:
-            results[col] = math.nan
-    results = results[list(RESULT_COLUMNS)]
-    results["cut_time_s"] = results["cut_time_s"].astype(float)
-    buf = results.to_parquet(index=False)
-    write_bytes_atomic(out / "results.parquet", buf)
-    if progress:
-        progress("report", 0, 2)
-    report = write_report(out, results, campaign, baseline=BASELINE,
+    campaign = CampaignDoc(
+        id=cid, name=cfg.name, run=cfg.run, objects=cfg.objects, seeds=tuple(cfg.seeds()),
+        controllers=cfg.controllers, protocol=proto, tuning=CampaignTuning(tuned_baseline, tuned_mpc),
+        controller_params={c: {o: specs[o][c].params() for o in cfg.objects} for c in cfg.controllers},
+        seen=tuple(sorted(seen)), rig=cfg.rig, versions=library_versions("torch", "mujoco"))
+    campaign.save(out)
+    total, ran = _run_trials(cfg, specs, trials_dir, seen, progress)
+    results = _results(cfg, trials_dir)
+    write_bytes_atomic(out / RESULTS, results.to_parquet(index=False))
+    tell(progress, "report", 0, 2)
+    mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
+    report = write_report(out, results, campaign.to_dict(), baseline=BASELINE,
                           primary=next(iter(mpc_names), cfg.controllers[0]))
-    if progress:
-        progress("report", 1, 2)
+    tell(progress, "report", 1, 2)
     rrd = write_campaign_recording(out, results)
-    if progress:
-        progress("report", 2, 2)
-    return {"campaign": cid, "folder": str(out), "trials": total, "ran": len(jobs),
-            "skipped": total - len(jobs), "results": str(out / "results.parquet"),
-            "report_md": report["markdown"], "report_html": report["html"], "recording": str(rrd),
-            "faster": report["faster"], "summary": _table(results)}
+    tell(progress, "report", 2, 2)
+    return CampaignResult(campaign=cid, folder=out, trials=total, ran=ran, skipped=total - ran,
+                          results=out / RESULTS, report_md=Path(report["markdown"]),
+                          report_html=Path(report["html"]), recording=rrd, faster=report["faster"],
+                          summary=summary_table(results))
 
 
 def write_campaign_recording(out: Path, results: pd.DataFrame) -> Path:
     """``campaign.rrd``: every trial of the results, with its MPC plans where it has them."""
-    from cutlab.eval.jobs import sidecar_path
     from cutlab.viz.recording import TrialEntry, write_recording
 
     entries = []
@@ -264,34 +328,20 @@ def write_campaign_recording(out: Path, results: pd.DataFrame) -> Path:
         side = sidecar_path(mcap)
         entries.append(TrialEntry(label=f"{r.object}/{r.controller}/s{r.seed}", mcap=mcap,
                                   sidecar=side if side.exists() else None))
-    return write_recording(out / "campaign.rrd", entries, recording_name=out.name)
+    return write_recording(out / RECORDING, entries, recording_name=out.name)
 
 
-def _summary(doc: dict[str, Any]) -> dict[str, Any]:
-    best, default = doc["best"], doc["default"]
-    return {"params": best["params"], "candidate": best["candidate"], "completed": best["completed"],
-            "trials": best["trials"], "depth_fraction": best["depth_fraction"],
-            "mean_rate_mm_s": best["mean_rate_mm_s"], "default_completed": default["completed"],
-            "default_mean_rate_mm_s": default["mean_rate_mm_s"], "objects": doc["objects"],
-            "seeds": doc["seeds"], "candidates": len(doc["candidates"])}
-
-
-def _rig_doc(cfg: CampaignConfig) -> dict[str, Any]:
-    from cutlab.rig.config import RigConfig, apply_overrides
-
-    return apply_overrides(RigConfig(), dict(cfg.rig_overrides)).to_dict()
-
-
-def _versions() -> dict[str, str]:
-    import mujoco
-    import torch
-
-    return {"cutlab": __version__, "torch": torch.__version__, "mujoco": mujoco.__version__}
-
-
-def _table(results: pd.DataFrame) -> list[dict[str, Any]]:
+def summary_table(results: pd.DataFrame) -> tuple[SummaryRow, ...]:
+    """Per object and controller: trials, completions, mean and std of the cutting rate (mm/s) and
+    the median per-trial p99 MPC latency (ms)."""
     g = results.groupby(["object", "controller"], sort=False)
     t = g.agg(trials=("seed", "size"), completed=("completed", "sum"),
               rate_mean=("cutting_rate_mm_s", "mean"), rate_std=("cutting_rate_mm_s", "std"),
               latency_p99_ms=("mpc_latency_p99_ms", "median")).reset_index()
-    return json.loads(t.to_json(orient="records"))
+
+    def num(x: Any) -> float | None:
+        return None if pd.isna(x) else float(x)
+    return tuple(SummaryRow(object=r.object, controller=r.controller, trials=int(r.trials),
+                            completed=int(r.completed), rate_mean=float(r.rate_mean),
+                            rate_std=num(r.rate_std), latency_p99_ms=num(r.latency_p99_ms))
+                 for r in t.itertuples())

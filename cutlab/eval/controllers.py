@@ -1,24 +1,28 @@
 """Controller specs of an evaluation: what a worker process needs to build a controller.
 
-A spec is plain data (picklable, JSON-able): the tuned baseline is a fixed-trajectory controller
-with its tuned parameters; an MPC variant is a model folder plus its configuration. Workers load a
+A spec is typed data (picklable): the baseline is a fixed-trajectory controller with its
+:class:`~cutlab.rig.controllers.FixedTrajectoryConfig`; an MPC variant is a model folder and its
+:class:`~cutlab.mpc.controller.MpcConfig`, whose optimizer the variant's name fixes. Workers load a
 model once per process and keep it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
+import dataclasses
+from dataclasses import dataclass
 from typing import Any
 
+from cutlab.config import ConfigError, digest, to_table
 from cutlab.errors import InputError
+from cutlab.mpc.controller import MpcConfig
+from cutlab.rig.controllers import FixedTrajectoryConfig
 
 #: Controller names a campaign knows and the MPC optimizer each stands for.
 MPC_VARIANTS = {"mpc": "shooting", "mpc-cem": "cem", "mpc-mppi": "mppi"}
 BASELINE = "baseline"
 KNOWN = (*MPC_VARIANTS, BASELINE)
 
-_MODELS: dict[str, tuple[Any, dict[str, Any]]] = {}
+_MODELS: dict[str, Any] = {}
 
 
 @dataclass(frozen=True)
@@ -27,26 +31,55 @@ class ControllerSpec:
 
     Attributes:
         name: "baseline" or an MPC variant ("mpc", "mpc-cem", "mpc-mppi").
-        params: the fixed-trajectory parameters (baseline) or the MPC configuration table.
+        config: the fixed-trajectory parameters (baseline) or the MPC configuration.
         model_dir: the model package folder (MPC only).
     """
 
     name: str
-    params: dict[str, Any] = field(default_factory=dict)
+    config: FixedTrajectoryConfig | MpcConfig
     model_dir: str | None = None
+
+    @classmethod
+    def baseline(cls, config: FixedTrajectoryConfig | None = None) -> ControllerSpec:
+        return cls(BASELINE, config or FixedTrajectoryConfig())
+
+    @classmethod
+    def mpc(cls, name: str, config: MpcConfig, model_dir: str) -> ControllerSpec:
+        """An MPC variant: its optimizer is the one ``name`` stands for."""
+        if name not in MPC_VARIANTS:
+            raise InputError(f"controller {name!r}: not an MPC variant ({', '.join(MPC_VARIANTS)})")
+        return cls(name, dataclasses.replace(config, optimizer=MPC_VARIANTS[name]), model_dir)
+
+    def params(self) -> dict[str, Any]:
+        """The configuration as a table (for documents and reports)."""
+        return to_table(self.config)
+
+    def sha(self) -> str:
+        """Hash of what the controller is (name and typed configuration; not where its model lies)."""
+        return digest([self.name, self.config])[:16]
+
+
+def check_mpc_base(config: MpcConfig) -> MpcConfig:
+    """A campaign's MPC table before the variant picks the optimizer: ``optimizer`` is not the
+    table's to choose (the controller names are)."""
+    if config.optimizer != MpcConfig().optimizer:
+        raise ConfigError("mpc.optimizer", f" = {config.optimizer!r}: a campaign's optimizers are its "
+                          "controllers (mpc: shooting, mpc-cem: cem, mpc-mppi: mppi)")
+    return config
 
 
 def parse_controllers(text: str) -> tuple[str, ...]:
     names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
     if not names:
-        raise InputError("--controllers: name at least one controller")
+        raise ConfigError("campaign.controllers", ": name at least one controller")
     for n in names:
         if n not in KNOWN:
-            raise InputError(f"--controllers: unknown controller {n!r} (known: {', '.join(KNOWN)})")
+            raise ConfigError("campaign.controllers", f": unknown controller {n!r} "
+                              f"(known: {', '.join(KNOWN)})")
     return names
 
 
-def _model(model_dir: str) -> tuple[Any, dict[str, Any]]:
+def _model(model_dir: str) -> Any:
     if model_dir not in _MODELS:
         from cutlab.model.package import load_model
 
@@ -56,21 +89,13 @@ def _model(model_dir: str) -> tuple[Any, dict[str, Any]]:
 
 def build(spec: ControllerSpec) -> Any:
     """The controller of a spec (a fresh instance: controllers keep per-trial state)."""
-    from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
+    from cutlab.rig.controllers import FixedTrajectoryController
 
-    if spec.name == BASELINE:
-        return FixedTrajectoryController(FixedTrajectoryConfig(**spec.params))
-    from cutlab.mpc.controller import MpcConfig, MpcController
+    if spec.name == BASELINE and isinstance(spec.config, FixedTrajectoryConfig):
+        return FixedTrajectoryController(spec.config)
+    from cutlab.mpc.controller import MpcController
 
-    if spec.name not in MPC_VARIANTS or spec.model_dir is None:
+    if spec.name not in MPC_VARIANTS or spec.model_dir is None or not isinstance(spec.config, MpcConfig):
         raise InputError(f"controller {spec.name!r}: not a known controller with a model")
-    net, meta = _model(spec.model_dir)
-    cfg = MpcConfig.from_dict({**spec.params, "optimizer": MPC_VARIANTS[spec.name]})
-    return MpcController(net, meta, cfg, name=spec.name)
-
-
-def model_folder(run_dir: Path) -> Path:
-    folder = run_dir / "model"
-    if not (folder / "model.json").exists():
-        raise InputError(f"{run_dir}: no model package (model/model.json); is the run finished?")
-    return folder
+    net, package = _model(spec.model_dir)
+    return MpcController(net, package, spec.config, name=spec.name)

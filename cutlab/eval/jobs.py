@@ -7,28 +7,31 @@ measures), and loads a model once.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cutlab.eval.controllers import MPC_VARIANTS, ControllerSpec, build
+from cutlab.paths import sidecar_path
+from cutlab.rig.config import RigConfig
 
 
 @dataclass(frozen=True)
 class TrialJob:
-    """One trial: object class, instance seed, controller; where its log goes (None: no log)."""
+    """One trial: object class, instance seed, controller, rig; where its log goes (None: no log)."""
 
     object: str
     seed: int
     controller: ControllerSpec
     log_path: str | None = None
-    rig_overrides: tuple[tuple[str, str], ...] = ()
+    rig: RigConfig = field(default_factory=RigConfig)
     objects_files: tuple[str, ...] = ()
     key: str = ""  # the caller's identifier of the job (returned in the row)
 
@@ -55,16 +58,14 @@ def _latency_stats(ctrl: Any) -> dict[str, Any]:
 def run_job(job: TrialJob) -> dict[str, Any]:
     """Run one trial (top-level, so pools can pickle it); write its log and MPC sidecar if asked."""
     from cutlab.atomic import write_bytes_atomic
-    from cutlab.rig.config import RigConfig, apply_overrides
     from cutlab.rig.objects import get_object
     from cutlab.rig.runner import run_trial
 
     spec = job.controller
     if spec.name in MPC_VARIANTS:  # the optimizer's sampling follows the trial's seed
-        spec = ControllerSpec(spec.name, {**spec.params, "seed": job.seed}, spec.model_dir)
+        spec = dataclasses.replace(spec, config=dataclasses.replace(spec.config, seed=job.seed))
     ctrl = build(spec)
-    config = apply_overrides(RigConfig(), dict(job.rig_overrides))
-    res = run_trial(get_object(job.object, job.objects_files), ctrl, job.seed, config,
+    res = run_trial(get_object(job.object, job.objects_files), ctrl, job.seed, job.rig,
                     log_path=job.log_path)
     row: dict[str, Any] = {"key": job.key, "controller": job.controller.name, **res.outcome,
                            **_latency_stats(ctrl)}
@@ -75,12 +76,6 @@ def run_job(job: TrialJob) -> dict[str, Any]:
         np.savez(buf, **ctrl.sidecar())
         write_bytes_atomic(Path(sidecar_path(job.log_path)), buf.getvalue())
     return row
-
-
-def sidecar_path(log_path: str | Path) -> Path:
-    """Where the MPC sidecar of a trial log lives: ``trials/<stem>.mcap`` -> ``trials/<stem>.mpc.npz``."""
-    p = Path(log_path)
-    return p.with_name(p.stem + ".mpc.npz")
 
 
 def run_jobs(jobs: Iterable[TrialJob], workers: int = 0,

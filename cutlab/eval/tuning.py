@@ -18,25 +18,27 @@ so a killed tuning resumes.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cutlab import __version__
-from cutlab.atomic import write_text_atomic
-from cutlab.eval.controllers import BASELINE, ControllerSpec
+from cutlab.config import ConfigError, digest, with_overrides
+from cutlab.documents import Document
+from cutlab.errors import InputError
+from cutlab.eval.controllers import ControllerSpec
 from cutlab.eval.jobs import TrialJob, run_jobs
+from cutlab.mpc.controller import MpcConfig
+from cutlab.progress import Progress, tell
+from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import FixedTrajectoryConfig
 
 #: Layout of the cached tuning documents; part of the cache key, so an older layout is recomputed.
-TUNING_FORMAT = 2
+TUNING_FORMAT = 3
 #: Evaluation and tuning seeds never overlap: evaluation seeds count from 10 000, tuning from 20 000.
 TUNING_SEED_BASE = 20_000
 
@@ -51,9 +53,9 @@ BASELINE_SPACE: dict[str, tuple[float, float, bool]] = {
 }
 MPC_SPACE: dict[str, tuple[float, float, bool]] = {
     "k_a": (0.001, 0.02, True),
-    "c_terminal": (0.1, 100.0, True),
-    "c_saw": (0.01, 10.0, True),
-    "c_v": (0.001, 1.0, True),
+    "weights.c_terminal": (0.1, 100.0, True),
+    "weights.c_saw": (0.01, 10.0, True),
+    "weights.c_v": (0.001, 1.0, True),
 }
 
 
@@ -64,6 +66,11 @@ class TuningConfig:
     candidates: int = 32
     seeds: int = 3
     seed: int = 0  # draws the candidates
+
+    def __post_init__(self) -> None:
+        for key in ("candidates", "seeds"):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"tuning.{key}", f" = {getattr(self, key)}: must be at least 1")
 
     def seed_list(self) -> list[int]:
         return [TUNING_SEED_BASE + i for i in range(self.seeds)]
@@ -78,50 +85,128 @@ def _draw(space: dict[str, tuple[float, float, bool]], rng: np.random.Generator)
     return out
 
 
-def baseline_candidates(cfg: TuningConfig) -> list[dict[str, Any]]:
+def baseline_candidates(cfg: TuningConfig) -> list[FixedTrajectoryConfig]:
     """Candidate parameter sets of the fixed-trajectory controller; candidate 0 is the default."""
     rng = np.random.default_rng([cfg.seed, 1])
-    out = [dataclasses.asdict(FixedTrajectoryConfig())]
+    out = [FixedTrajectoryConfig()]
     for _ in range(cfg.candidates - 1):
-        d = _draw(BASELINE_SPACE, rng)
+        d: dict[str, Any] = _draw(BASELINE_SPACE, rng)
         kp = d.pop("kp")
         d.update(kp_y=kp, kp_z=kp, descent="stepped" if rng.random() < 0.5 else "steady")
-        out.append(dataclasses.asdict(FixedTrajectoryConfig(**d)))
+        out.append(FixedTrajectoryConfig(**d))
     return out
 
 
-def mpc_candidates(cfg: TuningConfig, base: dict[str, Any]) -> list[dict[str, Any]]:
-    """Candidate MPC tables (``K_a`` and cost weights drawn, the rest from ``base``)."""
+def mpc_candidates(cfg: TuningConfig, base: MpcConfig) -> list[MpcConfig]:
+    """Candidate MPC configurations (``K_a`` and cost weights drawn, the rest from ``base``)."""
     rng = np.random.default_rng([cfg.seed, 2])
-    out = [dict(base)]
+    out = [base]
     for _ in range(cfg.candidates - 1):
-        out.append({**base, **_draw(MPC_SPACE, rng)})
+        out.append(with_overrides(base, _draw(MPC_SPACE, rng), "mpc"))
     return out
 
 
-def score(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Completed trials, mean fraction of the height cut and mean cutting rate (mm/s) of a
-    candidate's tuning trials, and its protective stops."""
+@dataclass(frozen=True)
+class TuningRow:
+    """One tuning trial's outcome (a subset of the campaign's results row)."""
+
+    object: str
+    seed: int
+    outcome: str
+    completed: bool
+    cutting_rate_mm_s: float
+    cut_depth_mm: float
+    object_height_mm: float
+    peak_force_n: float
+    protective_stops: int
+    mpc_latency_p50_ms: float | None = None
+    mpc_latency_p99_ms: float | None = None
+
+    @classmethod
+    def of(cls, row: dict[str, Any]) -> TuningRow:
+        def num(x: Any) -> float | None:
+            return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+        return cls(object=row["object"], seed=int(row["seed"]), outcome=str(row["outcome"]),
+                   completed=bool(row["completed"]), cutting_rate_mm_s=float(row["cutting_rate_mm_s"]),
+                   cut_depth_mm=float(row["cut_depth_mm"]), object_height_mm=float(row["object_height_mm"]),
+                   peak_force_n=float(row["peak_force_n"]), protective_stops=int(row["protective_stops"]),
+                   mpc_latency_p50_ms=num(row.get("mpc_latency_p50_ms")),
+                   mpc_latency_p99_ms=num(row.get("mpc_latency_p99_ms")))
+
+
+@dataclass(frozen=True)
+class CandidateResult:
+    """A candidate's score over its tuning trials: completions, mean fraction of the height cut, mean
+    cutting rate (mm/s), protective stops."""
+
+    candidate: int
+    params: FixedTrajectoryConfig | MpcConfig
+    trials: int
+    completed: int
+    depth_fraction: float
+    mean_rate_mm_s: float
+    protective_stops: int
+    rows: tuple[TuningRow, ...] = ()
+
+    def rank_key(self) -> tuple[int, float, float, int]:
+        """Higher is better (ties: the earlier candidate)."""
+        return self.completed, round(self.depth_fraction, 6), self.mean_rate_mm_s, -self.candidate
+
+
+def score(candidate: int, params: FixedTrajectoryConfig | MpcConfig, rows: list[TuningRow]
+          ) -> CandidateResult:
     if not rows:
-        return {"completed": 0, "depth_fraction": 0.0, "mean_rate_mm_s": 0.0, "protective_stops": 0}
-    depth = [min(1.0, float(r["cut_depth_mm"]) / float(r["object_height_mm"])) for r in rows]
-    return {"completed": sum(bool(r["completed"]) for r in rows), "depth_fraction": float(np.mean(depth)),
-            "mean_rate_mm_s": float(np.mean([float(r["cutting_rate_mm_s"]) for r in rows])),
-            "protective_stops": int(sum(int(r["protective_stops"]) for r in rows))}
+        return CandidateResult(candidate, params, 0, 0, 0.0, 0.0, 0)
+    depth = [min(1.0, r.cut_depth_mm / r.object_height_mm) for r in rows]
+    return CandidateResult(candidate=candidate, params=params, trials=len(rows),
+                           completed=sum(r.completed for r in rows), depth_fraction=float(np.mean(depth)),
+                           mean_rate_mm_s=float(np.mean([r.cutting_rate_mm_s for r in rows])),
+                           protective_stops=int(sum(r.protective_stops for r in rows)), rows=tuple(rows))
 
 
-def rank_key(entry: dict[str, Any]) -> tuple[int, float, float, int]:
-    """Sort key of a tuning table entry: higher is better (ties: the earlier candidate)."""
-    return entry["completed"], round(entry["depth_fraction"], 6), entry["mean_rate_mm_s"], -entry["candidate"]
+@dataclass(frozen=True)
+class TuningDoc(Document):
+    """A cached tuning search: ``reports/tuning/<kind>-<group>-<key>.json``."""
+
+    FILE = "tuning.json"  # the cache names each file by its key (:func:`_cache_path`)
+    FORMAT = TUNING_FORMAT
+
+    kind: str  # baseline | mpc
+    group: str  # the object class (baseline) or the MPC variant
+    objects: tuple[str, ...]
+    seeds: tuple[int, ...]
+    best: CandidateResult
+    default: CandidateResult
+    candidates: tuple[CandidateResult, ...]
+    format: int = TUNING_FORMAT
+
+    def summary(self) -> TuningSummary:
+        b, d = self.best, self.default
+        return TuningSummary(params=b.params, candidate=b.candidate, completed=b.completed, trials=b.trials,
+                             depth_fraction=b.depth_fraction, mean_rate_mm_s=b.mean_rate_mm_s,
+                             default_completed=d.completed, default_mean_rate_mm_s=d.mean_rate_mm_s,
+                             objects=self.objects, seeds=self.seeds, candidates=len(self.candidates))
 
 
-_ROW_KEYS = ("object", "seed", "outcome", "completed", "cutting_rate_mm_s", "cut_depth_mm",
-             "object_height_mm", "peak_force_n", "protective_stops", "mpc_latency_p50_ms",
-             "mpc_latency_p99_ms")
+@dataclass(frozen=True)
+class TuningSummary:
+    """What a campaign records of a tuning: the winner and the default it was measured against."""
+
+    params: FixedTrajectoryConfig | MpcConfig
+    candidate: int
+    completed: int
+    trials: int
+    depth_fraction: float
+    mean_rate_mm_s: float
+    default_completed: int
+    default_mean_rate_mm_s: float
+    objects: tuple[str, ...]
+    seeds: tuple[int, ...]
+    candidates: int
 
 
 def _hash(doc: Any) -> str:
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return digest(doc)[:16]
 
 
 class _Journal:
@@ -146,81 +231,95 @@ class _Journal:
             f.flush()
 
 
-def _search(kind: str, groups: dict[str, dict[str, Any]], cache_dir: Path, workers: int,
-            rig_overrides: tuple[tuple[str, str], ...], objects_files: tuple[str, ...],
-            progress: Callable[[str, int, int], None] | None) -> dict[str, dict[str, Any]]:
+@dataclass(frozen=True)
+class TuningRun:
+    """Where and how tuning trials run: the cache folder, worker processes, the rig, extra object files."""
+
+    cache_dir: Path
+    workers: int = 0
+    rig: RigConfig = field(default_factory=RigConfig)
+    objects_files: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class _Group:
+    """One search: candidates x objects x seeds, cached under a key that includes ``id``."""
+
+    candidates: tuple[ControllerSpec, ...]
+    objects: tuple[str, ...]
+    seeds: tuple[int, ...]
+    id: dict[str, str]
+
+
+def _cache_path(kind: str, gname: str, g: _Group, run: TuningRun) -> Path:
+    key = _hash({"kind": kind, "id": g.id, "candidates": [[c.name, c.config] for c in g.candidates],
+                 "objects": g.objects, "seeds": g.seeds, "rig": run.rig, "version": __version__,
+                 "format": TUNING_FORMAT})
+    return run.cache_dir / f"{kind}-{gname}-{key}.json"
+
+
+def _search(kind: str, groups: dict[str, _Group], run: TuningRun,
+            progress: Progress | None) -> dict[str, TuningDoc]:
     """Run every group's candidates x objects x seeds (cached groups are read back) and pick each
-    group's best. A group: {"candidates": [spec...], "objects": [...], "seeds": [...], "id": {...}}."""
-    results: dict[str, dict[str, Any]] = {}
-    pending: dict[str, tuple[Path, _Journal, dict[str, Any]]] = {}
+    group's best."""
+    results: dict[str, TuningDoc] = {}
+    pending: dict[str, tuple[Path, _Journal, _Group]] = {}
     jobs: list[TrialJob] = []
     for gname, g in groups.items():
-        key = _hash({"kind": kind, "id": g["id"], "candidates": [[c.name, c.params] for c in g["candidates"]],
-                     "objects": g["objects"], "seeds": g["seeds"], "rig": rig_overrides,
-                     "version": __version__, "format": TUNING_FORMAT})
-        path = cache_dir / f"{kind}-{gname}-{key}.json"
-        try:
-            results[gname] = json.loads(path.read_text(encoding="utf-8"))
-            continue
-        except FileNotFoundError:
-            pass
-        except (OSError, ValueError):
-            path.unlink(missing_ok=True)  # our writes are atomic: a damaged cache is recomputed
+        path = _cache_path(kind, gname, g, run)
+        if path.exists():
+            try:
+                results[gname] = TuningDoc.load(path.parent, path.name)
+                continue
+            except InputError:
+                path.unlink(missing_ok=True)  # our writes are atomic: a damaged cache is recomputed
         journal = _Journal(path.with_suffix(".partial.jsonl"))
         pending[gname] = (path, journal, g)
-        for ci, spec in enumerate(g["candidates"]):
-            for obj in g["objects"]:
-                for seed in g["seeds"]:
+        for ci, spec in enumerate(g.candidates):
+            for obj in g.objects:
+                for seed in g.seeds:
                     jkey = f"{gname}/{ci}/{obj}/{seed}"
                     if jkey not in journal.rows:
-                        jobs.append(TrialJob(obj, seed, spec, None, rig_overrides, objects_files, jkey))
-    total = sum(len(g["candidates"]) * len(g["objects"]) * len(g["seeds"]) for _, _, g in pending.values())
+                        jobs.append(TrialJob(obj, seed, spec, None, run.rig, run.objects_files, jkey))
+    total = sum(len(g.candidates) * len(g.objects) * len(g.seeds) for _, _, g in pending.values())
     done = total - len(jobs)
-    if progress and pending:
-        progress(f"tuning {kind}", done, total)
+    if pending:
+        tell(progress, f"tuning {kind}", done, total)
 
     def finished(row: dict[str, Any]) -> None:
         nonlocal done
         pending[row["key"].split("/")[0]][1].add(row)
         done += 1
-        if progress:
-            progress(f"tuning {kind}", done, total)
+        tell(progress, f"tuning {kind}", done, total)
 
-    run_jobs(jobs, workers, finished)
+    run_jobs(jobs, run.workers, finished)
     for gname, (path, journal, g) in pending.items():
-        table = []
-        for ci, spec in enumerate(g["candidates"]):
-            rows = [journal.rows[f"{gname}/{ci}/{o}/{s}"] for o in g["objects"] for s in g["seeds"]]
-            table.append({"candidate": ci, "params": spec.params, "trials": len(rows), **score(rows),
-                          "rows": [{k: r.get(k) for k in _ROW_KEYS} for r in rows]})
-        best = max(table, key=rank_key)
-        doc = {"kind": kind, "group": gname, "objects": g["objects"], "seeds": g["seeds"],
-               "best": best, "default": table[0], "candidates": table}
-        write_text_atomic(path, json.dumps(doc, indent=2, default=float) + "\n")
+        table = [score(ci, spec.config, [TuningRow.of(journal.rows[f"{gname}/{ci}/{o}/{s}"])
+                                         for o in g.objects for s in g.seeds])
+                 for ci, spec in enumerate(g.candidates)]
+        doc = TuningDoc(kind=kind, group=gname, objects=g.objects, seeds=g.seeds,
+                        best=max(table, key=CandidateResult.rank_key), default=table[0],
+                        candidates=tuple(table))
+        doc.save(path.parent, path.name)
         journal.path.unlink(missing_ok=True)
         results[gname] = doc
     return results
 
 
-def tune_baseline(objects: list[str], cfg: TuningConfig, cache_dir: Path, workers: int = 0,
-                  rig_overrides: tuple[tuple[str, str], ...] = (), objects_files: tuple[str, ...] = (),
-                  progress: Callable[[str, int, int], None] | None = None) -> dict[str, dict[str, Any]]:
-    """Per class: the tuning table and its best fixed-trajectory parameters (``["best"]["params"]``)."""
-    cands = [ControllerSpec(BASELINE, p) for p in baseline_candidates(cfg)]
-    groups = {o: {"candidates": cands, "objects": [o], "seeds": cfg.seed_list(), "id": {"object": o}}
-              for o in objects}
-    return _search("baseline", groups, cache_dir, workers, rig_overrides, objects_files, progress)
+def tune_baseline(objects: list[str], cfg: TuningConfig, run: TuningRun,
+                  progress: Progress | None = None) -> dict[str, TuningDoc]:
+    """Per class: the tuning search and its best fixed-trajectory parameters (``.best.params``)."""
+    cands = tuple(ControllerSpec.baseline(p) for p in baseline_candidates(cfg))
+    groups = {o: _Group(cands, (o,), tuple(cfg.seed_list()), {"object": o}) for o in objects}
+    return _search("baseline", groups, run, progress)
 
 
-def tune_mpc(name: str, objects: list[str], model_dir: Path, model_id: str, base: dict[str, Any],
-             cfg: TuningConfig, cache_dir: Path, workers: int = 0,
-             rig_overrides: tuple[tuple[str, str], ...] = (), objects_files: tuple[str, ...] = (),
-             progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """One MPC table for every class: the tuning table and its best (``["best"]["params"]``).
+def tune_mpc(name: str, objects: list[str], model_dir: Path, model_id: str, base: MpcConfig,
+             cfg: TuningConfig, run: TuningRun, progress: Progress | None = None) -> TuningDoc:
+    """One MPC configuration for every class: the tuning search and its best (``.best.params``).
 
     The budget per class equals the baseline's: ``candidates x seeds`` trials on each tuning class.
     """
-    cands = [ControllerSpec(name, p, str(model_dir)) for p in mpc_candidates(cfg, base)]
-    groups = {name: {"candidates": cands, "objects": list(objects), "seeds": cfg.seed_list(),
-                     "id": {"model": model_id}}}
-    return _search("mpc", groups, cache_dir, workers, rig_overrides, objects_files, progress)[name]
+    cands = tuple(ControllerSpec.mpc(name, p, str(model_dir)) for p in mpc_candidates(cfg, base))
+    groups = {name: _Group(cands, tuple(objects), tuple(cfg.seed_list()), {"model": model_id})}
+    return _search("mpc", groups, run, progress)[name]

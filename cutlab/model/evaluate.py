@@ -8,20 +8,61 @@ Predicted relative positions are denormalised and rebuilt into positions relativ
 from __future__ import annotations
 
 import io
-import json
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
-from cutlab.atomic import write_bytes_atomic, write_text_atomic
-from cutlab.data.blocks import BlockDataset, load_manifest
-from cutlab.model.package import constant_channels, load_model, normaliser
-from cutlab.model.train import windows
+from cutlab.atomic import write_bytes_atomic
+from cutlab.data.blocks import BlockDataset
+from cutlab.documents import Document
+from cutlab.model.package import load_model
+from cutlab.model.runs import EvaluationRef, RunDoc
+from cutlab.model.stages import windows
+from cutlab.preprocess.manifest import Manifest
 
-EVALUATION = "evaluation.json"
 PLOT = "error_vs_horizon.png"
+#: method -> RMSE (mm) at horizon blocks 1..H
+RmseTable = dict[str, tuple[float, ...]]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Position RMSE (mm) per horizon block of the model and the baselines on ``windows`` windows."""
+
+    split: str
+    horizon: int
+    windows: int
+    horizon_rmse_mm: RmseTable
+    fold: int | None = None
+
+
+@dataclass(frozen=True)
+class EvaluationDoc(Document):
+    """``evaluation.json`` of a run; ``runs evaluate --save`` writes :meth:`file_for` another dataset."""
+
+    FILE = "evaluation.json"
+
+    run_id: str
+    dataset: str
+    pre: str
+    split: str
+    horizon: int
+    windows: int
+    horizon_rmse_mm: RmseTable
+    fold: int | None = None
+
+    @staticmethod
+    def file_for(dataset: str, split: str) -> str:
+        """``evaluation-<name>-v<k>-<split>.json``: a run's evaluation on another dataset version."""
+        name, version = dataset.rsplit("@v", 1)
+        return f"evaluation-{name}-v{version}-{split}.json"
+
+    @classmethod
+    def of(cls, run_id: str, dataset: str, pre: str, ev: Evaluation) -> EvaluationDoc:
+        return cls(run_id=run_id, dataset=dataset, pre=pre, split=ev.split, horizon=ev.horizon,
+                   windows=ev.windows, horizon_rmse_mm=ev.horizon_rmse_mm, fold=ev.fold)
 
 
 def _absolute(rel: np.ndarray) -> np.ndarray:
@@ -30,20 +71,20 @@ def _absolute(rel: np.ndarray) -> np.ndarray:
     return rel + offsets
 
 
-def _rmse_mm(pred: np.ndarray, true: np.ndarray) -> list[float]:
+def _rmse_mm(pred: np.ndarray, true: np.ndarray) -> tuple[float, ...]:
     err = _absolute(pred) - _absolute(true)
-    return [float(v) * 1000.0 for v in np.sqrt(np.mean(err ** 2, axis=(0, 2, 3)))]
+    return tuple(float(v) * 1000.0 for v in np.sqrt(np.mean(err ** 2, axis=(0, 2, 3))))
 
 
 def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | None = None,
-             fold: int | None = None) -> dict[str, Any]:
+             fold: int | None = None) -> Evaluation:
     """RMSE tables on ``split``; with ``fold`` (a k-fold folder) on that held-out test fold, the ARX
     fitted on the training folds."""
     from sklearn.linear_model import Ridge
 
-    net, meta = load_model(model_dir)
-    h = int(horizon or meta["horizon"])
-    mean, std = normaliser(meta)
+    net, package = load_model(model_dir)
+    h = int(horizon or package.horizon)
+    mean, std = package.stats.mean(), package.stats.std()
     if fold is not None:
         split = "test"
     s, v = windows(folder, split, h, fold)
@@ -62,7 +103,7 @@ def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | 
         p = p.reshape(len(x), -1, 3)
         arx_pred.append(p)
         x = np.concatenate([p, sn[:, k + 1, :, 3:]], axis=2)
-    fixed = constant_channels(meta)[:3]
+    fixed = package.stats.constant()[:3]
 
     def to_m(a: np.ndarray) -> np.ndarray:
         """Normalised relative positions -> m; channels constant in the data are that constant."""
@@ -74,24 +115,21 @@ def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | 
                "zero": _rmse_mm(np.zeros_like(true), true),
                "constant_velocity": _rmse_mm(np.repeat(last, h, axis=1), true),
                "linear": _rmse_mm(to_m(np.stack(arx_pred, 1)), true)}
-    out = {"split": split, "horizon": h, "windows": int(s.shape[0]), "horizon_rmse_mm": results}
-    if fold is not None:
-        out["fold"] = fold
-    return out
+    return Evaluation(split=split, horizon=h, windows=int(s.shape[0]), horizon_rmse_mm=results, fold=fold)
 
 
-def mean_table(tables: list[dict[str, list[float]]]) -> dict[str, list[float]]:
+def mean_table(tables: list[RmseTable]) -> RmseTable:
     """Per-method, per-horizon-block mean of several ``horizon_rmse_mm`` tables."""
-    return {k: [float(v) for v in np.mean([t[k] for t in tables], axis=0)] for k in tables[0]}
+    return {k: tuple(float(v) for v in np.mean([t[k] for t in tables], axis=0)) for k in tables[0]}
 
 
-def format_table(table: dict[str, list[float]], indent: str = "  ") -> list[str]:
+def format_table(table: RmseTable, indent: str = "  ") -> list[str]:
     h = len(next(iter(table.values())))
     head = f"{indent}{'block':<18} " + " ".join(f"{b:>8d}" for b in range(1, h + 1))
     return [head] + [f"{indent}{k:<18} " + " ".join(f"{v:8.3f}" for v in vals) for k, vals in table.items()]
 
 
-def plot_png(table: dict[str, list[float]], title: str) -> bytes:
+def plot_png(table: RmseTable, title: str) -> bytes:
     """PNG of RMSE (mm) against horizon block 1..H, one line per method."""
     from matplotlib.figure import Figure  # no pyplot: renders with Agg, no display needed
 
@@ -115,23 +153,21 @@ def _eval_split(folder: Path, fold: int | None) -> str | None:
     """The split a training run is evaluated on: ``test`` (for a fold run, its held-out fold), or None."""
     if fold is not None:
         return "test"
-    shards = load_manifest(folder).get("shards", [])
-    return "test" if any(s.get("split") == "test" for s in shards) else None
+    return "test" if any(s.split == "test" for s in Manifest.load(folder).shards) else None
 
 
-def write_run_evaluation(run_dir: Path, doc: dict[str, Any], folder: Path) -> dict[str, Any] | None:
+def write_run_evaluation(run_dir: Path, doc: RunDoc, folder: Path) -> EvaluationRef | None:
     """``evaluation.json`` and ``error_vs_horizon.png`` of a trained run on its test split (or its
     held-out fold) at the run's horizon; None (nothing written) when there is no window to evaluate."""
-    fold = doc["dataset"].get("fold")
+    fold = doc.dataset.fold
     split = _eval_split(folder, fold)
-    h = int(doc["config"]["train"]["horizon"])
+    h = doc.config.train.horizon
     if split is None or len(BlockDataset(folder, split, h, fold)) == 0:
         return None
     out = evaluate(run_dir / "model", folder, split, h, fold)
-    ev = {"run_id": doc["run_id"], "dataset": doc["dataset"]["ref"], "pre": doc["dataset"]["pre"], **out}
-    write_text_atomic(run_dir / EVALUATION, json.dumps(ev, indent=2) + "\n")
+    EvaluationDoc.of(doc.run_id, doc.dataset.ref, doc.dataset.pre, out).save(run_dir)
     where = f"fold {fold}" if fold is not None else split
-    title = f"{doc['run_id']}: {doc['dataset']['ref']} {where} ({out['windows']} windows)"
-    write_bytes_atomic(run_dir / PLOT, plot_png(out["horizon_rmse_mm"], title))
-    return {"file": EVALUATION, "plot": PLOT, "split": split, "fold": fold, "horizon": h,
-            "windows": out["windows"]}
+    title = f"{doc.run_id}: {doc.dataset.ref} {where} ({out.windows} windows)"
+    write_bytes_atomic(run_dir / PLOT, plot_png(out.horizon_rmse_mm, title))
+    return EvaluationRef(file=EvaluationDoc.FILE, plot=PLOT, split=split, fold=fold, horizon=h,
+                         windows=out.windows)

@@ -15,12 +15,14 @@ full network (stage 3) starts from every stage-2 weight.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
 from torch import nn
 
+from cutlab.config import from_table
 from cutlab.errors import InputError
 
 CELLS = ("rnn", "gru", "lstm")
@@ -67,18 +69,8 @@ class DynamicsConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, doc: dict[str, Any], where: str = "model") -> DynamicsConfig:
-        return strict_from_dict(cls, doc, where)
-
-
-def strict_from_dict(cls: type, doc: dict[str, Any], where: str) -> Any:
-    """Build the dataclass ``cls`` from a config table; an unknown key is an InputError."""
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(doc) - known)
-    if unknown:
-        raise InputError(f"{where}: unknown key(s) {', '.join(unknown)} "
-                         f"(known: {', '.join(sorted(known))})")
-    return cls(**doc)
+    def from_dict(cls, doc: Mapping[str, Any], where: str = "model") -> DynamicsConfig:
+        return from_table(cls, doc, where)
 
 
 class DynamicsNet(nn.Module):
@@ -118,33 +110,43 @@ class DynamicsNet(nn.Module):
         """Autoencoder: ``x`` (B, M, 6) -> reconstruction (B, M, 6)."""
         return self.decoder(self.encode(x)).unflatten(-1, (self.config.block_size, 6))
 
-    def _head(self, x: torch.Tensor, v_next: torch.Tensor, rnn_out: torch.Tensor | None) -> torch.Tensor:
-        flat = x.flatten(-2)
+    def recur(self, x: torch.Tensor, hidden: Hidden = None) -> tuple[torch.Tensor | None, Hidden]:
+        """The recurrent layers over one block: ``x`` (B, M, 6) -> (their output (B, units), or None
+        without them; the state after the block)."""
+        if self.rnn is None:
+            return None, hidden
+        seq = (self.encode(x) if self.config.use_latent else x.flatten(-2)).unsqueeze(1)
+        y, hidden = self.rnn(seq, hidden)
+        return y[:, 0], hidden
+
+    def state_features(self, x: torch.Tensor) -> torch.Tensor:
+        """FC_state of a block: ``x`` (B, M, 6) -> (B, state_branch)."""
+        return self.state_fc(self.encode(x) if self.config.state_branch_from == "latent" else x.flatten(-2))
+
+    def head(self, rnn_out: torch.Tensor | None, state_out: torch.Tensor, v_next: torch.Tensor
+             ) -> torch.Tensor:
+        """FC_out over the branches: RNN output (B, units) or None (its slot fed zeros), FC_state
+        output (B, state_branch), ``v_{b+1}`` (B, M, 3) -> ``p_{b+1}`` (B, M, 3)."""
         parts = []
         if self.rnn is not None:
             parts.append(rnn_out if rnn_out is not None
-                         else flat.new_zeros(flat.shape[0], self.config.rnn_units))
-        state_in = self.encode(x) if self.config.state_branch_from == "latent" else flat
-        parts.append(self.state_fc(state_in))
+                         else state_out.new_zeros(state_out.shape[0], self.config.rnn_units))
+        parts.append(state_out)
         if self.input_fc is not None:
             parts.append(self.input_fc(v_next.flatten(-2)))
         return self.out(torch.cat(parts, dim=-1)).unflatten(-1, (self.config.block_size, 3))
 
     def single_step(self, x: torch.Tensor, v_next: torch.Tensor) -> torch.Tensor:
         """Stage 2: ``x_b`` (B, M, 6), ``v_{b+1}`` (B, M, 3) -> ``p_{b+1}`` (B, M, 3); RNN slot fed zeros."""
-        return self._head(x, v_next, None)
+        return self.head(None, self.state_features(x), v_next)
 
     def step(self, x: torch.Tensor, v_next: torch.Tensor, hidden: Hidden = None
              ) -> tuple[torch.Tensor, Hidden]:
         """One block of the full network: ``x_b`` (B, M, 6), ``v_{b+1}`` (B, M, 3), ``hidden`` (the RNN
         state, None for zeros; (layers, B, units), a pair of them for LSTM) -> (``p_{b+1}`` (B, M, 3),
         hidden after block b)."""
-        rnn_out = None
-        if self.rnn is not None:
-            seq = (self.encode(x) if self.config.use_latent else x.flatten(-2)).unsqueeze(1)
-            y, hidden = self.rnn(seq, hidden)
-            rnn_out = y[:, 0]
-        return self._head(x, v_next, rnn_out), hidden
+        rnn_out, hidden = self.recur(x, hidden)
+        return self.head(rnn_out, self.state_features(x), v_next), hidden
 
     def rollout(self, x0: torch.Tensor, inputs: torch.Tensor, forces: torch.Tensor, hidden: Hidden = None
                 ) -> tuple[torch.Tensor, Hidden]:

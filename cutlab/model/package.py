@@ -1,54 +1,89 @@
-"""The deployable model package ``runs/<run-id>/model/``: ``weights.pt`` + ``model.json``."""
+"""The deployable model package ``runs/<run-id>/model/``: ``weights.pt`` (a state dict) and
+``model.json`` (:class:`ModelPackage`: architecture, block size, rate, input kind, horizon, the
+normalisation statistics and the data it was trained on).
+
+Deploying a model needs only this folder: :func:`load_model` gives the network in eval mode and its
+package; :class:`cutlab.mpc.predictor.BlockPredictor` applies its normalisation.
+"""
 
 from __future__ import annotations
 
-import json
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-
+from cutlab.documents import Document
 from cutlab.errors import InputError
+from cutlab.model.checkpoints import load_torch, load_weights, save_torch
 from cutlab.model.network import DynamicsConfig, DynamicsNet
+from cutlab.preprocess.manifest import Stats
+
+FORMAT = 1
+WEIGHTS = "weights.pt"
 
 
-def load_model(folder: Path | str) -> tuple[DynamicsNet, dict[str, Any]]:
-    """(network in eval mode, model.json) from a model folder; bad files are :class:`InputError`."""
-    from cutlab.model.train import load_torch
+@dataclass(frozen=True)
+class TrainedOn:
+    """The blocks a model was trained on: dataset version, preprocessing folder, manifest hash."""
 
+    ref: str
+    pre: str
+    manifest_sha256: str
+
+
+@dataclass(frozen=True)
+class ModelPackage(Document):
+    """``model.json``."""
+
+    FILE = "model.json"
+    FORMAT = FORMAT
+
+    run_id: str
+    stage: str  # the last stage trained (ae | single | full)
+    architecture: DynamicsConfig
+    block_size: int  # M
+    rate_hz: float  # Hz
+    input: str  # measured_force | reference_force
+    horizon: int  # H_b the network was trained over
+    dataset: TrainedOn
+    stats: Stats
+    code_version: str
+    format: int = FORMAT
+
+    def check(self, where: str) -> ModelPackage:
+        if self.block_size != self.architecture.block_size:
+            raise InputError(f"{where}: block_size {self.block_size} but the architecture's is "
+                             f"{self.architecture.block_size}")
+        if not (self.rate_hz > 0 and self.horizon >= 1):
+            raise InputError(f"{where}: rate_hz must be positive and horizon at least 1")
+        self.stats.check(f"{where}: stats")
+        return self
+
+
+def write_model(folder: Path, net: DynamicsNet, package: ModelPackage) -> None:
+    """``weights.pt`` then ``model.json`` (a package is complete once its model.json is there)."""
+    save_torch(folder / WEIGHTS, {k: v.clone() for k, v in net.state_dict().items()})
+    package.save(folder)
+
+
+def load_model(folder: Path | str) -> tuple[DynamicsNet, ModelPackage]:
+    """(network in eval mode, its package) from a model folder; a bad file is an :class:`InputError`."""
     folder = Path(folder)
-    path = folder / "model.json"
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-        cfg = DynamicsConfig.from_dict(meta["architecture"], f"{path}: architecture")
-    except FileNotFoundError:
-        raise InputError(f"{folder}: no model.json (not a model package)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
-        raise InputError(f"{path}: corrupt model.json ({exc})") from None
-    net = DynamicsNet(cfg)
-    state = load_torch(folder / "weights.pt", "model weights")
-    try:
-        net.load_state_dict(state)
-    except (RuntimeError, KeyError, TypeError, AttributeError) as exc:
-        raise InputError(f"{folder / 'weights.pt'}: weights do not fit model.json's architecture "
-                         f"({str(exc).splitlines()[0]})") from None
+    if not ModelPackage.exists_in(folder):
+        raise InputError(f"{folder}: no model.json (not a model package)")
+    package = ModelPackage.load(folder).check(str(ModelPackage.path_in(folder)))
+    net = DynamicsNet(package.architecture)
+    load_weights(net, load_torch(folder / WEIGHTS, "model weights"), folder / WEIGHTS,
+                 "model.json's architecture")
     net.eval()
-    return net, meta
+    return net, package
 
 
-def normaliser(meta: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """(mean, std) of the 9 channels (6 state, 3 input) in stats.json order."""
-    ch = meta["stats"]["channels"]
-    order = meta["stats"]["order"]
-    return (np.array([ch[c]["mean"] for c in order]), np.array([ch[c]["std"] for c in order]))
+def package_folder(run_dir: Path) -> Path:
+    """``runs/<run-id>/model``, which must hold a package."""
+    folder = run_dir / "model"
+    if not ModelPackage.exists_in(folder):
+        raise InputError(f"{run_dir}: no model package (model/model.json); is the run finished?")
+    return folder
 
 
-def constant_channels(meta: dict[str, Any]) -> np.ndarray:
-    """Which of the 9 channels never varied in the data the statistics were fitted on (stats.json
-    order): on the rig X is held exactly, so its relative position is 0 in every block. Such a
-    channel's std is 1 by convention, so a prediction on it would be read in metres: its true value is
-    the constant, and predictions on it are replaced by it."""
-    ch = meta["stats"]["channels"]
-    return np.array([ch[c].get("min") is not None and ch[c].get("min") == ch[c].get("max")
-                     for c in meta["stats"]["order"]])
-
+__all__ = ["ModelPackage", "TrainedOn", "load_model", "package_folder", "write_model"]

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,8 +26,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from cutlab.config import ConfigError, from_table
 from cutlab.errors import InputError
-from cutlab.model.network import strict_from_dict
+from cutlab.model.network import DynamicsNet
+from cutlab.model.package import ModelPackage
 from cutlab.mpc.cost import CostWeights, trajectory_cost
 from cutlab.mpc.optimizers import Solution, make_optimizer
 from cutlab.mpc.predictor import BlockPredictor
@@ -68,14 +71,6 @@ class MpcConfig:
     mppi_iterations: int = 1
 
     def validate(self) -> MpcConfig:
-        # Values from a TOML table or --mpc KEY=VALUE arrive untyped: check each field's kind first,
-        # so a wrong one is an InputError naming the key, not a TypeError below.
-        kinds = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,)}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            ok = kinds.get(str(f.type))
-            if ok is not None and (not isinstance(v, ok) or (isinstance(v, bool) and f.type != "bool")):
-                raise InputError(f"mpc.{f.name} = {v!r}: expected a value of type {f.type}")
         if self.optimizer not in OPTIMIZERS:
             raise InputError(f"mpc.optimizer = {self.optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
         if self.samples < 2:
@@ -96,16 +91,17 @@ class MpcConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, doc: dict[str, Any], where: str = "mpc") -> MpcConfig:
-        """From a flat or nested table (``weights`` may be a sub-table); unknown keys are errors."""
+    def from_dict(cls, doc: Mapping[str, Any], where: str = "mpc") -> MpcConfig:
+        """From a flat or nested table (cost weights as keys of their own or a ``weights`` sub-table);
+        an unknown key or a wrong kind is a :class:`cutlab.config.ConfigError` naming ``where.key``."""
         doc = dict(doc)
         w = doc.pop("weights", None) or {}
-        if not isinstance(w, dict):
-            raise InputError(f"{where}.weights: expected a table")
+        if not isinstance(w, Mapping):
+            raise ConfigError(f"{where}.weights", ": expected a table")
         wnames = {f.name for f in dataclasses.fields(CostWeights)}
         w = {**w, **{k: doc.pop(k) for k in list(doc) if k in wnames}}
-        weights = strict_from_dict(CostWeights, w, f"{where} weights")
-        return strict_from_dict(cls, {**doc, "weights": weights}, where).validate()
+        weights = from_table(CostWeights, w, where)
+        return from_table(cls, {**doc, "weights": weights}, where).validate()
 
 
 @dataclass
@@ -125,20 +121,20 @@ class MpcController:
     """Learned-dynamics MPC (the ``Controller`` protocol of :mod:`cutlab.rig.controllers`).
 
     Args:
-        net, meta: the model package (:func:`cutlab.model.package.load_model`).
+        net, package: the network and its package (:func:`cutlab.model.package.load_model`).
         config: the MPC's configuration.
         startup: the data-collection controller used until contact (defaults as in collection).
     """
 
-    def __init__(self, net: torch.nn.Module, meta: dict[str, Any], config: MpcConfig | None = None,
+    def __init__(self, net: DynamicsNet, package: ModelPackage, config: MpcConfig | None = None,
                  startup: FixedTrajectoryConfig | None = None, name: str | None = None):
         self.config = c = (config or MpcConfig()).validate()
         self.name = name or ("mpc" if c.optimizer == "shooting" else f"mpc-{c.optimizer}")
-        self.predictor = BlockPredictor(net, meta)
+        self.predictor = BlockPredictor(net, package)
         self.m = self.predictor.m
-        self.horizon = c.horizon_blocks or int(meta.get("horizon", 10))
+        self.horizon = c.horizon_blocks or package.horizon
         self.startup = FixedTrajectoryController(startup)
-        self.meta = meta
+        self.package = package
         self.steps: list[MpcStep] = []
 
     # -- Controller protocol ---------------------------------------------------------------------
@@ -147,7 +143,8 @@ class MpcController:
 
     def params(self) -> dict[str, Any]:
         return {**self.config.to_dict(), "horizon_blocks": self.horizon,
-                "model": {k: self.meta.get(k) for k in ("run_id", "stage", "block_size", "rate_hz", "input")},
+                "model": {k: getattr(self.package, k) for k in ("run_id", "stage", "block_size", "rate_hz",
+                                                                 "input")},
                 "startup": dataclasses.asdict(self.startup.config)}
 
     def reset(self, obs: Observation, context: TaskContext) -> None:
@@ -211,9 +208,7 @@ class MpcController:
         p = np.asarray(self.pos[start:end + 1])
         anchor = self.pos[start - 1] if start > 0 else self.pos[0]
         f = np.asarray(self.force[start:end + 1])
-        x = self.predictor.norm_state(torch.tensor(p - anchor, dtype=torch.float32),
-                                      torch.tensor(f, dtype=torch.float32))
-        return x, anchor
+        return self.predictor.measured_block(p - anchor, f), anchor
 
     def _warm_up(self) -> None:
         """Feed the RNN the whole blocks measured before the takeover block (aligned with it)."""
@@ -232,33 +227,23 @@ class MpcController:
             x0, _ = self._block(len(self.pos) - 1)
             if not c.carry_hidden:
                 self.predictor.reset()
-            f_now = torch.tensor(obs.force, dtype=torch.float32)
-            held = self.predictor.norm_state(torch.zeros(3), f_now)[3:].expand(self.m, 3)
-            x_in = self.predictor.held_x_input(float(obs.force[0]))
-            x_in_n = float((x_in - self.predictor.mean[6]) / self.predictor.std[6])
-            anchor = torch.tensor(obs.position, dtype=torch.float32)
+            self.predictor.start(x0, obs.force, obs.position)
             ctx = self.context
-            last: dict[str, torch.Tensor] = {}
+
+            def cost(pos: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+                return trajectory_cost(pos, u, ctx.table_height, ctx.saw_centre_y, c.weights)
 
             def evaluate(u: torch.Tensor) -> torch.Tensor:
-                n = u.shape[0]
-                # Forces held over the horizon (shooting's) stay one block, expanded: the rollout
-                # then runs the input branch once.
-                hb = 1 if u.stride(1) == 0 else self.horizon
-                v = torch.empty(n, hb, self.m, 3)
-                v[..., 0] = x_in_n
-                v[..., 1:] = ((u[:, :hb] - self.predictor.mean[7:]) / self.predictor.std[7:])[:, :, None, :]
-                pos = self.predictor.rollout(x0, v.expand(n, self.horizon, self.m, 3), held, anchor)
-                last["pos"] = pos
-                return trajectory_cost(pos, u, ctx.table_height, ctx.saw_centre_y, c.weights)
+                return self.predictor.evaluate(u, self.horizon, cost)
 
             sol: Solution = self.optimizer.solve(evaluate)
             if sol.index is None and sol.finite:
                 sol.cost = float(evaluate(sol.u.unsqueeze(0))[0])
                 sol.index = 0
-            predicted = last["pos"][sol.index] if sol.index is not None else None
+            last = self.predictor.last_positions
+            predicted = last[sol.index] if sol.index is not None and last is not None else None
             if c.carry_hidden:
-                self.predictor.advance(x0)
+                self.predictor.advance()
         u = sol.u.numpy().astype(float)
         fallback = not (sol.finite and math.isfinite(sol.cost) and np.all(np.isfinite(u))
                         and predicted is not None and bool(torch.isfinite(predicted).all()))
@@ -316,9 +301,11 @@ class MpcController:
                 "stall": np.array([float(x.stall) for x in s])}
 
 
-def load_mpc(model_dir: Path | str, config: MpcConfig | None = None, **kw: Any) -> MpcController:
-    """An MPC controller on a run's model package folder (``runs/<id>/model``)."""
+def load_mpc(model_dir: Path | str, config: MpcConfig | None = None,
+             startup: FixedTrajectoryConfig | None = None) -> MpcController:
+    """The documented way to deploy a trained MPC: a controller on a run's model package folder
+    (``runs/<id>/model``), ready for ``reset(obs, context)`` and then one ``act(obs)`` per control step."""
     from cutlab.model.package import load_model
 
-    net, meta = load_model(model_dir)
-    return MpcController(net, meta, config, **kw)
+    net, package = load_model(model_dir)
+    return MpcController(net, package, config, startup)

@@ -1,24 +1,29 @@
 """The model package as the MPC uses it: normalisation, the recurrent state carried over measured
-blocks, and one batched rollout of K candidate inputs rebuilt into absolute positions.
+blocks, and the seam the optimizers search through, ``evaluate(candidates, cost) -> costs`` (as
+mbrl-lib's model environment scores action sequences): K candidate reference forces rolled through
+the network in one batch and rebuilt into absolute positions.
 
 Shapes: ``K`` candidates, ``H`` horizon blocks, ``M`` samples per block. Blocks are as in
 :mod:`cutlab.preprocess.blocks`: positions relative to the previous block's last sample, forces as
-measured, both normalised with the dataset's statistics; the input ``v`` of a predicted block is the
-candidate reference force (Y, Z) with X held at the latest measured force (the paper trains on the
-measured forces as inputs and deploys the reference force in their place).
+measured, both normalised with the package's statistics; the input ``v`` of a predicted block is the
+candidate reference force (Y, Z), with X the latest measured force (measured-force models, as the
+paper deploys the reference force in the measured force's place) or the training mean
+(reference-force models: X has no reference force under the MPC).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 import torch
 from torch import nn
 
-from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet, Hidden
-from cutlab.model.package import constant_channels, normaliser
+from cutlab.model.package import ModelPackage
+
+#: ``cost(positions (K, H, M, 3) m, u (K, H, 2) N) -> (K,)``
+CostFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
 def _expand(hidden: Hidden, k: int) -> Hidden:
@@ -32,50 +37,83 @@ def _expand(hidden: Hidden, k: int) -> Hidden:
 class BlockPredictor:
     """Batched multi-block prediction for the MPC.
 
+    Per MPC step: :meth:`start` with the latest measured block, then any number of :meth:`evaluate`
+    (or :meth:`predict`) calls on candidate batches, then :meth:`advance` to carry the recurrent state
+    over the measured block.
+
     Args:
         net: the dynamics network (eval mode).
-        meta: its ``model.json`` (block size, rate, input kind, stats).
+        package: its ``model.json`` (block size, rate, input kind, stats).
     """
 
-    def __init__(self, net: DynamicsNet, meta: dict[str, Any]):
+    def __init__(self, net: DynamicsNet, package: ModelPackage):
         self.net = net
-        self.m = int(meta["block_size"])
-        self.rate_hz = float(meta["rate_hz"])
-        self.input_kind = str(meta.get("input", "measured_force"))
-        mean, std = normaliser(meta)
-        if mean.shape != (9,) or not np.all(std > 0):
-            raise InputError("model.json: stats must give 9 channels with positive std")
-        self.mean = torch.tensor(mean, dtype=torch.float32)
-        self.std = torch.tensor(std, dtype=torch.float32)
+        self.package = package
+        self.m = package.block_size
+        self.rate_hz = package.rate_hz
+        self.input_kind = package.input
+        stats = package.stats.check("model.json: stats")
+        self.mean = torch.tensor(stats.mean(), dtype=torch.float32)
+        self.std = torch.tensor(stats.std(), dtype=torch.float32)
         # Positions constant in the training data (X on the rig) are that constant, not a prediction
         # read with the conventional std of 1 m.
-        fixed = torch.tensor(constant_channels(meta)[:3])
+        fixed = torch.tensor(stats.constant()[:3])
         self._pos_scale = torch.where(fixed, 0.0, self.std[:3]).repeat(self.m)
         self.hidden: Hidden = None  # the RNN state before the latest measured block
         self._b0_cache: tuple[torch.Tensor, Hidden, tuple] | None = None
+        self._step: tuple[torch.Tensor, torch.Tensor, float, torch.Tensor] | None = None
+        self.last_positions: torch.Tensor | None = None  # of the latest evaluate/predict call
 
     def reset(self) -> None:
         self.hidden = None
+        self._step = None
 
     # -- normalisation ---------------------------------------------------------------------------
-    def norm_state(self, rel_pos: torch.Tensor, force: torch.Tensor) -> torch.Tensor:
-        """(…, M, 3) relative positions (m) and forces (N) -> normalised state block (…, M, 6)."""
-        x = torch.cat([rel_pos, force], dim=-1)
+    def measured_block(self, rel_pos: np.ndarray, force: np.ndarray) -> torch.Tensor:
+        """A measured block: relative positions (M, 3) m and forces (M, 3) N -> normalised (M, 6)."""
+        x = torch.cat([torch.as_tensor(rel_pos, dtype=torch.float32),
+                       torch.as_tensor(force, dtype=torch.float32)], dim=-1)
         return (x - self.mean[:6]) / self.std[:6]
 
-    def norm_input(self, v: torch.Tensor) -> torch.Tensor:
-        """(…, 3) inputs (N) -> normalised."""
-        return (v - self.mean[6:]) / self.std[6:]
+    def start(self, x0: torch.Tensor, force_now: np.ndarray, position_now: np.ndarray) -> None:
+        """Begin an MPC step from the latest measured block ``x0`` (normalised, (M, 6)), the latest
+        force (3,) N, held over the horizon as the predicted blocks' force channels, and the current
+        position (3,) m, which predictions are anchored to."""
+        f = torch.as_tensor(force_now, dtype=torch.float32)
+        held = ((f - self.mean[3:6]) / self.std[3:6]).expand(self.m, 3)
+        x_in = float(force_now[0]) if self.input_kind == "measured_force" else float(self.mean[6])
+        x_in_n = float((x_in - self.mean[6]) / self.std[6])
+        self._step = (x0, held, x_in_n, torch.as_tensor(position_now, dtype=torch.float32))
 
-    def held_x_input(self, latest_force_x: float) -> float:
-        """The X channel of a predicted input: the latest measured F_x for measured-force models,
-        the training mean for reference-force models (X has no reference force under the MPC)."""
-        return latest_force_x if self.input_kind == "measured_force" else float(self.mean[6])
+    def predict(self, u: torch.Tensor, horizon: int) -> torch.Tensor:
+        """Absolute positions (K, H, M, 3) m of candidate reference forces ``u`` (K, H, 2) N (Y, Z);
+        forces held over the horizon may be given as one block expanded (``u.stride(1) == 0``), which
+        runs the input branch once."""
+        if self._step is None:
+            raise RuntimeError("start() must be called before predict()")
+        x0, held, x_in_n, anchor = self._step
+        n = u.shape[0]
+        hb = 1 if u.stride(1) == 0 else horizon
+        v = torch.empty(n, hb, self.m, 3)
+        v[..., 0] = x_in_n
+        v[..., 1:] = ((u[:, :hb] - self.mean[7:]) / self.std[7:])[:, :, None, :]
+        pos = self.rollout(x0, v.expand(n, horizon, self.m, 3), held, anchor)
+        self.last_positions = pos
+        return pos
+
+    def evaluate(self, u: torch.Tensor, horizon: int, cost: CostFn) -> torch.Tensor:
+        """Costs (K,) of candidates ``u`` (K, H, 2) N: ``cost(predict(u), u)``."""
+        return cost(self.predict(u, horizon), u)
 
     # -- recurrent state -------------------------------------------------------------------------
-    def advance(self, state_block: torch.Tensor) -> None:
-        """Feed one measured, normalised block (M, 6) through the recurrent layers (reusing the
-        rollout's block 0 when this is the block the last rollouts started from)."""
+    def advance(self, state_block: torch.Tensor | None = None) -> None:
+        """Feed one measured, normalised block (M, 6) (default: the current step's) through the
+        recurrent layers (reusing the rollout's block 0 when it is the block the rollouts started
+        from)."""
+        if state_block is None:
+            if self._step is None:
+                raise RuntimeError("start() must be called before advance()")
+            state_block = self._step[0]
         if self.net.rnn is not None:
             self.hidden = self._block0(state_block)[1]
 
@@ -86,15 +124,9 @@ class BlockPredictor:
         cached = self._b0_cache
         if cached is not None and cached[0] is x0 and cached[1] is self.hidden:
             return cached[2]
-        net, c = self.net, self.net.config
         x = x0.unsqueeze(0)
-        rnn_out, hidden = None, self.hidden
-        if net.rnn is not None:
-            seq = (net.encode(x) if c.use_latent else x.flatten(-2)).unsqueeze(1)
-            y, hidden = net.rnn(seq, hidden)
-            rnn_out = y[:, 0]
-        state_in = net.encode(x) if c.state_branch_from == "latent" else x.flatten(-2)
-        out = (rnn_out, hidden, net.state_fc(state_in))
+        rnn_out, hidden = self.net.recur(x, self.hidden)
+        out = (rnn_out, hidden, self.net.state_features(x))
         self._b0_cache = (x0, self.hidden, out)
         return out
 

@@ -17,25 +17,33 @@ import hashlib
 import json
 import os
 import shutil
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from cutlab import __version__
-from cutlab.atomic import pid_alive
+from cutlab.atomic import pid_alive, rename_into_place
+from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.logs.trial_mcap import read_log
 from cutlab.preprocess import splits as splits_mod
 from cutlab.preprocess.blocks import TrialBlocks, cut_blocks
+from cutlab.preprocess.manifest import (
+    BlocksConfig,
+    Manifest,
+    Shard,
+    Stats,
+    TrialEntry,
+    folder_of,
+    split_order,
+)
 from cutlab.preprocess.resample import grid_samples, overlap, resample
-from cutlab.preprocess.shards import CHANNELS, block_table, channel_stats, write_json, write_shards
+from cutlab.preprocess.shards import block_table, channel_stats, write_shards
+from cutlab.progress import Progress, tell
 from cutlab.store.datasets import resolve_version
 from cutlab.store.trials import TrialStore
+from cutlab.versions import library_versions
 
-FORMAT = 1
 DEFAULT_SPLIT = "train=0.8,val=0.1,test=0.1"
 INPUT_KINDS = ("measured_force", "reference_force")
 _RATE_TOL = 1e-6
@@ -43,14 +51,25 @@ _RATE_TOL = 1e-6
 
 @dataclass(frozen=True)
 class PreprocessConfig:
-    block_size: int = 10
-    rate_hz: float = 100.0
+    block_size: int = 10  # M, samples per block
+    rate_hz: float = 100.0  # Hz
     split: str | None = None  # None: DEFAULT_SPLIT unless split_file or folds
     split_file: Path | None = None
     folds: int | None = None
     seed: int = 0
     input_kind: str = "measured_force"
     shard_rows: int = 50_000
+
+
+@dataclass(frozen=True)
+class PreprocessResult:
+    """What ``preprocess`` made (``status`` created) or found (``exists``)."""
+
+    dataset: str
+    folder: Path
+    config_hash: str  # first 12 hex digits
+    status: str
+    splits: dict[str, dict[str, int]] = field(default_factory=dict)  # split -> trials, blocks
 
 
 def clean_stale(version_dir: Path) -> None:
@@ -66,48 +85,35 @@ def clean_stale(version_dir: Path) -> None:
 
 def _check_config(cfg: PreprocessConfig) -> None:
     if cfg.block_size < 1:
-        raise InputError(f"--block-size {cfg.block_size}: must be at least 1")
+        raise ConfigError("preprocess.block_size", f" = {cfg.block_size}: must be at least 1")
     if not (np.isfinite(cfg.rate_hz) and cfg.rate_hz > 0):
-        raise InputError(f"--rate {cfg.rate_hz}: must be a positive number of Hz")
+        raise ConfigError("preprocess.rate_hz", f" = {cfg.rate_hz}: must be a positive number of Hz")
     if cfg.input_kind not in INPUT_KINDS:
-        raise InputError(f"--input {cfg.input_kind!r}: expected one of {', '.join(INPUT_KINDS)}")
+        raise ConfigError("preprocess.input_kind", f" = {cfg.input_kind!r}: expected one of "
+                          f"{', '.join(INPUT_KINDS)}")
     if cfg.shard_rows < 1:
-        raise InputError(f"shard rows {cfg.shard_rows}: must be at least 1")
+        raise ConfigError("preprocess.shard_rows", f" = {cfg.shard_rows}: must be at least 1")
     given = [x for x in ("split", "split_file", "folds") if getattr(cfg, x) is not None]
     if len(given) > 1:
-        raise InputError("--split, --split-file and --folds exclude each other; give one")
+        raise ConfigError(f"preprocess.{given[0]}", f": excludes preprocess.{given[1]}; give one of "
+                          "split, split_file and folds")
 
 
-def _assignment(cfg: PreprocessConfig, objects: dict[str, str]) -> tuple[dict[str, Any], dict[str, str],
-                                                                          dict[str, int]]:
-    """(config part, trial -> split, trial -> fold)."""
+def _assignment(cfg: PreprocessConfig, dataset: str, objects: dict[str, str]
+                ) -> tuple[BlocksConfig, dict[str, str], dict[str, int]]:
+    """(config, trial -> split, trial -> fold)."""
+    base = {"dataset": dataset, "block_size": cfg.block_size, "rate_hz": float(cfg.rate_hz),
+            "input": cfg.input_kind, "seed": cfg.seed, "shard_rows": cfg.shard_rows}
     if cfg.folds is not None:
         folds = splits_mod.assign_folds(objects, cfg.folds, cfg.seed)
-        return {"folds": cfg.folds}, dict.fromkeys(folds, "all"), folds
+        return BlocksConfig(**base, folds=cfg.folds), dict.fromkeys(folds, "all"), folds
     if cfg.split_file is not None:
         mapping = splits_mod.read_split_file(cfg.split_file, sorted(objects))
         digest = hashlib.sha256(json.dumps(mapping, sort_keys=True).encode()).hexdigest()
-        return {"split_file_sha256": digest}, mapping, dict.fromkeys(mapping, -1)
+        return BlocksConfig(**base, split_file_sha256=digest), mapping, dict.fromkeys(mapping, -1)
     fractions = splits_mod.parse_split(cfg.split or DEFAULT_SPLIT)
     mapping = splits_mod.assign_splits(objects, fractions, cfg.seed)
-    return {"split": fractions}, mapping, dict.fromkeys(mapping, -1)
-
-
-def config_doc(cfg: PreprocessConfig, dataset: str, split_part: dict[str, Any]) -> dict[str, Any]:
-    return {"format": FORMAT, "dataset": dataset, "block_size": cfg.block_size, "rate_hz": float(cfg.rate_hz),
-            "input": cfg.input_kind, "seed": cfg.seed, "shard_rows": cfg.shard_rows, **split_part}
-
-
-def config_hash(doc: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-
-
-def versions() -> dict[str, str]:
-    import pyarrow
-    import sklearn
-
-    return {"cutlab": __version__, "numpy": np.__version__, "pyarrow": pyarrow.__version__,
-            "scikit-learn": sklearn.__version__}
+    return BlocksConfig(**base, split=fractions), mapping, dict.fromkeys(mapping, -1)
 
 
 def _scale(train_state: np.ndarray, train_input: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,45 +129,42 @@ def _scale(train_state: np.ndarray, train_input: np.ndarray) -> tuple[np.ndarray
 
 
 def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
-               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Preprocess ``ref`` (``NAME`` or ``NAME@vK``); returns a summary (``status``: created/exists)."""
+               progress: Progress | None = None) -> PreprocessResult:
+    """Preprocess ``ref`` (``NAME`` or ``NAME@vK``); an existing folder of the same config is reused."""
     _check_config(cfg)
     name, version = resolve_version(store, ref)
     dataset = f"{name}@v{version}"
     ids = sorted(store.catalog.version_trials(name, version))
     rows = {t: store.catalog.trial(t) for t in ids}
     objects = {t: rows[t].object for t in ids}
-    split_part, split_of, fold_of = _assignment(cfg, objects)
-    config = config_doc(cfg, dataset, split_part)
-    digest = config_hash(config)
+    config, split_of, fold_of = _assignment(cfg, dataset, objects)
+    digest = config.digest()
     vdir = store.home.version_dir(name, version)
-    final = vdir / f"pre-{digest[:12]}"
-    summary = {"dataset": dataset, "folder": str(final), "config_hash": digest[:12]}
-    if (final / "manifest.json").exists():
-        return {**summary, "status": "exists", **_counts(json.loads((final / "manifest.json").read_text()))}
+    final = folder_of(vdir, digest)
+    if Manifest.exists_in(final):
+        return PreprocessResult(dataset, final, digest[:12], "exists", Manifest.load(final).counts())
 
     m, rate = cfg.block_size, cfg.rate_hz
     logs, resampled = {}, {}
     for i, t in enumerate(ids):
         logs[t] = read_log(store.path_of(t))
-        if progress:
-            progress(i + 1, len(ids))
+        tell(progress, "reading trials", i + 1, len(ids))
     # Validate everything before computing anything else.
     slow_id = min(ids, key=lambda t: min(logs[t].series[r].rate_hz for r in ("ee_pose", "wrench")))
     slowest = min(logs[slow_id].series[r].rate_hz for r in ("ee_pose", "wrench"))
     if rate > slowest * (1 + _RATE_TOL):
-        raise InputError(f"--rate {rate:g} Hz: above what trial {slow_id} supports (its slowest of "
-                         f"ee_pose and wrench is sampled at {slowest:.3f} Hz)")
+        raise ConfigError("preprocess.rate_hz", f" = {rate:g} Hz: above what trial {slow_id} supports "
+                          f"(its slowest of ee_pose and wrench is sampled at {slowest:.3f} Hz)")
     if cfg.input_kind == "reference_force":
         lacking = [t for t in ids if len(logs[t].series.get("reference_force") or ()) < 2]
         if lacking:
-            raise InputError(f"--input reference_force: trial {lacking[0]} has no logged reference force "
-                             f"({len(lacking)} of {len(ids)} trials lack it)")
+            raise ConfigError("preprocess.input_kind", f" = 'reference_force': trial {lacking[0]} has no "
+                              f"logged reference force ({len(lacking)} of {len(ids)} trials lack it)")
     lengths = {t: grid_samples(*overlap(logs[t]), rate) for t in ids}
     if all(n < m for n in lengths.values()):
         longest = max(ids, key=lambda t: lengths[t])
-        raise InputError(f"--block-size {m}: larger than every trial (the longest, {longest}, has "
-                         f"{lengths[longest]} samples at {rate:g} Hz)")
+        raise ConfigError("preprocess.block_size", f" = {m}: larger than every trial (the longest, "
+                          f"{longest}, has {lengths[longest]} samples at {rate:g} Hz)")
     short = [t for t in ids if lengths[t] // m < 2]
     if short:
         t = short[0]
@@ -175,62 +178,57 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
         blocks[t] = cut_blocks(resampled[t], m, cfg.input_kind)
     logs.clear()
 
-    split_names = sorted(set(split_of.values()), key=_split_order)
+    split_names = sorted(set(split_of.values()), key=split_order)
     fit_ids = ids if cfg.folds is not None else [t for t in ids if split_of[t] == "train"]
     mean, std = _scale(np.concatenate([blocks[t].state for t in fit_ids]),
                        np.concatenate([blocks[t].input for t in fit_ids]))
     fit_vals = np.concatenate([np.concatenate([blocks[t].state, blocks[t].input], axis=2).reshape(-1, 9)
                                for t in fit_ids]).astype(np.float64)
-    stats = {"fitted_on": "all" if cfg.folds is not None else "train", "channels": channel_stats(
-        fit_vals, mean, std), "order": list(CHANNELS)}
+    stats = Stats(fitted_on="all" if cfg.folds is not None else "train",
+                  channels=channel_stats(fit_vals, mean, std))
     del fit_vals
 
     clean_stale(vdir)
-    tmp = vdir / f".pre-{digest[:12]}.{os.getpid()}.part"
+    tmp = vdir / f".{final.name}.{os.getpid()}.part"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
-        shards = []
+        shards: list[Shard] = []
         for s in split_names:
             sids = [t for t in ids if split_of[t] == s]
             cols = _columns(sids, blocks, objects, s, fold_of, mean, std)
             shards += write_shards(tmp, s, block_table(cols), cfg.shard_rows)
-        trials = {t: {"object": objects[t], "split": split_of[t], "fold": fold_of[t],
-                      "samples": len(resampled[t]), "blocks": len(blocks[t]),
-                      "t0_ns": int(resampled[t].t_ns[0]), "source": rows[t].source} for t in ids}
-        manifest = {
-            "format": FORMAT, "config": config, "config_hash": digest, "dataset": dataset,
-            "splits": {s: [t for t in ids if split_of[t] == s] for s in split_names},
-            "trials": trials, "shards": shards,
-            "stats_sha256": write_json(tmp / "stats.json", stats),
-            "columns": {"state": f"{m} x 6 float32, normalised (relative position xyz, force xyz)",
-                        "input": f"{m} x 3 float32, normalised ({cfg.input_kind} during the block)",
-                        "state_raw": "as state, physical units (m, N)", "input_raw": "as input, N"},
-            "conventions": {
+        trials = {t: TrialEntry(object=objects[t], split=split_of[t], fold=fold_of[t],
+                                samples=len(resampled[t]), blocks=len(blocks[t]),
+                                t0_ns=int(resampled[t].t_ns[0]), source=rows[t].source) for t in ids}
+        manifest = Manifest(
+            config=config, config_hash=digest, dataset=dataset,
+            splits={s: tuple(t for t in ids if split_of[t] == s) for s in split_names},
+            trials=trials, shards=tuple(shards), stats_sha256=stats.save(tmp),
+            columns={"state": f"{m} x 6 float32, normalised (relative position xyz, force xyz)",
+                     "input": f"{m} x 3 float32, normalised ({cfg.input_kind} during the block)",
+                     "state_raw": "as state, physical units (m, N)", "input_raw": "as input, N"},
+            conventions={
                 "grid": "t_k = t0 + round(k*1e9/rate) ns, k < floor((t1-t0)*rate/1e9)+1, t0/t1 = overlap "
                         "of ee_pose and wrench; linear interpolation",
                 "blocks": "floor(samples / block_size) per trial; trailing samples dropped",
                 "relative_position": "block b: p - p[last step of block b-1]; block 0: p - p[sample 0]",
                 "input": "row b holds v_b (the input during block b); the model pairs x_b with v_{b+1}",
             },
-            "versions": versions(),
-        }
-        if cfg.folds is not None:
-            manifest["folds"] = [[t for t in ids if fold_of[t] == k] for k in range(cfg.folds)]
-        write_json(tmp / "manifest.json", manifest)
+            versions=library_versions("numpy", "pyarrow", "scikit-learn"),
+            folds=(tuple(tuple(t for t in ids if fold_of[t] == k) for k in range(cfg.folds))
+                   if cfg.folds is not None else None))
+        manifest.save(tmp)
         try:
-            os.rename(tmp, final)
+            rename_into_place(tmp, final)
         except OSError:
-            if not (final / "manifest.json").exists():
+            if not Manifest.exists_in(final):
                 raise
-            return {**summary, "status": "exists", **_counts(manifest)}
-        with contextlib.suppress(OSError):
-            fd = os.open(vdir, os.O_RDONLY)
-            os.fsync(fd)
-            os.close(fd)
+            return PreprocessResult(dataset, final, digest[:12], "exists", manifest.counts())
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return {**summary, "status": "created", **_counts(manifest)}
+        with contextlib.suppress(OSError):
+            shutil.rmtree(tmp, ignore_errors=True)
+    return PreprocessResult(dataset, final, digest[:12], "created", manifest.counts())
 
 
 def _columns(sids: list[str], blocks: dict[str, TrialBlocks], objects: dict[str, str], split: str,
@@ -249,16 +247,3 @@ def _columns(sids: list[str], blocks: dict[str, TrialBlocks], objects: dict[str,
         "input": ((input_raw - mean[6:]) / std[6:]).astype(np.float32),
         "state_raw": state_raw, "input_raw": input_raw,
     }
-
-
-def _counts(manifest: dict[str, Any]) -> dict[str, Any]:
-    per: dict[str, dict[str, int]] = {}
-    for info in manifest["trials"].values():
-        d = per.setdefault(info["split"], {"trials": 0, "blocks": 0})
-        d["trials"] += 1
-        d["blocks"] += info["blocks"]
-    return {"splits": dict(sorted(per.items(), key=lambda kv: _split_order(kv[0])))}
-
-
-def _split_order(name: str) -> tuple[int, str]:
-    return (splits_mod.SPLITS.index(name) if name in splits_mod.SPLITS else len(splits_mod.SPLITS), name)

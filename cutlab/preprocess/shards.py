@@ -1,18 +1,16 @@
-"""Parquet shards of blocks, channel statistics and the folder's JSON files (deterministic bytes)."""
+"""Parquet shards of blocks and the channel statistics (deterministic bytes)."""
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-CHANNELS = ("pos_x", "pos_y", "pos_z", "force_x", "force_y", "force_z", "input_x", "input_y", "input_z")
+from cutlab.atomic import write_durable
+from cutlab.preprocess.manifest import CHANNELS, ChannelStats, Shard
+
 QUANTILES = (0.01, 0.05, 0.5, 0.95, 0.99)
 
 
@@ -38,15 +36,7 @@ def block_table(cols: dict[str, np.ndarray]) -> pa.Table:
     })
 
 
-def _fsync_write(path: Path, data: bytes) -> str:
-    with open(path, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    return hashlib.sha256(data).hexdigest()
-
-
-def write_shards(folder: Path, split: str, table: pa.Table, max_rows: int) -> list[dict[str, Any]]:
+def write_shards(folder: Path, split: str, table: pa.Table, max_rows: int) -> list[Shard]:
     """``<split>-<nnnnn>.parquet`` files of at most ``max_rows`` rows (zstd); their manifest entries."""
     out = []
     for i, start in enumerate(range(0, max(table.num_rows, 1), max_rows)):
@@ -56,23 +46,18 @@ def write_shards(folder: Path, split: str, table: pa.Table, max_rows: int) -> li
         name = f"{split}-{i:05d}.parquet"
         sink = pa.BufferOutputStream()
         pq.write_table(part, sink, compression="zstd", row_group_size=max_rows)
-        digest = _fsync_write(folder / name, sink.getvalue().to_pybytes())
-        out.append({"file": name, "split": split, "rows": part.num_rows, "sha256": digest})
+        digest = write_durable(folder / name, sink.getvalue().to_pybytes())
+        out.append(Shard(file=name, split=split, rows=part.num_rows, sha256=digest))
     return out
 
 
-def write_json(path: Path, doc: dict[str, Any]) -> str:
-    return _fsync_write(path, (json.dumps(doc, indent=2, sort_keys=True) + "\n").encode("utf-8"))
-
-
-def channel_stats(values: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict[str, Any]:
+def channel_stats(values: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict[str, ChannelStats]:
     """Per channel (columns of ``values``, N x 9): the scaler's mean/std plus count, min, max, quantiles."""
     q = np.quantile(values, QUANTILES, axis=0) if len(values) else np.full((len(QUANTILES), 9), np.nan)
     out = {}
     for c, name in enumerate(CHANNELS):
-        out[name] = {
-            "mean": float(mean[c]), "std": float(std[c]), "count": int(values.shape[0]),
-            "min": float(values[:, c].min()), "max": float(values[:, c].max()),
-            "quantiles": {f"q{round(p * 100):02d}": float(q[i, c]) for i, p in enumerate(QUANTILES)},
-        }
+        out[name] = ChannelStats(
+            mean=float(mean[c]), std=float(std[c]), count=int(values.shape[0]),
+            min=float(values[:, c].min()), max=float(values[:, c].max()),
+            quantiles={f"q{round(p * 100):02d}": float(q[i, c]) for i, p in enumerate(QUANTILES)})
     return out

@@ -1,12 +1,12 @@
 """Typed configuration of the rig: robot, knife, sensor, rates and limits.
 
 Every value carries its unit and the reason for its default. Library code takes these dataclasses;
-the CLI builds them (``--param KEY=VALUE`` overrides a field by its dotted name).
+the CLI builds them once with :func:`rig_config` (``--param KEY=VALUE`` sets a field by its dotted
+name, e.g. ``robot.force_limit=25``), and they travel typed from there (campaign ids hash them).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -140,54 +140,13 @@ class RigConfig:
                 f"control_rate ({self.control_rate:g} Hz)")
         return n
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
 
 
-def _coerce(value: str, current: Any, key: str) -> Any:
-    if isinstance(current, bool):
-        if value.lower() in ("1", "true", "yes", "on"):
-            return True
-        if value.lower() in ("0", "false", "no", "off"):
-            return False
-        raise InputError(f"--param {key}: expected true or false, got {value!r}")
-    if isinstance(current, int):
-        try:
-            return int(value)
-        except ValueError:
-            raise InputError(f"--param {key}: expected an integer, got {value!r}") from None
-    if isinstance(current, float):
-        try:
-            return float(value)
-        except ValueError:
-            raise InputError(f"--param {key}: expected a number, got {value!r}") from None
-    return value
+def rig_config(overrides: dict[str, Any] | None = None) -> RigConfig:
+    """The default rig with dotted-key overrides (``{"robot.force_limit": 25}``), typed and checked:
+    a bad key or value is a :class:`cutlab.config.ConfigError` naming ``rig.<key>``."""
+    from cutlab.config import with_overrides
 
-
-def apply_overrides(obj: Any, overrides: dict[str, str], prefix: str = "") -> Any:
-    """Return a copy of a (nested) frozen dataclass with dotted-key string overrides applied.
-
-    ``{"robot.force_limit": "25"}`` sets ``obj.robot.force_limit = 25.0``. Unknown keys raise
-    :class:`InputError` naming the key and the known ones.
-    """
-    by_head: dict[str, dict[str, str]] = {}
-    direct: dict[str, str] = {}
-    for key, value in overrides.items():
-        head, _, rest = key.partition(".")
-        if rest:
-            by_head.setdefault(head, {})[rest] = value
-        else:
-            direct[head] = value
-    names = {f.name for f in dataclasses.fields(obj)}
-    changes: dict[str, Any] = {}
-    for key, value in direct.items():
-        if key not in names or dataclasses.is_dataclass(getattr(obj, key)):
-            raise InputError(f"--param {prefix}{key}: unknown parameter "
-                             f"(known: {', '.join(sorted(names))})")
-        changes[key] = _coerce(value, getattr(obj, key), prefix + key)
-    for head, sub in by_head.items():
-        if head not in names or not dataclasses.is_dataclass(getattr(obj, head)):
-            raise InputError(f"--param {prefix}{head}: unknown parameter group "
-                             f"(known: {', '.join(sorted(names))})")
-        changes[head] = apply_overrides(getattr(obj, head), sub, prefix + head + ".")
-    return dataclasses.replace(obj, **changes)
+    cfg = with_overrides(RigConfig(), overrides or {}, "rig")
+    _ = cfg.substeps  # the rates must fit before any trial runs
+    return cfg

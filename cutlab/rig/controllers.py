@@ -213,11 +213,11 @@ class FixedTrajectoryController:
         return Action(cmd_vel=u, reference_force=f_r, desired_position=pd)
 
 
-def make_controller(name: str, overrides: dict[str, str] | None = None) -> FixedTrajectoryController:
-    """Build a controller by name with ``controller.<field>`` overrides (strings, parsed)."""
-    from cutlab.rig.config import apply_overrides
+def make_controller(name: str, overrides: dict[str, Any] | None = None) -> FixedTrajectoryController:
+    """A controller by name with field overrides (``{"k_a": 0.008}``; errors name ``controller.<key>``)."""
+    from cutlab.config import with_overrides
 
     if name != "fixed":
         raise InputError(f"unknown controller '{name}' (known: fixed)")
-    cfg = apply_overrides(FixedTrajectoryConfig(), overrides or {}, prefix="controller.")
+    cfg = with_overrides(FixedTrajectoryConfig(), overrides or {}, "controller")
     return FixedTrajectoryController(cfg)

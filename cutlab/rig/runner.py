@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from cutlab import __version__
+from cutlab.config import to_table
 from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import Controller, Observation
 from cutlab.rig.objects import ObjectClass, sample_instance
@@ -133,7 +134,7 @@ def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
             "controller": {"name": controller.name, "params": controller.params()},
             "seed": seed,
             "rates": {"physics_hz": config.physics_rate, "control_hz": config.control_rate},
-            "rig": config.to_dict(),
+            "rig": to_table(config),
             "rig_version": RIG_VERSION,
             "cutlab_version": __version__,
             "tare_time_s": t_offset,

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from cutlab.errors import InputError
+from cutlab.progress import Progress, tell
 from cutlab.store.trials import TrialStore, sha256_file
 
 KIND_MCAP = "mcap"
@@ -184,12 +185,17 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
 
 
 def ingest(store: TrialStore, paths: Iterable[Path], options: IngestOptions,
-           progress: Callable[[IngestResult], None] | None = None) -> IngestSummary:
-    """Ingest every input found under ``paths``; ``progress`` is told after each."""
+           progress: Progress | None = None,
+           on_result: Callable[[IngestResult], None] | None = None) -> IngestSummary:
+    """Ingest every input found under ``paths``: ``progress("ingest", done, total)`` and
+    ``on_result(result)`` after each."""
     summary = IngestSummary()
-    for path, kind in discover(paths):
+    found = discover(paths)
+    tell(progress, "ingest", 0, len(found))
+    for i, (path, kind) in enumerate(found):
         result = ingest_one(store, path, kind, options)
         summary.results.append(result)
-        if progress:
-            progress(result)
+        if on_result:
+            on_result(result)
+        tell(progress, "ingest", i + 1, len(found))
     return summary

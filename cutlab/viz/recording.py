@@ -39,8 +39,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from cutlab.errors import CutlabError, InputError
-from cutlab.eval.jobs import sidecar_path
 from cutlab.logs.trial_mcap import read_metadata, read_trial
+from cutlab.paths import sidecar_path
 from cutlab.rig.config import KnifeConfig
 from cutlab.rig.mjcf import OBJECT_LENGTH
 from cutlab.trial import TrialRecord

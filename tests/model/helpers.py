@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cutlab.preprocess.shards import CHANNELS, block_table, channel_stats, write_json, write_shards
+from cutlab.preprocess.manifest import BlocksConfig, Manifest, Stats, TrialEntry
+from cutlab.preprocess.shards import block_table, channel_stats, write_shards
 
 SPLITS = {"train": 6, "val": 2, "test": 2}
 
@@ -38,8 +39,8 @@ def synthetic_pre(folder: Path, m: int = 4, blocks: int = 16, seed: int = 0) -> 
             ids.append(tid)
             states.append(state)
             inputs.append(v)
-            trials[tid] = {"object": "cake", "split": split, "fold": -1, "samples": blocks * m,
-                           "blocks": blocks, "t0_ns": 0, "source": "synthetic"}
+            trials[tid] = TrialEntry(object="cake", split=split, fold=-1, samples=blocks * m,
+                                     blocks=blocks, t0_ns=0, source="synthetic")
         splits[split] = ids
         s = np.concatenate(states).astype(np.float32)
         i = np.concatenate(inputs).astype(np.float32)
@@ -53,14 +54,12 @@ def synthetic_pre(folder: Path, m: int = 4, blocks: int = 16, seed: int = 0) -> 
     mean = np.zeros(9)
     std = np.array([0.001] * 3 + [1.0] * 6)
     vals = np.concatenate([s.reshape(-1, 6), i.reshape(-1, 3)], axis=1)
-    write_json(folder / "stats.json", {"fitted_on": "train", "channels": channel_stats(vals, mean, std),
-                                       "order": list(CHANNELS)})
-    write_json(folder / "manifest.json", {
-        "format": 1, "dataset": "syn@v1", "config_hash": "0" * 64, "splits": splits, "trials": trials,
-        "shards": shards,
-        "config": {"format": 1, "dataset": "syn@v1", "block_size": m, "rate_hz": 100.0,
-                   "input": "measured_force", "seed": 0, "shard_rows": 10_000,
-                   "split": {"train": 0.6, "val": 0.2, "test": 0.2}}})
+    stats_sha = Stats(fitted_on="train", channels=channel_stats(vals, mean, std)).save(folder)
+    config = BlocksConfig(dataset="syn@v1", block_size=m, rate_hz=100.0, input="measured_force", seed=0,
+                          shard_rows=10_000, split={"train": 0.6, "val": 0.2, "test": 0.2})
+    Manifest(config=config, config_hash="0" * 64, dataset="syn@v1", splits=splits, trials=trials,
+             shards=tuple(shards), stats_sha256=stats_sha, columns={}, conventions={}, versions={}
+             ).save(folder)
     return folder
 
 
@@ -78,8 +77,8 @@ def synthetic_kfold_pre(folder: Path, k: int = 3, trials: int = 6, m: int = 4, b
         states.append(state)
         inputs.append(v)
         folds.append(t % k)
-        info[tid] = {"object": "cake", "split": "all", "fold": t % k, "samples": blocks * m, "blocks": blocks,
-                     "t0_ns": 0, "source": "synthetic"}
+        info[tid] = TrialEntry(object="cake", split="all", fold=t % k, samples=blocks * m, blocks=blocks,
+                               t0_ns=0, source="synthetic")
     n = trials
     s = np.concatenate(states).astype(np.float32)
     i = np.concatenate(inputs).astype(np.float32)
@@ -91,12 +90,12 @@ def synthetic_kfold_pre(folder: Path, k: int = 3, trials: int = 6, m: int = 4, b
             "state_raw": s * 0.001, "input_raw": i}
     shards = write_shards(folder, "all", block_table(cols), 10_000)
     vals = np.concatenate([s.reshape(-1, 6), i.reshape(-1, 3)], axis=1)
-    write_json(folder / "stats.json", {"fitted_on": "all", "order": list(CHANNELS), "channels": channel_stats(
-        vals, np.zeros(9), np.array([0.001] * 3 + [1.0] * 6))})
-    write_json(folder / "manifest.json", {
-        "format": 1, "dataset": "syn@v1", "config_hash": "1" * 64, "splits": {"all": ids}, "trials": info,
-        "shards": shards,
-        "folds": [[t for t, fo in zip(ids, folds, strict=True) if fo == j] for j in range(k)],
-        "config": {"format": 1, "dataset": "syn@v1", "block_size": m, "rate_hz": 100.0,
-                   "input": "measured_force", "seed": 0, "shard_rows": 10_000, "folds": k}})
+    stats_sha = Stats(fitted_on="all", channels=channel_stats(
+        vals, np.zeros(9), np.array([0.001] * 3 + [1.0] * 6))).save(folder)
+    config = BlocksConfig(dataset="syn@v1", block_size=m, rate_hz=100.0, input="measured_force", seed=0,
+                          shard_rows=10_000, folds=k)
+    Manifest(config=config, config_hash="1" * 64, dataset="syn@v1", splits={"all": tuple(ids)}, trials=info,
+             shards=tuple(shards), stats_sha256=stats_sha, columns={}, conventions={}, versions={},
+             folds=tuple(tuple(t for t, fo in zip(ids, folds, strict=True) if fo == j) for j in range(k))
+             ).save(folder)
     return folder

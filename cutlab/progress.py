@@ -1,0 +1,18 @@
+"""The one progress callback every long job takes: ``progress(phase, done, total)``.
+
+``phase`` names the step ("collect", "tuning mpc", "train ae", ...); ``done`` of ``total`` units of
+it are finished. Jobs call it once at the start of a phase (``done`` may be above 0 when a resumed
+job finds work already done) and after each unit. The CLI draws one bar per phase.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+Progress = Callable[[str, int, int], None]
+
+
+def tell(progress: Progress | None, phase: str, done: int, total: int) -> None:
+    """Call ``progress`` if there is one."""
+    if progress is not None:
+        progress(phase, done, total)
