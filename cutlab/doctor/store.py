@@ -166,24 +166,33 @@ def check_runs(home: Home) -> Check:
     if not home.runs.is_dir():
         return Check("runs", OK, f"no runs yet ({home.runs})")
     try:
-        from cutlab.model.runs import RunDoc
+        from cutlab.documents import read_json
+        from cutlab.model.runs import FORMAT, RunDoc
     except Exception as exc:
         return Check("runs", WARN, f"cannot read runs: {type(exc).__name__}: {exc}",
                      "fix the torch check above first")
     counts: dict[str, int] = {}
     stopped, unsure, corrupt = [], [], []
     for d in sorted(p for p in home.runs.iterdir() if RunDoc.exists_in(p)):
+        # Only the status is looked at (not the whole typed document): doctor reports on runs that a
+        # newer or damaged run.json would keep from loading.
         try:
-            doc = RunDoc.load(d)
+            doc = read_json(RunDoc.path_in(d), RunDoc.FILE)
+            if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+                raise InputError(f"{RunDoc.path_in(d)}: not a cutlab run.json of format {FORMAT}")
         except InputError as exc:
             corrupt.append(str(exc))
             continue
-        counts[doc.status] = counts.get(doc.status, 0) + 1
-        if doc.status == "interrupted":
+        status = str(doc.get("status"))
+        counts[status] = counts.get(status, 0) + 1
+        if status == "interrupted":
             stopped.append(d.name)
-        elif doc.status == "running" and doc.host == platform.node():
-            # run.json records no process id: only its owner can say whether it still runs.
-            unsure.append(d.name)
+        elif status == "running" and doc.get("host") in (None, platform.node()):
+            pid = doc.get("pid")
+            if not isinstance(pid, int):
+                unsure.append(d.name)
+            elif not pid_alive(pid):
+                stopped.append(d.name)
     detail = ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) or "none"
     if not (stopped or unsure or corrupt):
         return Check("runs", OK, f"{_n(sum(counts.values()), 'run')}: {detail}")

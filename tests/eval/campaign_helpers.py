@@ -2,25 +2,32 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from cutlab.model.train import save_torch
+from cutlab.model.package import write_model
+from cutlab.model.runs import RunDataset, RunDoc
+from cutlab.model.stages import RunConfig, TrainConfig
+from cutlab.preprocess.manifest import BlocksConfig, Manifest, TrialEntry
 from tests.mpc.helpers import tiny_meta, tiny_net
 
 
 def tiny_run(home: Path, run_id: str = "tiny", seen: tuple[str, ...] = ("cake",)) -> str:
     pre = home / "datasets" / "x" / "v1" / "pre-abc"
     pre.mkdir(parents=True)
-    trials = {f"{i:064x}": {"object": o, "split": "train"} for i, o in enumerate(seen)}
-    (pre / "manifest.json").write_text(json.dumps({"trials": trials}))
+    trials = {f"{i:064x}": TrialEntry(object=o, split="train", fold=-1, samples=20, blocks=2, t0_ns=0,
+                                      source="sim") for i, o in enumerate(seen)}
+    Manifest(config=BlocksConfig(dataset="x@v1", block_size=10, rate_hz=100.0, input="measured_force",
+                                 seed=0, shard_rows=10, split={"train": 1.0}),
+             config_hash="0" * 64, dataset="x@v1", splits={"train": tuple(trials)}, trials=trials,
+             shards=(), stats_sha256="0" * 64, columns={}, conventions={}, versions={}).save(pre)
     run = home / "runs" / run_id
-    (run / "model").mkdir(parents=True)
-    (run / "run.json").write_text(json.dumps({
-        "run_id": run_id, "status": "done",
-        "dataset": {"folder": "datasets/x/v1/pre-abc", "manifest_sha256": "0" * 64, "ref": "x@v1"}}))
     net = tiny_net(m=10)
-    meta = {**tiny_meta(m=10, horizon=2), "format": 1, "architecture": net.config.to_dict()}
-    save_torch(run / "model" / "weights.pt", net.state_dict())
-    (run / "model" / "model.json").write_text(json.dumps(meta))
+    package = tiny_meta(m=10, horizon=2)
+    RunDoc(run_id=run_id, status="done", created="2026-01-01T00:00:00Z", updated="2026-01-01T00:00:00Z",
+           dataset=RunDataset(ref="x@v1", pre="pre-abc", folder="datasets/x/v1/pre-abc",
+                              manifest_sha256=Manifest.file_sha256(pre), block_size=10, rate_hz=100.0,
+                              input="measured_force"),
+           config=RunConfig(net.config, TrainConfig(horizon=2)), seed=0, stages_requested=("full",),
+           stages={}, code_version="test", versions={}, host="test").save(run)
+    write_model(run / "model", net, package)
     return run_id

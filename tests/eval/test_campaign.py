@@ -11,13 +11,16 @@ from typer.testing import CliRunner
 
 from cutlab.cli import app
 from cutlab.eval.campaign import RESULT_COLUMNS, CampaignConfig, run_campaign
+from cutlab.config import to_table
 from cutlab.eval.tuning import TUNING_SEED_BASE, TuningConfig, baseline_candidates
+from cutlab.mpc.controller import MpcConfig
 from cutlab.paths import Home
+from cutlab.rig.config import RigConfig, rig_config
 from cutlab.viz.recording import verify_recording
 from tests.eval.campaign_helpers import tiny_run
 
-RIG = (("time_limit", "10.0"),)
-MPC = {"samples": 32}
+RIG = RigConfig(time_limit=10.0)
+MPC = MpcConfig(samples=32)
 
 
 class Killed(Exception):
@@ -26,7 +29,7 @@ class Killed(Exception):
 
 def _cfg(run: str, **kw) -> CampaignConfig:
     base = dict(run=run, objects=("cake", "carrot"), trials=2, controllers=("mpc", "baseline"), workers=1,
-                tuning=TuningConfig(candidates=2, seeds=1), mpc=MPC, rig_overrides=RIG)
+                tuning=TuningConfig(candidates=2, seeds=1), mpc=MPC, rig=RIG)
     return CampaignConfig(**{**base, **kw})
 
 
@@ -49,7 +52,7 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
     assert len(rows_before) == 2
 
     summary = run_campaign(cfg, home)
-    assert (summary["trials"], summary["ran"], summary["skipped"]) == (8, 6, 2)
+    assert (summary.trials, summary.ran, summary.skipped) == (8, 6, 2)
     for name, mtime in rows_before.items():  # finished trials were not redone
         assert (folder / "trials" / name).stat().st_mtime_ns == mtime
 
@@ -70,9 +73,10 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
 
     campaign = json.loads((folder / "campaign.json").read_text())
     assert set(campaign["tuning"]) == {"baseline", "mpc"}
-    assert campaign["tuning"]["mpc"]["objects"] == ["cake"]  # tuned on seen classes only
+    assert campaign["tuning"]["mpc"]["mpc"]["objects"] == ["cake"]  # tuned on seen classes only
     assert campaign["tuning"]["baseline"]["carrot"]["seeds"] == [TUNING_SEED_BASE]
-    assert campaign["controller_params"]["baseline"]["cake"] in baseline_candidates(cfg.tuning)
+    assert campaign["controller_params"]["baseline"]["cake"] in [to_table(c) for c in
+                                                               baseline_candidates(cfg.tuning)]
 
     assert campaign["run"] == run and campaign["controllers"] == ["mpc", "baseline"]
     html = (folder / "report.html").read_text()
@@ -82,15 +86,15 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
 
     # Tuning is cached: a second campaign (another name) reuses it and runs only its own trials.
     again = run_campaign(_cfg(run, name="again", objects=("cake",), trials=1), home)
-    assert again["ran"] == 2
+    assert again.ran == 2
 
 
 def test_campaign_logs_ingest_back(tmp_path):
     home = Home(tmp_path)
     run = tiny_run(tmp_path)
     summary = run_campaign(_cfg(run, objects=("cake",), trials=1, tune_mpc=False, tune_baseline=False), home)
-    assert summary["ran"] == 2
-    trials = summary["folder"] + "/trials"
+    assert summary.ran == 2
+    trials = str(summary.folder / "trials")
     res = CliRunner().invoke(app, ["--home", str(tmp_path), "--json", "ingest", trials])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
@@ -120,16 +124,38 @@ def test_cli_eval_errors_and_json(tmp_path):
 
 
 def test_a_row_of_another_controller_is_not_done(tmp_path):
-    from cutlab.eval.campaign import _row_done, spec_sha
+    from cutlab.eval.campaign import _row_done
     from cutlab.eval.controllers import ControllerSpec
+    from cutlab.rig.controllers import FixedTrajectoryConfig
 
-    tuned = ControllerSpec("baseline", {"k_a": 0.008})
-    retuned = ControllerSpec("baseline", {"k_a": 0.004})
+    tuned = ControllerSpec.baseline(FixedTrajectoryConfig(k_a=0.008))
+    retuned = ControllerSpec.baseline(FixedTrajectoryConfig(k_a=0.004))
     (tmp_path / "t.mcap").write_bytes(b"log")
     row = tmp_path / "t.json"
-    row.write_text(json.dumps({"controller_sha": spec_sha(tuned)}))
-    assert _row_done(row, tmp_path / "t.mcap", spec_sha(tuned))
-    assert not _row_done(row, tmp_path / "t.mcap", spec_sha(retuned))
-    assert spec_sha(ControllerSpec("mpc", {}, "/a/model")) == spec_sha(ControllerSpec("mpc", {}, "/b/model"))
+    row.write_text(json.dumps({"controller_sha": tuned.sha()}))
+    assert _row_done(row, tmp_path / "t.mcap", tuned.sha())
+    assert not _row_done(row, tmp_path / "t.mcap", retuned.sha())
+    assert (ControllerSpec.mpc("mpc", MpcConfig(), "/a/model").sha()
+            == ControllerSpec.mpc("mpc", MpcConfig(), "/b/model").sha())
     row.write_text("{torn")
-    assert not _row_done(row, tmp_path / "t.mcap", spec_sha(tuned))
+    assert not _row_done(row, tmp_path / "t.mcap", tuned.sha())
+
+
+def test_equal_settings_give_equal_campaign_ids(tmp_path):
+    """The id hashes typed values: time_limit=30 and time_limit=30.0 are one campaign, 31 another; so
+    are an MPC table given as integers or floats."""
+    from cutlab.config import parse_assignments
+    from cutlab.eval.campaign import campaign_id, protocol
+    from cutlab.model.runs import RunDoc
+
+    run = RunDoc.load(tmp_path / "runs" / tiny_run(tmp_path))
+
+    def cid(rig_items: list[str], mpc_items: list[str]) -> str:
+        cfg = _cfg(run.run_id, rig=rig_config(parse_assignments(rig_items)),
+                   mpc=MpcConfig.from_dict(parse_assignments(mpc_items, "--mpc")))
+        return campaign_id(cfg, protocol(cfg, run))
+
+    assert cid(["time_limit=30"], ["k_a=1"]) == cid(["time_limit=30.0"], ["k_a=1.0"])
+    assert cid(["robot.force_limit=25"], []) == cid(["robot.force_limit=25.0"], [])
+    assert cid(["time_limit=30"], []) != cid(["time_limit=31"], [])
+    assert cid([], []) != cid([], ["samples=999"])

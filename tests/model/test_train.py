@@ -13,11 +13,17 @@ import pytest
 import torch
 
 from cutlab.cli import app
+from cutlab.config import to_table
 from cutlab.data.blocks import BlockDataset
 from cutlab.errors import InputError
+from cutlab.model import cv as cv_mod
+from cutlab.model import evaluate as evaluate_mod
+from cutlab.model import runs as runs_mod
+from cutlab.model import train as train_mod
+from cutlab.model.checkpoints import load_torch
 from cutlab.model.network import CELLS, DynamicsConfig, DynamicsNet
 from cutlab.model.package import load_model
-from cutlab.model.train import STAGES, create_cv, create_run, load_config, load_torch, train_cv, train_run
+from cutlab.model.stages import STAGES, RunConfig, load_config
 from cutlab.paths import Home
 from tests.model.helpers import synthetic_kfold_pre, synthetic_pre
 from tests.preprocess.helpers import cli, home_with, preprocess, runner
@@ -32,6 +38,27 @@ class Stop(Exception):
     pass
 
 
+# The documents as their JSON, as the files hold them.
+def train_run(*args, **kw) -> dict:
+    return train_mod.train_run(*args, **kw).to_dict()
+
+
+def train_cv(*args, **kw) -> dict:
+    return cv_mod.train_cv(*args, **kw).to_dict()
+
+
+def create_run(home, folder, mcfg, tcfg, stages, name):
+    return runs_mod.create_run(home, folder, RunConfig(mcfg, tcfg), stages, name)
+
+
+def create_cv(home, folder, mcfg, tcfg, stages, name):
+    return cv_mod.create_cv(home, folder, RunConfig(mcfg, tcfg), stages, name)
+
+
+def evaluate(*args, **kw) -> dict:
+    return to_table(evaluate_mod.evaluate(*args, **kw))
+
+
 @pytest.fixture
 def home(tmp_path: Path) -> Home:
     synthetic_pre(tmp_path / "datasets" / "syn" / "v1" / "pre-000000000000")
@@ -41,7 +68,7 @@ def home(tmp_path: Path) -> Home:
 def _new(home: Home, stages=STAGES, name: str = "t", **over) -> Path:
     folder = home.root / "datasets" / "syn" / "v1" / "pre-000000000000"
     mcfg, tcfg = load_config(None, 4, {**FAST, **over})
-    return create_run(home, "syn@v1", folder, mcfg, tcfg, stages, name)
+    return create_run(home, folder, mcfg, tcfg, stages, name)
 
 
 def _ck(run: Path, stage: str) -> dict:
@@ -152,8 +179,9 @@ def test_corrupt_and_mismatched_checkpoints(home: Home):
     with pytest.raises(InputError, match=r"another configuration \(differs in train.lr\)"):
         train_run(home, run)
     with pytest.raises(InputError, match="corrupt or unreadable model weights"):
-        (home.root / "m").mkdir()
-        (home.root / "m" / "model.json").write_text(json.dumps({"architecture": {"block_size": 4}}))
+        from tests.mpc.helpers import tiny_meta
+
+        tiny_meta(m=4).save(home.root / "m")
         (home.root / "m" / "weights.pt").write_bytes(b"not a zip")
         load_model(home.root / "m")
 
@@ -241,7 +269,6 @@ def test_cli_train_runs_and_no_absolute_paths(sim_home: Path, tmp_path: Path):
 
 
 def test_evaluate_against_baselines(home: Home):
-    from cutlab.model.evaluate import evaluate
 
     run = _new(home, stages=("single", "full"))
     train_run(home, run)
@@ -264,11 +291,11 @@ def test_cross_validation_by_fold(tmp_path: Path):
     home = Home(tmp_path)
     mcfg, tcfg = load_config(None, 4, {**FAST, "ae_epochs": 2, "single_epochs": 2, "full_epochs": 2})
     with pytest.raises(InputError, match="--cv"):
-        create_run(home, "syn@v1", folder, mcfg, tcfg, STAGES, "x")
+        create_run(home, folder, mcfg, tcfg, STAGES, "x")
     with pytest.raises(InputError, match="not a k-fold"):
         synthetic_pre(tmp_path / "plain")
-        create_cv(home, "syn@v1", tmp_path / "plain", mcfg, tcfg, STAGES, "x")
-    run = create_cv(home, "syn@v1", folder, mcfg, tcfg, STAGES, "cv")
+        create_cv(home, tmp_path / "plain", mcfg, tcfg, STAGES, "x")
+    run = create_cv(home, folder, mcfg, tcfg, STAGES, "cv")
     doc = train_cv(home, run)
     assert doc["status"] == "done" and doc["kind"] == "cv" and doc["folds"] == 3
     cv = json.loads((run / "cv.json").read_text())

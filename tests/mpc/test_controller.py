@@ -153,8 +153,7 @@ def test_latency_applied_as_a_delay(monkeypatch):
 def test_rate_mismatch_is_an_input_error():
     from cutlab.errors import InputError
 
-    meta = tiny_meta()
-    meta["rate_hz"] = 50.0
+    meta = tiny_meta(rate_hz=50.0)
     with pytest.raises(InputError, match="50 Hz"):
         _drive(MpcController(tiny_net(), meta, MpcConfig(samples=8)), 2)
 
@@ -177,9 +176,8 @@ def test_mpc_trial_on_the_rig_logs_its_steps(tmp_path):
 def test_a_position_constant_in_the_data_is_predicted_as_that_constant():
     # On the rig X is held exactly: rel_x is 0 in every training block and its std is 1 by
     # convention. A prediction on it must not be read in metres.
-    meta = tiny_meta(m=10)
-    meta["stats"]["channels"]["rel_x"].update(min=0.0, max=0.0, std=1.0)
-    meta["stats"]["channels"]["rel_y"].update(min=-0.01, max=0.01)
+    meta = tiny_meta(m=10, channels={"pos_x": {"min": 0.0, "max": 0.0, "std": 1.0},
+                                     "pos_y": {"min": -0.01, "max": 0.01}})
     pred = BlockPredictor(tiny_net(), meta)
     v = torch.randn(5, 3, 10, 3, generator=torch.Generator().manual_seed(0))
     anchor = torch.tensor([0.02, 0.0, 0.03])

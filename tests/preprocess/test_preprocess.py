@@ -260,9 +260,11 @@ def test_errors_exit_2_and_write_nothing(sim_logs, tmp_path):
     home = home_with(tmp_path / "h", sim_logs)
     _assert_error(home, ["nope@v1"], "nope", "does not exist")
     _assert_error(home, ["d@v7"], "d@v7", "does not exist")
-    _assert_error(home, ["d@v1", "--block-size", "0"], "--block-size 0")
-    _assert_error(home, ["d@v1", "--rate", "500"], "--rate 500", "supports")
-    _assert_error(home, ["d@v1", "--block-size", "5000"], "--block-size 5000", "larger than every trial")
+    # Errors name the config key and the option that sets it.
+    _assert_error(home, ["d@v1", "--block-size", "0"], "preprocess.block_size = 0", "--block-size")
+    _assert_error(home, ["d@v1", "--rate", "500"], "preprocess.rate_hz = 500", "--rate", "supports")
+    _assert_error(home, ["d@v1", "--block-size", "5000"], "block_size = 5000", "--block-size",
+                  "larger than every trial")
     _assert_error(home, ["d@v1", "--block-size", "150"], "shorter than 2 blocks", "201 samples")
     _assert_error(home, ["d@v1", "--split", "train=0.5,val=0.1"], "--split", "sum")
     _assert_error(home, ["d@v1", "--split", "train:0.8"], "--split")
