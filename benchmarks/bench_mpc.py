@@ -39,29 +39,30 @@ import numpy as np
 import torch
 
 from cutlab.model.network import DynamicsConfig, DynamicsNet, Hidden
+from cutlab.model.package import ModelPackage, TrainedOn
 from cutlab.mpc.controller import MpcConfig, MpcController
 from cutlab.mpc.cost import CostWeights, trajectory_cost
 from cutlab.mpc.predictor import BlockPredictor, _expand
+from cutlab.preprocess.manifest import CHANNELS, ChannelStats, Stats
 from cutlab.rig.controllers import Observation, TaskContext
 
 TARGET_P99_MS = 10.0
 ELSEWHERE = {"pytorch_mppi": (8.8, 11.9), "naive": (8.1, 9.6)}  # median, p99 ms (issue)
-CHANNELS = ("rel_x", "rel_y", "rel_z", "force_x", "force_y", "force_z", "input_x", "input_y", "input_z")
 
 
 # -- the model ------------------------------------------------------------------------------------
-def synthetic_meta(m: int, horizon: int, rate_hz: float = 100.0) -> dict[str, Any]:
-    """A model.json of plausible statistics: relative positions ~1 mm, forces ~1 N."""
+def synthetic_meta(m: int, horizon: int, rate_hz: float = 100.0) -> ModelPackage:
     mean = [0.0, 0.0, -2e-5, 0.0, 0.5, 2.0, 0.0, 0.5, 2.0]
     std = [3e-4, 1e-3, 1e-3, 0.5, 1.5, 1.5, 0.5, 2.0, 2.0]
-    return {"block_size": m, "rate_hz": rate_hz, "input": "measured_force", "horizon": horizon,
-            "run_id": "bench", "stage": "full",
-            "stats": {"order": list(CHANNELS),
-                      "channels": {c: {"mean": a, "std": s} for c, a, s in zip(CHANNELS, mean, std,
-                                                                                  strict=True)}}}
+    channels = {c: ChannelStats(mean=a, std=s, count=1, min=-1.0, max=1.0, quantiles={})
+                for c, a, s in zip(CHANNELS, mean, std, strict=True)}
+    return ModelPackage(run_id="bench", stage="full", architecture=DynamicsConfig(block_size=m),
+                        block_size=m, rate_hz=rate_hz, input="measured_force", horizon=horizon,
+                        dataset=TrainedOn("bench@v1", "pre-bench", "0" * 64),
+                        stats=Stats(fitted_on="train", channels=channels), code_version="bench")
 
 
-def make_model(model_dir: str | None, horizon: int, seed: int) -> tuple[DynamicsNet, dict[str, Any], str]:
+def make_model(model_dir: str | None, horizon: int, seed: int) -> tuple[DynamicsNet, ModelPackage, str]:
     if model_dir:
         from cutlab.model.package import load_model
 
@@ -100,11 +101,11 @@ CTX = dict(table_height=0.0, saw_centre_y=0.0, object_top=0.03)
 class CutlabMethod:
     """An MpcController; the latency is its own per-plan ``latency_s``."""
 
-    def __init__(self, net: DynamicsNet, meta: dict[str, Any], optimizer: str, k: int, horizon: int,
+    def __init__(self, net: DynamicsNet, meta: ModelPackage, optimizer: str, k: int, horizon: int,
                  weights: CostWeights, seed: int):
         self.ctrl = MpcController(net, meta, MpcConfig(optimizer=optimizer, samples=k, horizon_blocks=horizon,
                                                        weights=weights, seed=seed))
-        self.stream = Stream(seed, 1.0 / float(meta["rate_hz"]))
+        self.stream = Stream(seed, 1.0 / meta.rate_hz)
         self.context = TaskContext(control_dt=self.stream.dt, **CTX)
         self.started = False
 
@@ -124,12 +125,12 @@ class _ManualMethod:
     """The controller's bookkeeping for a hand-written plan: history, measured block, RNN state
     (carried with the predictor's ``advance``, as the controller does)."""
 
-    def __init__(self, net: DynamicsNet, meta: dict[str, Any], k: int, horizon: int, weights: CostWeights,
+    def __init__(self, net: DynamicsNet, meta: ModelPackage, k: int, horizon: int, weights: CostWeights,
                  seed: int):
         self.net, self.k, self.horizon, self.weights = net, k, horizon, weights
         self.pred = BlockPredictor(net, meta)
         self.m = self.pred.m
-        self.stream = Stream(seed, 1.0 / float(meta["rate_hz"]))
+        self.stream = Stream(seed, 1.0 / meta.rate_hz)
         self.gen = torch.Generator().manual_seed(seed)
         self.bound = 8.0
         self.pos: list[np.ndarray] = []
@@ -140,16 +141,16 @@ class _ManualMethod:
         p = np.asarray(self.pos[-self.m:])
         anchor = self.pos[-self.m - 1] if len(self.pos) > self.m else self.pos[0]
         f = np.asarray(self.force[-self.m:])
-        return self.pred.norm_state(torch.tensor(p - anchor, dtype=torch.float32),
-                                    torch.tensor(f, dtype=torch.float32)), anchor
+        return self.pred.measured_block(p - anchor, f), anchor
 
     def _inputs(self, obs: Observation) -> tuple[torch.Tensor, torch.Tensor, float, torch.Tensor]:
         """(x0 (M, 6), held force channels (M, 3), normalised held X input, anchor (3,))."""
         pr = self.pred
         x0, _ = self._block()
         f_now = torch.tensor(obs.force, dtype=torch.float32)
-        held = pr.norm_state(torch.zeros(3), f_now)[3:].expand(self.m, 3)
-        x_in_n = float((pr.held_x_input(float(obs.force[0])) - pr.mean[6]) / pr.std[6])
+        held = ((f_now - pr.mean[3:6]) / pr.std[3:6]).expand(self.m, 3)
+        x_in = float(obs.force[0]) if pr.input_kind == "measured_force" else float(pr.mean[6])
+        x_in_n = float((x_in - pr.mean[6]) / pr.std[6])
         return x0, held, x_in_n, torch.tensor(obs.position, dtype=torch.float32)
 
     def plan(self, obs: Observation) -> np.ndarray:
@@ -205,7 +206,7 @@ class PytorchMppiMethod(_ManualMethod):
     block (its measured forces), later ones the prediction with the latest force held, as cutlab does.
     """
 
-    def __init__(self, net: DynamicsNet, meta: dict[str, Any], k: int, horizon: int, weights: CostWeights,
+    def __init__(self, net: DynamicsNet, meta: ModelPackage, k: int, horizon: int, weights: CostWeights,
                  seed: int, lambda_: float):
         super().__init__(net, meta, k, horizon, weights, seed)
         from pytorch_mppi import MPPI
@@ -306,7 +307,7 @@ class PytorchMppiMethod(_ManualMethod):
 
 
 # -- checks and statistics ------------------------------------------------------------------------
-def parity(net: DynamicsNet, meta: dict[str, Any], k: int, horizon: int, weights: CostWeights,
+def parity(net: DynamicsNet, meta: ModelPackage, k: int, horizon: int, weights: CostWeights,
            seed: int) -> dict[str, float]:
     """Max relative differences of the references' costs from cutlab's rollout + trajectory_cost
     on the same sequences (naive: constant forces; pytorch_mppi's formulation: varying forces)."""

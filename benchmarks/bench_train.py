@@ -23,7 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_ingest import _samples, ensure_collection
 
-from cutlab.model.train import STAGES, TrainConfig, create_run, load_config, stage_horizon, train_run
+from cutlab.model.runs import create_run
+from cutlab.model.stages import STAGES, RunConfig, TrainConfig, load_config, stage_horizon
+from cutlab.model.train import train_run
 from cutlab.paths import Home
 from cutlab.preprocess import PreprocessConfig, preprocess
 from cutlab.store.datasets import Selection, create_version
@@ -47,16 +49,16 @@ def main() -> None:
             ingest(store, files, IngestOptions())
             create_version(store, "bench", Selection())
             out = preprocess(store, "bench@v1", PreprocessConfig())
-        folder = Path(out["folder"])
+        folder = out.folder
         n = args.epochs
         mcfg, tcfg = load_config(None, 10, {f"{s}_epochs": n for s in STAGES} | {"patience": n + 1})
-        run = create_run(home, "bench@v1", folder, mcfg, tcfg, STAGES, "bench")
+        run = create_run(home, folder, RunConfig(mcfg, tcfg), STAGES, "bench")
         t0 = time.perf_counter()
-        doc = train_run(home, run)
+        doc = train_run(home, run).to_dict()
         wall = time.perf_counter() - t0
     full = TrainConfig()
-    blocks = sum(d["blocks"] for d in out["splits"].values())
-    per_split = ", ".join(f"{s} {d['blocks']}" for s, d in out["splits"].items())
+    blocks = sum(d["blocks"] for d in out.splits.values())
+    per_split = ", ".join(f"{s} {d['blocks']}" for s, d in out.splits.items())
     print(f"collection: {len(files)} trials, {_samples(files):,} samples -> {blocks:,} blocks ({per_split})")
     print(f"network: {mcfg.to_dict()}")
     print(f"train: batch {tcfg.batch_size}, horizon {tcfg.horizon}, lr {tcfg.lr}; torch threads "
