@@ -470,8 +470,3 @@ def read_run(
         },
     }
     return TrialLog(series=series, aux=aux, metadata=metadata, attachments=attachments)
-
-
-def decompress_attachment(blob: bytes) -> bytes:
-    """The original file bytes of a ``source/<name>.zst`` attachment."""
-    return zstandard.ZstdDecompressor().decompress(blob)

@@ -87,8 +87,3 @@ MJCF_MEDIA_TYPE = "application/xml"
 def sim_topic(name: str) -> str:
     """Topic of the sim array ``name``: ``/cutlab/sim/<name>``."""
     return SIM_PREFIX + name
-
-
-def aux_topic(name: str) -> str:
-    """Topic of the aux series ``name``: ``/cutlab/aux/<name>``."""
-    return AUX_PREFIX + name
