@@ -60,6 +60,7 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader
 
+from cutlab.atomic import fsync_dir
 from cutlab.errors import InputError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -400,18 +401,10 @@ def write_atomic(path: PathLike, parts: Sequence[Any]) -> str:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
-    _fsync_dir(folder)
+    fsync_dir(folder)
     return digest.hexdigest()
 
 
-def _fsync_dir(folder: str) -> None:
-    """Make the rename durable; not every platform can open a directory, hence best effort."""
-    with contextlib.suppress(OSError):
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
 
 
 # ----------------------------------------------------------------------------------- reading

@@ -10,8 +10,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cutlab.cli import app
-from cutlab.eval.campaign import RESULT_COLUMNS, CampaignConfig, run_campaign
 from cutlab.config import to_table
+from cutlab.eval.campaign import RESULT_COLUMNS, CampaignConfig, run_campaign
 from cutlab.eval.tuning import TUNING_SEED_BASE, TuningConfig, baseline_candidates
 from cutlab.mpc.controller import MpcConfig
 from cutlab.paths import Home
