@@ -87,13 +87,13 @@ def write_text_atomic(path: Path | str, text: str) -> str:
     return write_bytes_atomic(path, text.encode("utf-8"))
 
 
-def json_bytes(doc: Any, *, sort_keys: bool = True) -> bytes:
-    """The one JSON layout of cutlab's documents: indented by 2, a final newline."""
-    return (json.dumps(doc, indent=2, sort_keys=sort_keys) + "\n").encode("utf-8")
+def json_bytes(doc: Any) -> bytes:
+    """The one JSON layout of cutlab's documents: keys sorted, indented by 2, a final newline."""
+    return (json.dumps(doc, indent=2, sort_keys=True) + "\n").encode("utf-8")
 
 
-def write_json_atomic(path: Path | str, doc: Any, *, sort_keys: bool = True) -> str:
-    return write_bytes_atomic(path, json_bytes(doc, sort_keys=sort_keys))
+def write_json_atomic(path: Path | str, doc: Any) -> str:
+    return write_bytes_atomic(path, json_bytes(doc))
 
 
 def pid_alive(pid: int) -> bool:

@@ -19,6 +19,7 @@ typed objects. Library errors name config keys; the CLI says which flag sets a k
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -103,7 +104,9 @@ def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+@functools.cache
 def _hints(cls: type) -> dict[str, Any]:
+    """A dataclass's resolved field types (resolved once per class: configs are built per trial)."""
     return typing.get_type_hints(cls)
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Self
 
 from cutlab.atomic import json_bytes, write_bytes_atomic
-from cutlab.config import ConfigError, from_table, to_table
+from cutlab.config import from_table, to_table
 from cutlab.errors import InputError
 
 
@@ -51,7 +51,6 @@ class Document:
 
     FILE: ClassVar[str]
     FORMAT: ClassVar[int | None] = None  # the ``format`` field a file must carry (None: no field)
-    SORT_KEYS: ClassVar[bool] = True
 
     def to_dict(self) -> dict[str, Any]:
         return plain(self)
@@ -65,9 +64,7 @@ class Document:
                              f"of format {cls.FORMAT}")
         try:
             return from_table(cls, doc, where)
-        except ConfigError:
-            raise
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError) as exc:  # a dataclass's own checks on a value of the right kind
             raise InputError(f"{where}: malformed ({exc})") from None
 
     @classmethod
@@ -84,7 +81,7 @@ class Document:
         return cls.from_dict(read_json(path, cls.FILE), str(path))
 
     def to_bytes(self) -> bytes:
-        return json_bytes(self.to_dict(), sort_keys=self.SORT_KEYS)
+        return json_bytes(self.to_dict())
 
     def save(self, folder: Path, file: str | None = None) -> str:
         """Write the document into ``folder`` (as ``FILE``, or ``file``) atomically; returns its sha256."""

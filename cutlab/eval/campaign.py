@@ -25,7 +25,14 @@ from cutlab.config import ConfigError, digest
 from cutlab.documents import Document
 from cutlab.eval.controllers import BASELINE, MPC_VARIANTS, ControllerSpec, check_mpc_base
 from cutlab.eval.jobs import TrialJob, run_jobs
-from cutlab.eval.tuning import TuningConfig, TuningRun, TuningSummary, tune_baseline, tune_mpc
+from cutlab.eval.tuning import (
+    TuningConfig,
+    TuningRun,
+    TuningSummary,
+    optional_float,
+    tune_baseline,
+    tune_mpc,
+)
 from cutlab.model.package import package_folder
 from cutlab.model.runs import RunDoc, run_dir_of
 from cutlab.mpc.controller import MpcConfig
@@ -207,13 +214,15 @@ def _row_done(row_path: Path, mcap: Path, sha: str) -> bool:
         return False
 
 
-def _tune(cfg: CampaignConfig, home: Home, run: RunDoc, seen: set[str], progress: Progress | None
-          ) -> tuple[dict[str, dict[str, ControllerSpec]], dict[str, TuningSummary],
-                     dict[str, TuningSummary]]:
+Specs = dict[str, dict[str, ControllerSpec]]  # object -> controller -> spec
+
+
+def _tune(cfg: CampaignConfig, home: Home, run_dir: Path, run: RunDoc, seen: set[str],
+          progress: Progress | None) -> tuple[Specs, dict[str, TuningSummary], dict[str, TuningSummary]]:
     """Per object and controller the spec to evaluate, and the tuning summaries (baseline per class,
     MPC per variant); tuning is cached under ``reports/tuning/`` across campaigns."""
     trun = TuningRun(home.reports / "tuning", cfg.workers, cfg.rig, cfg.objects_files)
-    specs: dict[str, dict[str, ControllerSpec]] = {o: {} for o in cfg.objects}
+    specs: Specs = {o: {} for o in cfg.objects}
     tuned_baseline: dict[str, TuningSummary] = {}
     tuned_mpc: dict[str, TuningSummary] = {}
     if BASELINE in cfg.controllers:
@@ -224,7 +233,7 @@ def _tune(cfg: CampaignConfig, home: Home, run: RunDoc, seen: set[str], progress
             best = tuned_baseline[o].params if o in tuned_baseline else None
             specs[o][BASELINE] = ControllerSpec.baseline(best)  # type: ignore[arg-type]
     mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
-    model_dir = package_folder(run_dir_of(home, cfg.run)) if mpc_names else None
+    model_dir = package_folder(run_dir) if mpc_names else None
     for name in mpc_names:
         spec = ControllerSpec.mpc(name, cfg.mpc, str(model_dir))
         if cfg.tune_mpc:
@@ -238,7 +247,7 @@ def _tune(cfg: CampaignConfig, home: Home, run: RunDoc, seen: set[str], progress
     return specs, tuned_baseline, tuned_mpc
 
 
-def _run_trials(cfg: CampaignConfig, specs: dict[str, dict[str, ControllerSpec]], trials_dir: Path,
+def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
                 seen: set[str], progress: Progress | None) -> tuple[int, int]:
     """The evaluation trials not yet done (resumable per trial); returns (total, ran)."""
     jobs, total, sha_of = [], 0, {}
@@ -294,7 +303,7 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
     out = home.reports / cid
     trials_dir = out / TRIALS
     seen = seen_objects(home, run)
-    specs, tuned_baseline, tuned_mpc = _tune(cfg, home, run, seen, progress)
+    specs, tuned_baseline, tuned_mpc = _tune(cfg, home, run_dir, run, seen, progress)
     trials_dir.mkdir(parents=True, exist_ok=True)
     campaign = CampaignDoc(
         id=cid, name=cfg.name, run=cfg.run, objects=cfg.objects, seeds=tuple(cfg.seeds()),
@@ -338,10 +347,8 @@ def summary_table(results: pd.DataFrame) -> tuple[SummaryRow, ...]:
     t = g.agg(trials=("seed", "size"), completed=("completed", "sum"),
               rate_mean=("cutting_rate_mm_s", "mean"), rate_std=("cutting_rate_mm_s", "std"),
               latency_p99_ms=("mpc_latency_p99_ms", "median")).reset_index()
-
-    def num(x: Any) -> float | None:
-        return None if pd.isna(x) else float(x)
     return tuple(SummaryRow(object=r.object, controller=r.controller, trials=int(r.trials),
                             completed=int(r.completed), rate_mean=float(r.rate_mean),
-                            rate_std=num(r.rate_std), latency_p99_ms=num(r.latency_p99_ms))
+                            rate_std=optional_float(r.rate_std),
+                            latency_p99_ms=optional_float(r.latency_p99_ms))
                  for r in t.itertuples())

@@ -106,6 +106,11 @@ def mpc_candidates(cfg: TuningConfig, base: MpcConfig) -> list[MpcConfig]:
     return out
 
 
+def optional_float(x: Any) -> float | None:
+    """A number of a results row, None where it is missing (None or NaN: a baseline's MPC latency)."""
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+
 @dataclass(frozen=True)
 class TuningRow:
     """One tuning trial's outcome (a subset of the campaign's results row)."""
@@ -124,14 +129,12 @@ class TuningRow:
 
     @classmethod
     def of(cls, row: dict[str, Any]) -> TuningRow:
-        def num(x: Any) -> float | None:
-            return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
         return cls(object=row["object"], seed=int(row["seed"]), outcome=str(row["outcome"]),
                    completed=bool(row["completed"]), cutting_rate_mm_s=float(row["cutting_rate_mm_s"]),
                    cut_depth_mm=float(row["cut_depth_mm"]), object_height_mm=float(row["object_height_mm"]),
                    peak_force_n=float(row["peak_force_n"]), protective_stops=int(row["protective_stops"]),
-                   mpc_latency_p50_ms=num(row.get("mpc_latency_p50_ms")),
-                   mpc_latency_p99_ms=num(row.get("mpc_latency_p99_ms")))
+                   mpc_latency_p50_ms=optional_float(row.get("mpc_latency_p50_ms")),
+                   mpc_latency_p99_ms=optional_float(row.get("mpc_latency_p99_ms")))
 
 
 @dataclass(frozen=True)

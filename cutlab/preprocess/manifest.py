@@ -55,7 +55,9 @@ class BlocksConfig:
         return plain(self)
 
     def digest(self) -> str:
-        """sha256 of the canonical config (the folder is ``pre-<first 12 hex digits>``)."""
+        """sha256 of the config (the folder is ``pre-<first 12 hex digits>``). Not
+        :func:`cutlab.config.digest`: this JSON layout (default separators) is the one existing
+        folders were named with."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
 
 
@@ -117,8 +119,8 @@ class Manifest(Document):
         return dict(sorted(per.items(), key=lambda kv: split_order(kv[0])))
 
     def training_objects(self) -> set[str]:
-        """Classes a model trained on this folder has seen (its train split; every fold's trials)."""
-        return {t.object for t in self.trials.values() if t.split in ("train", "all")}
+        """Classes of the train split (a k-fold folder has none: its trials are split ``all``)."""
+        return {t.object for t in self.trials.values() if t.split == "train"}
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from cutlab import __version__
-from cutlab.atomic import write_text_atomic
+from cutlab.atomic import write_json_atomic
 from cutlab.errors import InputError
 from cutlab.paths import check_name
 from cutlab.store.trials import TrialStore, utc_now
@@ -89,10 +89,6 @@ def _select(store: TrialStore, sel: Selection) -> list[str]:
     return sorted(pool)
 
 
-def _write_json_atomic(path, data: dict[str, Any]) -> None:
-    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-
 def create_version(store: TrialStore, name: str, selection: Selection) -> dict[str, Any]:
     """Make ``NAME@v(K+1)`` from the trials the selection matches; returns its description."""
     check_name(name)
@@ -106,7 +102,7 @@ def create_version(store: TrialStore, name: str, selection: Selection) -> dict[s
                "created_at": created, "cutlab_version": __version__, "filters": selection.to_dict(),
                "trial_ids": trial_ids}
         # A folder left by a create that was killed before its commit is not a version: overwrite.
-        _write_json_atomic(store.home.version_dir(name, version) / "version.json", doc)
+        write_json_atomic(store.home.version_dir(name, version) / "version.json", doc)
         store.catalog.add_version(db, name, version, created, selection.to_dict(), trial_ids)
     return describe_version(store, f"{name}@v{version}")
 
