@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
 import subprocess
@@ -13,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from cutlab.atomic import atomic_path
 from cutlab.cli._state import emit, fail, stderr
 from cutlab.errors import CutlabError, InputError
 from cutlab.viz.recording import (
@@ -31,15 +31,9 @@ def _has_display() -> bool:
 
 
 def _copy_atomic(src: Path, dst: Path) -> None:
-    """Copy ``src`` to ``dst`` through a temporary beside ``dst``."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.part")
-    try:
+    """Copy ``src`` to ``dst`` through a temporary beside ``dst`` (see :mod:`cutlab.atomic`)."""
+    with atomic_path(dst) as tmp:
         shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
 
 
 def view_command(

@@ -31,7 +31,6 @@ import itertools
 import mmap
 import os
 import struct
-import tempfile
 import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -60,7 +59,7 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader
 
-from cutlab.atomic import fsync_dir
+from cutlab.atomic import write_bytes_atomic
 from cutlab.errors import InputError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -378,31 +377,12 @@ def encode_mcap(
     return out.parts
 
 
-def write_atomic(path: PathLike, parts: Sequence[Any]) -> str:
-    """Write ``parts`` to ``path`` via a fsync'ed temporary in the same folder; returns sha256.
+def write_atomic(path: PathLike, parts: Sequence[bytes]) -> str:
+    """Write ``parts`` to ``path`` atomically and durably (:mod:`cutlab.atomic`); returns sha256.
 
     On any failure the temporary is removed and ``path`` is left as it was.
     """
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
-    digest = hashlib.sha256()
-    try:
-        with os.fdopen(fd, "wb") as f:
-            for part in parts:
-                f.write(part)
-                digest.update(part)
-            f.flush()
-            # mkstemp creates 0600; a log is an ordinary readable file.
-            os.fchmod(f.fileno(), 0o644)
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    fsync_dir(folder)
-    return digest.hexdigest()
+    return write_bytes_atomic(path, parts)
 
 
 

@@ -17,7 +17,8 @@ from cutlab import __version__
 from cutlab.atomic import write_json_atomic
 from cutlab.errors import InputError
 from cutlab.paths import check_name
-from cutlab.store.trials import TrialStore, utc_now
+from cutlab.store.trials import TrialStore
+from cutlab.timestamps import utc_now
 
 _REF_RE = re.compile(r"^(?P<name>[^@]+)(?:@v(?P<version>[0-9]+))?$")
 FORMAT_VERSION = 1

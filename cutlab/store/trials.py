@@ -9,7 +9,6 @@ yet committed, which the next ingest of the same content adopts and ``verify`` r
 from __future__ import annotations
 
 import contextlib
-import datetime as dt
 import hashlib
 import os
 from collections.abc import Iterator
@@ -17,10 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cutlab.atomic import pid_alive
+from cutlab.atomic import pid_alive, rename_into_place
 from cutlab.errors import InputError
 from cutlab.paths import Home, is_trial_id
 from cutlab.store.catalog import Catalog, TrialRow
+from cutlab.timestamps import utc_now
 from cutlab.trial import TrialLog
 
 _HASH_BLOCK = 1 << 20
@@ -33,18 +33,6 @@ def sha256_file(path: Path) -> str:
         while block := f.read(_HASH_BLOCK):
             h.update(block)
     return h.hexdigest()
-
-
-def utc_now() -> str:
-    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
-
-
-def _fsync_dir(folder: Path) -> None:
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 @dataclass(frozen=True)
@@ -129,8 +117,7 @@ class TrialStore:
         final.parent.mkdir(parents=True, exist_ok=True)
         if final.exists() and sha256_file(final) == trial_id:
             return final  # the same bytes are already there (another process, an earlier run)
-        os.replace(tmp, final)
-        _fsync_dir(final.parent)
+        rename_into_place(tmp, final)
         return final
 
     def put_canonical(self, src: Path, log: TrialLog, source_name: str) -> StoredTrial:

@@ -38,6 +38,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from cutlab.atomic import atomic_path
 from cutlab.errors import CutlabError, InputError
 from cutlab.logs.trial_mcap import read_metadata, read_trial
 from cutlab.paths import sidecar_path
@@ -339,41 +340,35 @@ def write_recording(out: Path, trials: list[TrialEntry], *, application_id: str 
     out = Path(out)
     if not trials:
         raise InputError(f"{out}: no trials to record")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
     rec = rr.RecordingStream(application_id)
     if not rec.is_enabled():
         raise CutlabError("Rerun logging is disabled (is RERUN=off set?); no recording written")
     try:
-        rec.save(tmp)
-        name = recording_name or (trials[0].label if len(trials) == 1 else f"{len(trials)} trials")
-        rec.send_recording_name(name)
-        logged: list[_Logged] = []
-        seen: dict[str, TrialEntry] = {}
-        for entry in trials:
-            record, _ = read_trial(entry.mcap)
-            root = trial_root(record.metadata)
-            if root in seen:
-                raise InputError(f"{entry.mcap}: trial {root} is also {seen[root].mcap}")
-            seen[root] = entry
-            sidecar = _load_sidecar(Path(entry.sidecar)) if entry.sidecar is not None else None
-            t0 = int(record.t_ns[0]) if len(record) else 0
-            _log_scene(rec, root, record, sidecar, t0)
-            has_mpc = _log_signals(rec, root, entry.label, record, sidecar, t0)
-            rec.log(f"{root}/summary", rr.TextDocument(_summary(entry, record), media_type="text/markdown"),
-                    static=True)
-            logged.append(_Logged(entry.label, root, root.split("/")[2], has_mpc))
-        rec.send_blueprint(_blueprint(logged), make_active=True, make_default=True)
-        rec.flush()
-        rec.disconnect()  # closes the file sink: writes the footer
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:
+            rec.save(tmp)
+            name = recording_name or (trials[0].label if len(trials) == 1 else f"{len(trials)} trials")
+            rec.send_recording_name(name)
+            logged: list[_Logged] = []
+            seen: dict[str, TrialEntry] = {}
+            for entry in trials:
+                record, _ = read_trial(entry.mcap)
+                root = trial_root(record.metadata)
+                if root in seen:
+                    raise InputError(f"{entry.mcap}: trial {root} is also {seen[root].mcap}")
+                seen[root] = entry
+                sidecar = _load_sidecar(Path(entry.sidecar)) if entry.sidecar is not None else None
+                t0 = int(record.t_ns[0]) if len(record) else 0
+                _log_scene(rec, root, record, sidecar, t0)
+                has_mpc = _log_signals(rec, root, entry.label, record, sidecar, t0)
+                summary = rr.TextDocument(_summary(entry, record), media_type="text/markdown")
+                rec.log(f"{root}/summary", summary, static=True)
+                logged.append(_Logged(entry.label, root, root.split("/")[2], has_mpc))
+            rec.send_blueprint(_blueprint(logged), make_active=True, make_default=True)
+            rec.flush()
+            rec.disconnect()  # closes the file sink: writes the footer
     finally:
         with contextlib.suppress(Exception):
             rec.disconnect()
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
     return out
 
 
