@@ -1,14 +1,26 @@
-"""Fit an object class's material parameters to real runs by replaying them on the rig.
+"""Fit material parameters to real runs by replaying them on the rig: per class, or jointly.
 
-The search is over log-multipliers of the class's literature values (the toughness of each layer,
-and the face pressure, static friction, kinetic friction and viscosity of all layers), each
-bounded to a factor of
-three either way (the spread of the literature values behind them, docs/materials.md), with the
-friction coefficients also kept within [0.05, 1.2] and static >= kinetic (the face pressure,
-never measured directly, gets a factor of six). The optimiser is a
-seeded evolution strategy: a Latin-hypercube start, then Gaussian steps around the best point
-with a shrinking radius; every batch is evaluated in parallel worker processes, and the result
-depends only on the seed and the budget.
+The parameters are log-multipliers in two groups:
+
+* **rig-wide** factors (:data:`RIG_FACTORS`: toughness, face pressure and friction of every
+  class), which are properties of this blade and rig: they become ``RigConfig`` defaults and so
+  reach the classes that have no real runs;
+* **per-class** factors of each class's own values (:meth:`ObjectClass.material_parameters`:
+  the toughness of each layer, the face pressure, static and kinetic friction, viscosity).
+
+Bounds: a factor of three either way for the per-class factors (the spread of the literature
+values, docs/materials.md), six for the face pressure (never measured directly) and for the
+rig-wide factors. With both groups free, a rig-wide factor and the per-class ones it multiplies
+are not separately identifiable; a Gaussian prior on the per-class factors (the literature
+spread as two standard deviations) resolves it the hierarchical way: what all classes share goes
+to the rig, what one class needs beyond it stays with the class.
+
+Loss: the mean over fit runs of :func:`run_loss` (squared log ratios of the four figures plus
+normalised trace RMS terms) plus that prior, scaled as a Gaussian likelihood with
+:data:`RUN_SCATTER` per log ratio. The optimiser is CMA-ES (``cma``, Hansen's reference
+implementation) in coordinates normalised by the bounds; each generation is evaluated in parallel
+worker processes, and the result depends only on the seed and the budget. Every evaluated point
+is kept with its per-run losses (the archive) for :mod:`cutlab.calibrate.spread`.
 """
 
 from __future__ import annotations
@@ -18,54 +30,28 @@ import math
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from cutlab.calibrate.replay import METRICS, RealRun, compare, replay
 from cutlab.rig.config import RigConfig
-from cutlab.rig.objects import ObjectClass
+from cutlab.rig.objects import ObjectClass, scaled_class
 
-#: The class-wide fitted quantities (after one toughness multiplier per material layer).
-SHARED = ("face_pressure", "static_friction", "kinetic_friction", "viscosity")
-
-
-def parameter_names(cls: ObjectClass) -> tuple[str, ...]:
-    """Names of the parameter vector's entries for this class."""
-    return tuple(f"toughness.{layer.name}" for layer in cls.layers if not layer.hollow) + SHARED
-#: Bound of each log-multiplier: a factor of three either way (the spread of the literature
-#: values), except the face pressure, for which no direct measurement exists (docs/materials.md
-#: derives it from the real runs and halves it to stay conservative): a factor of six.
+#: Rig-wide factors: the RigConfig field each multiplies.
+RIG_FACTORS = ("toughness_scale", "face_pressure_scale", "friction_scale")
+#: Bound of each log-multiplier (see the module docstring).
 LOG_BOUND = math.log(3.0)
 LOG_BOUNDS = {"face_pressure": math.log(6.0)}
-FRICTION_RANGE = (0.05, 1.2)
+RIG_LOG_BOUND = math.log(6.0)
 #: Weight of the normalised trace RMS terms in the loss (the four ratio terms have weight 1).
 RMS_WEIGHT = 0.25
-
-
-def scaled_class(cls: ObjectClass, x: np.ndarray) -> ObjectClass:
-    """The class with its material values multiplied by ``exp(x)`` (``parameter_names`` order)."""
-    m = dict(zip(parameter_names(cls), np.exp(np.asarray(x, dtype=float)), strict=True))
-    layers = []
-    for layer in cls.layers:
-        if layer.hollow:
-            layers.append(layer)
-            continue
-        lo, hi = FRICTION_RANGE
-        mu_s = min(max(layer.static_friction * m["static_friction"], lo), hi)
-        mu_k = min(max(layer.kinetic_friction * m["kinetic_friction"], lo), mu_s)
-        layers.append(dataclasses.replace(
-            layer,
-            toughness=layer.toughness * m[f"toughness.{layer.name}"],
-            face_pressure=layer.face_pressure * m["face_pressure"],
-            static_friction=mu_s,
-            kinetic_friction=mu_k,
-            viscosity=layer.viscosity * m["viscosity"],
-            # The aging gain is a fraction of the static coefficient (rate-and-state friction):
-            # it scales with it, or a lowered mu_s would leave an outsized dwell grip.
-            dwell_stiction=layer.dwell_stiction * m["static_friction"],
-        ))
-    return dataclasses.replace(cls, layers=tuple(layers))
+#: Scatter (sd) of one run's log sim/real ratio that the material cannot explain: the spread of
+#: the per-run ratios of real runs with the same gains (docs/calibration.md, ~0.3). It weighs the
+#: per-class prior against the data.
+RUN_SCATTER = 0.3
+#: CMA-ES's initial step, in units of each bound. The rig-wide factors have no prior within
+#: their bounds: they are what the data should teach.
+CMA_SIGMA0 = 0.3
 
 
 def run_loss(c: dict[str, float]) -> float:
@@ -79,6 +65,11 @@ def run_loss(c: dict[str, float]) -> float:
     return loss
 
 
+def rig_with(config: RigConfig, multipliers: dict[str, float]) -> RigConfig:
+    """``config`` with its rig-wide factors multiplied (names of :data:`RIG_FACTORS`)."""
+    return dataclasses.replace(config, **{k: getattr(config, k) * m for k, m in multipliers.items()})
+
+
 def evaluate(cls: ObjectClass, runs: list[RealRun], seed: int, config: RigConfig | None = None
              ) -> tuple[float, list[dict[str, float]]]:
     """Mean loss over the runs and each run's comparison."""
@@ -86,96 +77,153 @@ def evaluate(cls: ObjectClass, runs: list[RealRun], seed: int, config: RigConfig
     return float(np.mean([run_loss(c) for c in comps])), comps
 
 
-def _evaluate_point(args: tuple) -> float:
-    cls, runs, seed, x, config = args
-    return evaluate(scaled_class(cls, x), runs, seed, config)[0]
+@dataclass(frozen=True)
+class ClassRuns:
+    """One class of a fit: its starting values (the literature prior) and its fit runs."""
+
+    prior: ObjectClass
+    runs: tuple[RealRun, ...]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The parameter vector's layout: rig-wide factors (if free), then each class's block."""
+
+    classes: dict[str, ClassRuns]
+    fit_rig: bool
+    config: RigConfig
+    seed: int
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        rig = tuple(f"rig.{k}" for k in RIG_FACTORS) if self.fit_rig else ()
+        per = (f"{c}.{p}" for c, cr in self.classes.items() for p in cr.prior.material_parameters())
+        return rig + tuple(per)
+
+    def bounds(self) -> np.ndarray:
+        return np.array([RIG_LOG_BOUND if n.startswith("rig.") else
+                         LOG_BOUNDS.get(n.split(".", 1)[1], LOG_BOUND) for n in self.names])
+
+    def split(self, x: np.ndarray) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+        """(rig-wide multipliers, per-class log-multipliers) of a parameter vector."""
+        x = np.asarray(x, dtype=float)
+        i = len(RIG_FACTORS) if self.fit_rig else 0
+        rig = {k: float(math.exp(v)) for k, v in zip(RIG_FACTORS, x[:i], strict=True)} if self.fit_rig else {}
+        per: dict[str, np.ndarray] = {}
+        for c, cr in self.classes.items():
+            n = len(cr.prior.material_parameters())
+            per[c] = x[i:i + n]
+            i += n
+        return rig, per
+
+    def fitted(self, x: np.ndarray) -> tuple[RigConfig, dict[str, ObjectClass]]:
+        rig, per = self.split(x)
+        classes = {c: scaled_class(cr.prior, per[c]) for c, cr in self.classes.items()}
+        return rig_with(self.config, rig), classes
+
+    @property
+    def n_runs(self) -> int:
+        return sum(len(cr.runs) for cr in self.classes.values())
+
+    def penalty(self, x: np.ndarray) -> float:
+        """The per-class prior: (s^2 / n) sum (x / (bound / 2))^2, the likelihood's scale."""
+        _, per = self.split(x)
+        b = self.bounds()[len(RIG_FACTORS) if self.fit_rig else 0:]
+        z = np.concatenate(list(per.values())) / (0.5 * b)
+        return RUN_SCATTER ** 2 / max(self.n_runs, 1) * float(z @ z)
+
+    def run_losses(self, x: np.ndarray) -> np.ndarray:
+        """Each fit run's loss at ``x`` (all classes, in order), ``n_runs``."""
+        config, classes = self.fitted(x)
+        return np.array([run_loss(compare(run, replay(run, classes[c], self.seed, config)))
+                         for c, cr in self.classes.items() for run in cr.runs])
+
+
+def _point(args: tuple[Problem, np.ndarray]) -> np.ndarray:
+    problem, x = args
+    return problem.run_losses(x)
 
 
 @dataclass
 class FitResult:
+    """The best point, its loss and the archive of every evaluated point.
+
+    Attributes:
+        names: the parameter names (``Problem.names``).
+        x: best log-multipliers, ``len(names)``.
+        loss / prior_loss: objective at ``x`` and at the prior (all multipliers 1).
+        archive_x: every evaluated point, ``evaluations x len(names)``.
+        archive_runs: their per-run losses, ``evaluations x n_runs``.
+        archive_penalty: their prior terms, ``evaluations``.
+    """
+
     names: tuple[str, ...]
     x: np.ndarray
     loss: float
     prior_loss: float
     evaluations: int
     history: list[tuple[int, float]] = field(default_factory=list)  # (evaluation, best loss)
+    archive_x: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    archive_runs: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    archive_penalty: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def multipliers(self) -> dict[str, float]:
         return {k: float(math.exp(v)) for k, v in zip(self.names, self.x, strict=True)}
 
 
-def fit(cls: ObjectClass, runs: list[RealRun], budget: int, seed: int, workers: int = 1,
-        config: RigConfig | None = None,
+def fit(problem: Problem, budget: int, workers: int = 1,
         progress: Callable[[int, int, float], None] | None = None) -> FitResult:
-    """Minimise the mean loss over ``runs`` with ``budget`` evaluations (see the module doc)."""
-    rng = np.random.default_rng(seed)
-    names = parameter_names(cls)
-    budget = max(int(budget), 1)
-    batch = max(2, min(8, budget // 4 or 1))
+    """Minimise the objective with CMA-ES over at most ``budget`` evaluations (module doc)."""
+    import cma
 
+    names, bound = problem.names, problem.bounds()
+    dim = len(names)
+    budget = max(int(budget), 1)
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+    xs: list[np.ndarray] = []
+    runs: list[np.ndarray] = []
+    pens: list[float] = []
 
     def run_batch(points: list[np.ndarray]) -> list[float]:
-        args = [(cls, runs, seed, p, config) for p in points]
-        if pool is not None and len(points) > 1:
-            return list(pool.map(_evaluate_point, args))
-        return [_evaluate_point(a) for a in args]
+        args = [(problem, p) for p in points]
+        parallel = pool is not None and len(points) > 1
+        out = list(pool.map(_point, args)) if parallel else [_point(a) for a in args]
+        values = []
+        for p, r in zip(points, out, strict=True):
+            pen = problem.penalty(p)
+            xs.append(p)
+            runs.append(r)
+            pens.append(pen)
+            values.append(float(r.mean()) + pen)
+        return values
 
     try:
-        return _search(run_batch, rng, names, budget, batch, progress)
+        x0 = np.zeros(dim)
+        prior = run_batch([x0])[0]
+        best_x, best = x0, prior
+        history = [(1, best)]
+        if progress:
+            progress(1, budget, best)
+        popsize = min(4 + int(3 * math.log(dim)), max(budget - 1, 2))
+        # cma's seed 0 means "from the clock": shift by one to stay deterministic for seed 0.
+        es = cma.CMAEvolutionStrategy(np.zeros(dim), CMA_SIGMA0, {
+            "bounds": [-1.0, 1.0], "popsize": popsize, "seed": problem.seed + 1, "verbose": -9,
+            "CMA_diagonal": False})
+        while len(xs) + popsize <= budget:
+            zs = es.ask()
+            values = run_batch([np.asarray(z) * bound for z in zs])
+            es.tell(zs, values)
+            i = int(np.argmin(values))
+            if values[i] < best:
+                best_x, best = np.asarray(zs[i]) * bound, values[i]
+            history.append((len(xs), best))
+            if progress:
+                progress(len(xs), budget, best)
     finally:
         if pool is not None:
             pool.shutdown()
-
-
-def log_bounds(names: tuple[str, ...]) -> np.ndarray:
-    """Bound of each log-multiplier, ``len(names)``."""
-    return np.array([LOG_BOUNDS.get(n, LOG_BOUND) for n in names])
-
-
-def _search(run_batch, rng, names, budget, batch, progress) -> FitResult:
-    dim = len(names)
-    bound = log_bounds(names)
-    done = 0
-    x0 = np.zeros(dim)
-    prior = run_batch([x0])[0]
-    done += 1
-    best_x, best = x0, prior
-    history = [(done, best)]
-    if progress:
-        progress(done, budget, best)
-    # Latin hypercube over the box for a quarter of the budget.
-    n_lhs = min(max(budget // 4, 0), budget - done)
-    if n_lhs > 0:
-        cut = (np.arange(n_lhs)[:, None] + rng.uniform(size=(n_lhs, dim))) / n_lhs
-        for j in range(dim):
-            cut[:, j] = rng.permutation(cut[:, j])
-        lhs = (2.0 * cut - 1.0) * bound
-        for i in range(0, n_lhs, batch):
-            pts = list(lhs[i:i + batch])
-            for p, value in zip(pts, run_batch(pts), strict=True):
-                done += 1
-                if value < best:
-                    best_x, best = p, value
-            history.append((done, best))
-            if progress:
-                progress(done, budget, best)
-    sigma = 0.5  # in units of each parameter's bound
-    while done < budget:
-        n = min(batch, budget - done)
-        pts = [np.clip(best_x + sigma * bound * rng.standard_normal(dim), -bound, bound)
-               for _ in range(n)]
-        improved = False
-        for p, value in zip(pts, run_batch(pts), strict=True):
-            done += 1
-            if value < best:
-                best_x, best, improved = p, value, True
-        sigma = sigma * (1.2 if improved else 0.8)
-        sigma = min(max(sigma, 0.02), 1.0)
-        history.append((done, best))
-        if progress:
-            progress(done, budget, best)
-    return FitResult(names, np.asarray(best_x), float(best), float(prior), done, history)
+    return FitResult(names, np.asarray(best_x), float(best), float(prior), len(xs), history,
+                     np.array(xs), np.array(runs), np.array(pens))
 
 
 def split_runs(run_ids: list[str], fit_fraction: float, seed: int) -> tuple[list[str], list[str]]:
@@ -188,16 +236,3 @@ def split_runs(run_ids: list[str], fit_fraction: float, seed: int) -> tuple[list
     fit_ids = sorted(ids[i] for i in order[:n_fit])
     check_ids = sorted(ids[i] for i in order[n_fit:])
     return fit_ids, check_ids
-
-
-def ratio_table(comps: dict[str, dict[str, float]], split: dict[str, str]) -> list[dict[str, Any]]:
-    """Rows of the per-run ratio table (JSON-ready)."""
-    rows = []
-    for run in sorted(comps):
-        c = comps[run]
-        rows.append({"run": run, "split": split[run],
-                     **{f"{k}_ratio": c[f"{k}_ratio"] for k in METRICS},
-                     "rms_fz_n": c["rms_fz"], "rms_fy_n": c["rms_fy"],
-                     **{f"real_{k}": c[f"real_{k}"] for k in METRICS},
-                     **{f"sim_{k}": c[f"sim_{k}"] for k in METRICS}})
-    return rows

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from cutlab.calibrate.identify import IdentifiedController, identify
 from cutlab.errors import InputError
+from cutlab.gains import GainSource, IdentifiedController, identify
 from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import Action, Observation, TaskContext
 from cutlab.rig.objects import ObjectClass
@@ -47,12 +47,19 @@ class RealRun:
         return 0.5 * (float(self.desired_y.max()) + float(self.desired_y.min()))
 
 
-def real_run(log: TrialLog, run_id: str) -> RealRun:
-    """Extract a replayable run from a stored real trial (needs pose, wrench and the gains)."""
+def real_run(log: TrialLog, run_id: str, gain: GainSource = "identified") -> RealRun:
+    """Extract a replayable run from a stored real trial (needs pose and wrench, and either the
+    logged reference force and desired trajectory or a description's gains).
+
+    ``gain`` chooses the K_a of the replay: the one the run's logs identify (default) or the one
+    its description states (:mod:`cutlab.gains`).
+    """
     params = (log.metadata.get("controller") or {}).get("params") or {}
-    if "k_a" not in params:
-        raise InputError(f"run {run_id}: no controller gains recorded (no description)")
-    ctrl = identify(log, params["k_a"], params.get("z_decrement"), params.get("stroke_duration"))
+    try:
+        ctrl = identify(log, params.get("k_a"), params.get("z_decrement"), params.get("stroke_duration"),
+                        gain)
+    except InputError as exc:
+        raise InputError(f"run {run_id}: {exc}") from exc
     pose, wrench = log.series["ee_pose"], log.series["wrench"]
     t0 = max(int(pose.t_ns[0]), int(wrench.t_ns[0]))
     t1 = min(int(pose.t_ns[-1]), int(wrench.t_ns[-1]))
@@ -167,6 +174,12 @@ def compare(run: RealRun, sim: TrialRecord) -> dict[str, float]:
         out[f"real_{k}"] = real[k]
         out[f"sim_{k}"] = simv[k]
         out[f"{k}_ratio"] = simv[k] / real[k] if abs(real[k]) > 1e-12 else float("nan")
+    # Direction dependence of the lateral force (the real runs push harder one way, e.g. a
+    # knife not square to the sawing axis): mean |F_y| on +Y strokes over that on -Y strokes.
+    yd_dot = np.gradient(run.desired_y, run.desired_t) if len(run.desired_t) > 1 else np.zeros(1)
+    out["real_fy_asymmetry"] = _asymmetry(run.fy, np.interp(run.tf, run.desired_t, yd_dot))
+    sim_yd = sim.desired_position[:, 1] if sim.desired_position is not None else pos[:, 1]
+    out["sim_fy_asymmetry"] = _asymmetry(sim.force[:, 1], np.gradient(sim_yd, ts))
     fz_real = np.interp(ts, run.tf, run.fz)
     fy_real = np.interp(ts, run.tf, run.fy)
     out["rms_fz"] = float(np.sqrt(np.mean((sim.force[:, 2] - fz_real) ** 2)))
@@ -174,3 +187,13 @@ def compare(run: RealRun, sim: TrialRecord) -> dict[str, float]:
     out["real_rms_fz"] = float(np.sqrt(np.mean(fz_real ** 2)))
     out["real_rms_fy"] = float(np.sqrt(np.mean(fy_real ** 2)))
     return out
+
+
+def _asymmetry(fy: np.ndarray, direction: np.ndarray) -> float:
+    """Mean |F_y| while the desired Y moves up over the mean while it moves down (nan if one is
+    missing)."""
+    up, down = direction > 1e-4, direction < -1e-4
+    if not up.any() or not down.any():
+        return float("nan")
+    lo = float(np.abs(fy[down]).mean())
+    return float(np.abs(fy[up]).mean()) / lo if lo > 0 else float("nan")

@@ -1,178 +1,335 @@
-"""``cutlab calibrate``: replay a dataset version's real runs of a class, fit, report, write TOML."""
+"""``cutlab calibrate``: replay a dataset version's real runs, fit, report, write TOML.
+
+One class: its own factors are fitted (the rig-wide ones stay at ``RigConfig``'s values unless
+``fit_rig``). Several classes: the rig-wide factors and each class's factors are fitted jointly
+(:mod:`cutlab.calibrate.fit`), and with ``transfer`` each class alone is fitted too and the
+rig-wide factors it teaches are checked on the other classes' held-out runs
+(leave-one-class-out).
+"""
 
 from __future__ import annotations
 
-import json
-import math
+import dataclasses
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from cutlab import __version__
-from cutlab.atomic import write_text_atomic
-from cutlab.calibrate.fit import (
-    evaluate,
-    fit,
-    ratio_table,
-    scaled_class,
-    split_runs,
-)
+from cutlab.calibrate.fit import RIG_FACTORS, ClassRuns, FitResult, Problem, evaluate, fit, split_runs
 from cutlab.calibrate.replay import METRICS, RealRun, real_run
+from cutlab.calibrate.spread import ParameterSpread, bootstrap
+from cutlab.calibrate.toml import object_toml, rig_toml
+from cutlab.documents import Document
 from cutlab.errors import InputError
+from cutlab.gains import GainSource, gain_conflict
 from cutlab.rig.config import RigConfig
-from cutlab.rig.objects import ObjectClass, get_object
+from cutlab.rig.objects import Calibration, ObjectClass, get_object
 from cutlab.store.datasets import resolve_version
 from cutlab.store.trials import TrialStore
+
+Medians = dict[str, float]
 
 
 @dataclass(frozen=True)
 class CalibrateConfig:
+    """What to calibrate.
+
+    Attributes:
+        dataset: dataset version ``NAME@vK`` holding the real runs.
+        objects: classes to fit (their priors from ``objects_files`` or the built-ins).
+        runs: only these runs (by source name, e.g. ``12_05/25``), taken as the one class of
+            ``objects`` whatever the catalog says (for runs without a description).
+        gain: the K_a of the replays: identified from the logs (default) or described.
+        fit_rig: fit the rig-wide factors too (None: when there are several classes).
+        transfer: also fit each class alone and check its rig-wide factors on the others.
+    """
+
     dataset: str
-    object: str
+    objects: tuple[str, ...]
     fit_fraction: float = 0.6
     seed: int = 0
     budget: int = 60
     check_only: bool = False
-    out: Path | None = None  # fitted TOML; default <report>/<object>.toml
-    report_dir: Path | None = None  # default <home>/reports/calibrate-<object>-<name>-v<k>-s<seed>
+    out: Path | None = None  # folder of the fitted TOMLs; default the report folder
+    report_dir: Path | None = None  # default <home>/reports/calibrate-<objects>-<name>-v<k>-s<seed>
     workers: int = 0
     objects_files: tuple[str, ...] = ()
+    runs: tuple[str, ...] = ()
+    gain: GainSource = "identified"
+    fit_rig: bool | None = None
+    transfer: bool = False
 
 
-def load_runs(store: TrialStore, ref: str, object_name: str) -> tuple[str, list[RealRun], list[str]]:
-    """The version's real runs of the class that can be replayed (and the skipped ones)."""
+@dataclass(frozen=True)
+class RunRatios:
+    """One run replayed: sim/real ratios of the four figures and the trace differences."""
+
+    run: str
+    object: str
+    split: str  # fit | check
+    descent_rate_ratio: float
+    peak_fz_ratio: float
+    peak_fy_ratio: float
+    y_amplitude_ratio: float
+    rms_fz_n: float
+    rms_fy_n: float
+    real_fy_asymmetry: float
+    sim_fy_asymmetry: float
+    real: dict[str, float]
+    sim: dict[str, float]
+
+
+@dataclass(frozen=True)
+class RunGain:
+    """The K_a a run was replayed with, and what identified it."""
+
+    run: str
+    object: str
+    source: str  # identified | described
+    k_a: float
+    k_a_identified: float | None
+    k_a_described: float | None
+    r2: float
+    tracking: float | None
+    conflict: str | None
+
+
+@dataclass(frozen=True)
+class ClassResult:
+    """One class of a calibration."""
+
+    fit_runs: list[str]
+    check_runs: list[str]
+    skipped: list[str]
+    median_ratio: Medians  # held-out runs, fitted (or the prior, check-only)
+    median_ratio_fit: Medians | None = None
+    median_ratio_prior: Medians | None = None  # held-out runs, literature prior
+    multipliers: dict[str, float] | None = None  # of the class's own values
+    toml: str | None = None
+
+
+@dataclass(frozen=True)
+class Transfer:
+    """Leave-one-class-out: rig-wide factors fitted on ``fitted_on`` alone, checked on ``checked``
+    (its literature prior, held-out runs)."""
+
+    fitted_on: str
+    checked: str
+    rig_factors: dict[str, float]
+    median_ratio: Medians
+
+
+@dataclass(frozen=True)
+class CalibrationDoc(Document):
+    """``calibration.json`` in the report folder: everything a calibration measured."""
+
+    FILE = "calibration.json"
+    FORMAT = 1
+
+    mode: str  # fit | check-only
+    dataset: str
+    seed: int
+    gain: str
+    fit_rig: bool
+    classes: dict[str, ClassResult]
+    runs: list[RunRatios]
+    gains: list[RunGain]
+    cutlab_version: str
+    loss: float | None = None
+    prior_loss: float | None = None
+    evaluations: int | None = None
+    rig_factors: dict[str, float] | None = None  # multipliers of RigConfig's values
+    rig_values: dict[str, float] | None = None  # the resulting RigConfig values
+    rig_toml: str | None = None
+    spread: dict[str, ParameterSpread] = field(default_factory=dict)
+    transfer: list[Transfer] = field(default_factory=list)
+    report: str = ""
+    format: int = FORMAT
+
+    @property
+    def conflicts(self) -> list[RunGain]:
+        return [g for g in self.gains if g.conflict]
+
+
+def load_runs(store: TrialStore, ref: str, object_name: str, runs: tuple[str, ...] = (),
+              gain: GainSource = "identified") -> tuple[str, list[RealRun], list[str]]:
+    """The version's real runs of the class (or the named runs) that can be replayed, and the
+    skipped ones with their reasons."""
     from cutlab.logs.trial_mcap import read_log
 
     name, version = resolve_version(store, ref)
     ids = store.catalog.version_trials(name, version)
-    rows = [store.catalog.trial(t) for t in ids]
-    rows = [r for r in rows if r.source == "real" and r.object == object_name]
+    rows = [r for r in (store.catalog.trial(t) for t in ids) if r is not None and r.source == "real"]
+    if runs:
+        missing = sorted(set(runs) - {r.source_name for r in rows})
+        if missing:
+            raise InputError(f"{name}@v{version} has no real run {', '.join(missing)}")
+        rows = [r for r in rows if r.source_name in runs]
+    else:
+        rows = [r for r in rows if r.object == object_name]
     if not rows:
         raise InputError(f"{name}@v{version} has no real runs of '{object_name}'")
-    runs, skipped = [], []
+    out, skipped = [], []
     for r in sorted(rows, key=lambda r: r.source_name):
         try:
-            runs.append(real_run(read_log(store.path_of(r.id)), r.source_name))
+            out.append(real_run(read_log(store.path_of(r.id)), r.source_name, gain))
         except InputError as exc:
             skipped.append(f"{r.source_name}: {exc}")
-    if not runs:
+    if not out:
         raise InputError(f"{name}@v{version}: no replayable '{object_name}' runs ({'; '.join(skipped)})")
-    return f"{name}@v{version}", runs, skipped
+    return f"{name}@v{version}", out, skipped
 
 
-def _medians(rows: list[dict[str, Any]], split: str | None) -> dict[str, float]:
-    sel = [r for r in rows if split is None or r["split"] == split]
-    return {k: float(np.median([r[f"{k}_ratio"] for r in sel])) if sel else float("nan")
+def _medians(rows: list[RunRatios], split: str | None = None) -> Medians:
+    sel = [r for r in rows if split is None or r.split == split]
+    return {k: float(np.median([getattr(r, f"{k}_ratio") for r in sel])) if sel else float("nan")
             for k in METRICS}
 
 
+def _rows(cls: ObjectClass, runs: list[RealRun], split: dict[str, str], seed: int,
+          config: RigConfig) -> list[RunRatios]:
+    _, comps = evaluate(cls, runs, seed, config)
+    return [RunRatios(
+        run=run.run, object=cls.name, split=split[run.run],
+        **{f"{k}_ratio": c[f"{k}_ratio"] for k in METRICS},
+        rms_fz_n=c["rms_fz"], rms_fy_n=c["rms_fy"],
+        real_fy_asymmetry=c["real_fy_asymmetry"], sim_fy_asymmetry=c["sim_fy_asymmetry"],
+        real={k: c[f"real_{k}"] for k in METRICS}, sim={k: c[f"sim_{k}"] for k in METRICS},
+    ) for run, c in zip(runs, comps, strict=True)]
+
+
+def _gain(run: RealRun, object_name: str) -> RunGain:
+    c = run.controller
+    conflict = gain_conflict(c)
+    return RunGain(run.run, object_name, c.gain_source, c.k_a, c.k_a_identified, c.k_a_described, c.r2_y,
+                   c.tracking, f"run {run.run}: {conflict}" if conflict else None)
+
+
+def _check(cfg: CalibrateConfig) -> None:
+    if not cfg.objects:
+        raise InputError("calibrate: name at least one object class")
+    if len(set(cfg.objects)) != len(cfg.objects):
+        raise InputError(f"calibrate: an object class is named twice ({', '.join(cfg.objects)})")
+    if cfg.runs and len(cfg.objects) != 1:
+        raise InputError("calibrate: selected runs are calibrated as one class (name one object)")
+    if not 0.0 < cfg.fit_fraction < 1.0:
+        raise InputError(f"fit fraction {cfg.fit_fraction:g}: must lie strictly between 0 and 1")
+    if cfg.budget < 1:
+        raise InputError(f"budget {cfg.budget}: must be at least 1")
+    if cfg.transfer and len(cfg.objects) < 2:
+        raise InputError("calibrate: leave-one-class-out transfer needs at least two classes")
+
+
 def calibrate(store: TrialStore, cfg: CalibrateConfig,
-              progress: Callable[[int, int, float], None] | None = None) -> dict[str, Any]:
+              progress: Callable[[int, int, float], None] | None = None) -> CalibrationDoc:
     """Replay, fit (unless check-only), compare on fit and held-out runs, write TOML and report."""
     from cutlab.calibrate.report import write_report
 
-    if not 0.0 < cfg.fit_fraction < 1.0:
-        raise InputError("--fit-fraction: must lie strictly between 0 and 1")
-    if cfg.budget < 1:
-        raise InputError("--budget: must be at least 1")
-    base = get_object(cfg.object, cfg.objects_files)
-    ref, runs, skipped = load_runs(store, cfg.dataset, cfg.object)
-    by_id = {r.run: r for r in runs}
-    if cfg.check_only:
-        fit_ids, check_ids = [], sorted(by_id)
-    else:
-        if len(runs) < 2:
-            raise InputError(f"{ref}: fitting needs at least 2 runs of '{cfg.object}' (has {len(runs)})")
-        fit_ids, check_ids = split_runs(sorted(by_id), cfg.fit_fraction, cfg.seed)
-    split = {**{r: "fit" for r in fit_ids}, **{r: "check" for r in check_ids}}
+    _check(cfg)
+    fit_rig = (len(cfg.objects) > 1) if cfg.fit_rig is None else cfg.fit_rig
     config = RigConfig()
     workers = cfg.workers or os.cpu_count() or 1
-    result: dict[str, Any] = {"object": cfg.object, "dataset": ref, "seed": cfg.seed,
-                              "fit_runs": fit_ids, "check_runs": check_ids, "skipped": skipped,
-                              "cutlab_version": __version__}
-    if cfg.check_only:
-        fitted = base
-        loss, comps = evaluate(base, [by_id[r] for r in check_ids], cfg.seed, config)
-        result.update({"mode": "check-only", "loss": loss})
-    else:
-        fr = fit(base, [by_id[r] for r in fit_ids], cfg.budget, cfg.seed, workers, config, progress)
-        fitted = scaled_class(base, fr.x)
-        result.update({"mode": "fit", "loss": fr.loss, "prior_loss": fr.prior_loss,
-                       "evaluations": fr.evaluations, "multipliers": fr.multipliers()})
-    _, comp_list = evaluate(fitted, [by_id[r] for r in sorted(by_id)], cfg.seed, config)
-    comps = dict(zip(sorted(by_id), comp_list, strict=True))
-    rows = ratio_table(comps, split)
-    result["runs"] = rows
-    result["median_ratio"] = _medians(rows, "check")
-    if not cfg.check_only:
-        result["median_ratio_fit"] = _medians(rows, "fit")
-        _, prior_list = evaluate(base, [by_id[r] for r in check_ids], cfg.seed, config)
-        result["median_ratio_prior"] = _medians(ratio_table(
-            dict(zip(check_ids, prior_list, strict=True)), split), "check")
+    priors: dict[str, ObjectClass] = {}
+    runs: dict[str, dict[str, RealRun]] = {}
+    splits: dict[str, tuple[list[str], list[str]]] = {}
+    skipped: dict[str, list[str]] = {}
+    ref = cfg.dataset
+    for name in cfg.objects:
+        priors[name] = get_object(name, cfg.objects_files)
+        ref, found, skipped[name] = load_runs(store, cfg.dataset, name, cfg.runs, cfg.gain)
+        runs[name] = {r.run: r for r in found}
+        ids = sorted(runs[name])
+        if cfg.check_only:
+            splits[name] = ([], ids)
+        elif len(ids) < 2:
+            raise InputError(f"{ref}: fitting needs at least 2 runs of '{name}' (has {len(ids)})")
+        else:
+            splits[name] = split_runs(ids, cfg.fit_fraction, cfg.seed)
+    gains = [_gain(r, name) for name in cfg.objects for r in runs[name].values()]
     report_dir = cfg.report_dir or store.home.reports / (
-        f"calibrate-{cfg.object}-{ref.replace('@', '-')}-s{cfg.seed}")
+        f"calibrate-{'-'.join(cfg.objects)}-{ref.replace('@', '-')}-s{cfg.seed}")
     report_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = cfg.out or report_dir
+
+    fitted, fitted_config = dict(priors), config
+    result: FitResult | None = None
+    problem: Problem | None = None
     if not cfg.check_only:
-        out = cfg.out or report_dir / f"{cfg.object}.toml"
-        write_object_toml(out, fitted, result)
-        result["toml"] = str(out)
-    result["report"] = str(write_report(report_dir, fitted, base, result, by_id, cfg.seed, config))
-    return result
+        fit_sets = {n: ClassRuns(priors[n], tuple(runs[n][r] for r in splits[n][0])) for n in cfg.objects}
+        problem = Problem(fit_sets, fit_rig, config, cfg.seed)
+        result = fit(problem, cfg.budget, workers, progress)
+        fitted_config, fitted = problem.fitted(result.x)
+
+    rows: list[RunRatios] = []
+    classes: dict[str, ClassResult] = {}
+    for name in cfg.objects:
+        fit_ids, check_ids = splits[name]
+        split = {**dict.fromkeys(fit_ids, "fit"), **dict.fromkeys(check_ids, "check")}
+        every = [runs[name][r] for r in sorted(runs[name])]
+        mine = _rows(fitted[name], every, split, cfg.seed, fitted_config)
+        rows += mine
+        if result is None:
+            classes[name] = ClassResult(fit_ids, check_ids, skipped[name], _medians(mine, "check"))
+            continue
+        prior_rows = _rows(priors[name], [runs[name][r] for r in check_ids], split, cfg.seed, config)
+        _, per = problem.split(result.x)  # type: ignore[union-attr]
+        classes[name] = ClassResult(
+            fit_ids, check_ids, skipped[name], _medians(mine, "check"), _medians(mine, "fit"),
+            _medians(prior_rows, "check"),
+            dict(zip(priors[name].material_parameters(), np.exp(per[name]).tolist(), strict=True)))
+
+    doc = CalibrationDoc(
+        mode="check-only" if cfg.check_only else "fit", dataset=ref, seed=cfg.seed, gain=cfg.gain,
+        fit_rig=fit_rig and not cfg.check_only, classes=classes, runs=rows, gains=gains,
+        cutlab_version=__version__)
+    if result is not None and problem is not None:
+        ensemble = bootstrap(result, problem, cfg.seed)
+        rig, _ = problem.split(result.x)
+        doc = doc.replace(loss=result.loss, prior_loss=result.prior_loss, evaluations=result.evaluations,
+                          spread=ensemble.spread)
+        if fit_rig:
+            doc = doc.replace(rig_factors=rig, rig_values={k: getattr(fitted_config, k) for k in RIG_FACTORS})
+        new_classes = {}
+        for name in cfg.objects:
+            params, samples = ensemble.class_samples(problem, result.x, name)
+            source = f"bootstrap of `cutlab calibrate` on {ref}, seed {cfg.seed} ({len(samples)} members)"
+            path = out_dir / f"{name}.toml"
+            cal = Calibration(params, tuple(tuple(s) for s in samples), source)
+            object_toml(path, dataclasses.replace(fitted[name], calibration=cal), doc)
+            new_classes[name] = dataclasses.replace(classes[name], toml=str(path))
+        doc = doc.replace(classes=new_classes)
+        if fit_rig:
+            doc = doc.replace(rig_toml=str(rig_toml(out_dir / "rig-factors.toml", fitted_config, doc)))
+        if cfg.transfer:
+            doc = doc.replace(transfer=_transfer(problem, priors, runs, splits, config, cfg, workers))
+    doc = doc.replace(report=str(write_report(report_dir, doc, fitted, priors, runs, fitted_config, config)))
+    doc.save(report_dir)
+    return doc
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        if isinstance(v, float) and not math.isfinite(v):
-            raise ValueError(f"not a finite number: {v}")
-        return repr(float(v)) if isinstance(v, float) else str(v)
-    return json.dumps(str(v))
+def _transfer(problem: Problem, priors: dict[str, ObjectClass], runs: dict[str, dict[str, RealRun]],
+              splits: dict[str, tuple[list[str], list[str]]], config: RigConfig, cfg: CalibrateConfig,
+              workers: int) -> list[Transfer]:
+    """Leave-one-class-out: fit rig-wide and own factors on one class, check the others' held-out
+    runs with only those rig-wide factors (their own values stay at the prior)."""
+    out = []
+    for name in cfg.objects:
+        alone = Problem({name: problem.classes[name]}, True, config, cfg.seed)
+        res = fit(alone, cfg.budget, workers)
+        rig, _ = alone.split(res.x)
+        rig_config, _ = alone.fitted(res.x)
+        for other in cfg.objects:
+            if other == name:
+                continue
+            check = splits[other][1]
+            split = dict.fromkeys(check, "check")
+            rows = _rows(priors[other], [runs[other][r] for r in check], split, cfg.seed, rig_config)
+            out.append(Transfer(name, other, rig, _medians(rows, "check")))
+    return out
 
 
-def object_toml(cls: ObjectClass, header: list[str]) -> str:
-    """An objects file for ``cls`` (readable by ``load_objects_file``), with comment lines."""
-    d = cls.to_dict()
-    lines = [f"# {h}" if h else "#" for h in header]
-    lines += [f"name = {_toml_value(d['name'])}", f"description = {_toml_value(d['description'])}",
-              "", "[shape]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in d["shape"].items()]
-    lines += ["", "[variation]"] + [f"{k} = {_toml_value(v)}" for k, v in d["variation"].items()]
-    for layer in d["layers"]:
-        lines += ["", "[[layers]]"]
-        keys = ["name", "rho_inner", "hollow"] if layer["hollow"] else list(layer)
-        if layer["hollow"]:
-            keys.append("source")
-        lines += [f"{k} = {_toml_value(layer[k])}" for k in keys]
-    return "\n".join(lines) + "\n"
-
-
-def write_object_toml(path: Path, cls: ObjectClass, result: dict[str, Any]) -> None:
-    """The fitted class as TOML, its provenance in the header; atomic."""
-    header = [
-        f"{cls.name}: calibrated by `cutlab calibrate` (cutlab {__version__})",
-        f"dataset: {result['dataset']}, seed {result['seed']}, "
-        f"{result.get('evaluations', 0)} rig evaluations",
-        f"fit runs: {', '.join(result['fit_runs'])}",
-        f"check runs: {', '.join(result['check_runs'])}",
-        f"loss: {result['loss']:.4f} (prior {result.get('prior_loss', float('nan')):.4f})",
-        "multipliers of the literature values: "
-        + ", ".join(f"{k} x{v:.3f}" for k, v in result.get("multipliers", {}).items()),
-        "held-out median ratios (sim/real): "
-        + ", ".join(f"{k} {v:.2f}" for k, v in result["median_ratio"].items()),
-        "",
-    ]
-    fitted_note = f"calibrated ({result['dataset']}, seed {result['seed']})"
-    layers = tuple(
-        layer if layer.hollow else
-        type(layer)(**{**layer.__dict__, "source": f"{layer.source} | {fitted_note}"})
-        for layer in cls.layers)
-    text = object_toml(type(cls)(**{**cls.__dict__, "layers": layers}), header)
-    write_text_atomic(path, text)
-
-
-__all__ = ["CalibrateConfig", "calibrate", "load_runs", "object_toml"]
+__all__ = ["CalibrateConfig", "CalibrationDoc", "ClassResult", "RunGain", "RunRatios", "Transfer",
+           "calibrate", "load_runs"]

@@ -9,30 +9,44 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from cutlab.cli._state import emit, fail, state, stderr
-from cutlab.errors import CutlabError
+from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home
 
 
 def calibrate_command(
     ctx: typer.Context,
     dataset: Annotated[str, typer.Option("--dataset", help="Dataset version NAME@vK with real runs.")],
-    object_name: Annotated[str, typer.Option("--object", help="Object class to calibrate.")],
+    object_names: Annotated[list[str], typer.Option(
+        "--object", help="Object class to calibrate; repeat for a joint fit with rig-wide factors.")],
     fit_fraction: Annotated[float, typer.Option("--fit-fraction", help="Share of runs to fit on.")] = 0.6,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the split and the search.")] = 0,
     budget: Annotated[int, typer.Option(
         "--budget", help="Rig evaluations (each replays the fit runs).")] = 60,
     check_only: Annotated[bool, typer.Option("--check-only", help="Replay and compare, do not fit.")] = False,
-    out: Annotated[Path | None, typer.Option("--out", help="Where to write the fitted TOML.")] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Folder for the fitted TOMLs (default: the report folder).")] = None,
     workers: Annotated[int, typer.Option("--workers", help="Worker processes (0: all cores).")] = 0,
-    objects_file: Annotated[list[Path] | None, typer.Option("--objects-file")] = None,
+    objects_file: Annotated[list[Path] | None, typer.Option(
+        "--objects-file", help="Priors to start from (e.g. docs/literature/carrot.toml).")] = None,
+    run: Annotated[list[str] | None, typer.Option(
+        "--run", help="Only this run (e.g. 12_05/25), taken as the one --object class; repeatable.")] = None,
+    gain: Annotated[str, typer.Option(
+        "--gain", help="K_a of the replays: identified (from the logs) or described.")] = "identified",
+    fit_rig: Annotated[bool | None, typer.Option(
+        "--fit-rig/--no-fit-rig", help="Fit the rig-wide factors (default: with several classes).")] = None,
+    transfer: Annotated[bool, typer.Option(
+        "--transfer", help="Also fit each class alone and check it on the others (leave one out).")] = False,
 ) -> None:
-    """Replay real runs with their own controller settings, fit the class's material parameters."""
+    """Replay real runs with their own controller gains; fit material and rig-wide factors."""
     from cutlab.calibrate.run import CalibrateConfig, calibrate
     from cutlab.store.trials import TrialStore
 
-    cfg = CalibrateConfig(dataset=dataset, object=object_name, fit_fraction=fit_fraction, seed=seed,
+    if gain not in ("identified", "described"):
+        fail(ctx, InputError(f"--gain {gain!r}: expected identified or described"))
+    cfg = CalibrateConfig(dataset=dataset, objects=tuple(object_names), fit_fraction=fit_fraction, seed=seed,
                           budget=budget, check_only=check_only, out=out, workers=workers,
-                          objects_files=tuple(str(p) for p in objects_file or []))
+                          objects_files=tuple(str(p) for p in objects_file or []), runs=tuple(run or ()),
+                          gain=gain, fit_rig=fit_rig, transfer=transfer)  # type: ignore[arg-type]
     try:
         with TrialStore(Home(state(ctx).home)) as store, Progress(
                 TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -42,19 +56,31 @@ def calibrate_command(
             def tick(done: int, total: int, loss: float) -> None:
                 bar.update(task, completed=done, total=total, loss=f"{loss:.4f}")
 
-            result = calibrate(store, cfg, tick)
+            doc = calibrate(store, cfg, tick)
     except CutlabError as exc:
         fail(ctx, exc)
-    med = result["median_ratio"]
-    lines = [f"{result['object']} on {result['dataset']} ({result['mode']}): "
-             f"{len(result['fit_runs'])} fit runs, {len(result['check_runs'])} held-out runs",
-             f"{'run':<10} {'split':<6} {'descent':>8} {'peak Fz':>8} {'peak Fy':>8} {'Y ampl':>8}"]
-    for r in result["runs"]:
-        lines.append(f"{r['run']:<10} {r['split']:<6} {r['descent_rate_ratio']:8.2f} "
-                     f"{r['peak_fz_ratio']:8.2f} {r['peak_fy_ratio']:8.2f} {r['y_amplitude_ratio']:8.2f}")
-    lines.append(f"{'median':<10} {'check':<6} {med['descent_rate']:8.2f} {med['peak_fz']:8.2f} "
-                 f"{med['peak_fy']:8.2f} {med['y_amplitude']:8.2f}")
-    if "toml" in result:
-        lines.append(f"fitted object: {result['toml']}")
-    lines.append(f"report: {result['report']}")
-    emit(ctx, result, "\n".join(lines))
+    for g in doc.conflicts:
+        stderr.print(f"[yellow]warning:[/yellow] {g.conflict}; replayed with the {g.source} gain")
+    lines = [f"{', '.join(doc.classes)} on {doc.dataset} ({doc.mode}, gains {doc.gain})"]
+    if doc.rig_factors:
+        lines.append("rig-wide: " + ", ".join(f"{k} x{v:.3f} -> {doc.rig_values[k]:.4g}"
+                                              for k, v in doc.rig_factors.items()))
+    lines.append(f"{'run':<10} {'object':<8} {'split':<6} {'descent':>8} {'peak Fz':>8} {'peak Fy':>8} "
+                 f"{'Y ampl':>8}")
+    for r in doc.runs:
+        lines.append(f"{r.run:<10} {r.object:<8} {r.split:<6} {r.descent_rate_ratio:8.2f} "
+                     f"{r.peak_fz_ratio:8.2f} {r.peak_fy_ratio:8.2f} {r.y_amplitude_ratio:8.2f}")
+    for name, res in doc.classes.items():
+        med = res.median_ratio
+        lines.append(f"{'median':<10} {name:<8} {'check':<6} {med['descent_rate']:8.2f} "
+                     f"{med['peak_fz']:8.2f} {med['peak_fy']:8.2f} {med['y_amplitude']:8.2f}")
+        if res.toml:
+            lines.append(f"fitted {name}: {res.toml}")
+    for t in doc.transfer:
+        m = t.median_ratio
+        lines.append(f"transfer {t.fitted_on} -> {t.checked}: descent {m['descent_rate']:.2f}, peak Fz "
+                     f"{m['peak_fz']:.2f}, peak Fy {m['peak_fy']:.2f}, Y ampl {m['y_amplitude']:.2f}")
+    if doc.rig_toml:
+        lines.append(f"rig-wide factors: {doc.rig_toml}")
+    lines.append(f"report: {doc.report}")
+    emit(ctx, doc, "\n".join(lines))

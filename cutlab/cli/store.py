@@ -114,14 +114,17 @@ def ingest_command(
             def rejected(result) -> None:
                 if result.status == "rejected":
                     stderr.print(f"rejected {result.path}: {result.reason}", markup=False)
+                elif result.warning:
+                    stderr.print(f"warning: {result.warning}", markup=False)
 
             summary = ingest(store, paths, options, phase_ticker(bar), rejected)
     except CutlabError as exc:
         fail(ctx, exc)
     counts = summary.counts()
     out = {**counts, "files": [r.to_dict() for r in summary.results]}
+    flagged = sum(1 for r in summary.results if r.warning)
     human = (f"{counts['added']} added, {counts['duplicate']} already stored, "
-             f"{counts['rejected']} rejected")
+             f"{counts['rejected']} rejected" + (f", {flagged} flagged" if flagged else ""))
     emit(ctx, out, human)
     if summary.rejected:
         raise typer.Exit(code=2)

@@ -119,6 +119,13 @@ class RigConfig:
     # literature ordering.
     toughness_scale: float = 1.0 / 3.0
     face_pressure_scale: float = 1.0
+    # Blade-food friction (static, kinetic and dwell coefficients alike) relative to the class
+    # files: a property of this blade and rig, fitted jointly over the calibrated classes.
+    friction_scale: float = 1.0
+    # How a trial draws its object instance: "jitter" (log-normal material jitter of
+    # variation.material_rel_std) or "calibrated" (one member of a calibrated class's
+    # ensemble, docs/calibration.md; classes without one are jittered).
+    instance_draw: str = "jitter"
     grid_cells: int = 64  # cells of the crack-depth grid along the object's width (~1 mm)
     depth_cells: int = 128  # cells of the material tables along Z (~0.3 mm)
     robot: RobotConfig = field(default_factory=RobotConfig)
@@ -145,8 +152,12 @@ class RigConfig:
 def rig_config(overrides: dict[str, Any] | None = None) -> RigConfig:
     """The default rig with dotted-key overrides (``{"robot.force_limit": 25}``), typed and checked:
     a bad key or value is a :class:`cutlab.config.ConfigError` naming ``rig.<key>``."""
-    from cutlab.config import with_overrides
+    from cutlab.config import ConfigError, with_overrides
+    from cutlab.rig.objects import INSTANCE_DRAWS
 
     cfg = with_overrides(RigConfig(), overrides or {}, "rig")
     _ = cfg.substeps  # the rates must fit before any trial runs
+    if cfg.instance_draw not in INSTANCE_DRAWS:
+        raise ConfigError("rig.instance_draw",
+                          f" = {cfg.instance_draw!r}: expected one of {', '.join(INSTANCE_DRAWS)}")
     return cfg

@@ -117,9 +117,10 @@ def build_tables(instance: ObjectInstance, config: RigConfig) -> CuttingTables:
     for i, layer in enumerate(obj.layers):
         if layer.hollow:
             continue
+        mu = config.friction_scale  # one factor for static, kinetic and dwell: their order holds
         props[i] = (layer.toughness * config.toughness_scale, layer.indentation_stiffness,
-                    layer.kinetic_friction, 1.0, layer.face_pressure * config.face_pressure_scale,
-                    layer.static_friction, layer.viscosity, layer.dwell_stiction, layer.dwell_time)
+                    layer.kinetic_friction * mu, 1.0, layer.face_pressure * config.face_pressure_scale,
+                    layer.static_friction * mu, layer.viscosity, layer.dwell_stiction * mu, layer.dwell_time)
     p = props[np.where(layer_idx < 0, nl, layer_idx)]  # ny x nz x 9
     material = p[..., 3] > 0
 

@@ -32,6 +32,14 @@ Schema of an objects file (one object per file, or several under ``[[object]]`` 
     dwell_stiction = 0.0             # 1, extra static coefficient gained when the blade dwells
     dwell_time = 1.0                 # s, time constant of that gain
     source = "..."                   # where the values come from
+    [calibration]                    # optional: what a fit to real runs left uncertain
+    source = "..."                   # the fit (dataset, seed, method)
+    parameters = ["toughness.skin", "face_pressure", ...]   # names of material_parameters()
+    samples = [[0.1, -0.2, ...], ...]  # ensemble members: log-multipliers of the values above
+
+An instance draws its material either by jittering every value log-normally by
+``material_rel_std`` (``draw="jitter"``, the default) or, for a calibrated class, by taking one
+member of the calibration ensemble (``draw="calibrated"``: domain randomisation from the data).
 """
 
 from __future__ import annotations
@@ -116,6 +124,30 @@ class Variation:
     material_rel_std: float = 0.08
 
 
+#: How an instance draws its material (see the module docstring).
+INSTANCE_DRAWS = ("jitter", "calibrated")
+#: Class-wide fitted material quantities (after one toughness per material layer).
+SHARED_PARAMETERS = ("face_pressure", "static_friction", "kinetic_friction", "viscosity")
+#: Friction coefficients stay within this range when scaled (wet tissue on steel).
+FRICTION_RANGE = (0.05, 1.2)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What a fit to real runs left uncertain: an ensemble of parameter vectors that fit.
+
+    Attributes:
+        parameters: names of :meth:`ObjectClass.material_parameters` the members set.
+        samples: ensemble members, each the log-multipliers (``len(parameters)``) of the class's
+            own values; drawing a member uniformly draws from the fit's spread.
+        source: which fit made them.
+    """
+
+    parameters: tuple[str, ...]
+    samples: tuple[tuple[float, ...], ...]
+    source: str = ""
+
+
 @dataclass(frozen=True)
 class ObjectClass:
     """An object class as read from its TOML file."""
@@ -126,6 +158,13 @@ class ObjectClass:
     variation: Variation = field(default_factory=Variation)
     description: str = ""
     source_file: str = ""
+    calibration: Calibration | None = None
+
+    def material_parameters(self) -> tuple[str, ...]:
+        """Names of the fitted material quantities: the toughness of each material layer, then
+        :data:`SHARED_PARAMETERS` (all layers together)."""
+        tough = tuple(f"toughness.{layer.name}" for layer in self.layers if not layer.hollow)
+        return tough + SHARED_PARAMETERS
 
     def layer_at(self, rho: np.ndarray) -> np.ndarray:
         """Index of the layer at each normalised radius ``rho`` (-1 outside, ``rho > 1``)."""
@@ -148,7 +187,49 @@ class ObjectClass:
             "variation": {f.name: getattr(self.variation, f.name) for f in fields(Variation)},
             "layers": [{f.name: getattr(layer, f.name) for f in fields(Layer)}
                        for layer in self.layers],
+            **({} if self.calibration is None else {"calibration": {
+                "source": self.calibration.source, "parameters": list(self.calibration.parameters),
+                "samples": [list(m) for m in self.calibration.samples]}}),
         }
+
+
+def scale_friction(static: float, kinetic: float, m_static: float, m_kinetic: float) -> tuple[float, float]:
+    """Scaled coefficients within :data:`FRICTION_RANGE`, static never below kinetic."""
+    lo, hi = FRICTION_RANGE
+    mu_s = min(max(static * m_static, lo), hi)
+    return mu_s, min(max(kinetic * m_kinetic, lo), mu_s)
+
+
+def scaled_class(cls: ObjectClass, x: Iterable[float], names: Iterable[str] | None = None) -> ObjectClass:
+    """The class with its material values multiplied by ``exp(x)``.
+
+    Args:
+        x: log-multipliers, one per name.
+        names: names of :meth:`ObjectClass.material_parameters` (default: all of them, in order);
+            quantities not named keep their values.
+    """
+    names = tuple(cls.material_parameters() if names is None else names)
+    m = dict.fromkeys(cls.material_parameters(), 1.0)
+    m.update(zip(names, np.exp(np.asarray(list(x), dtype=float)).tolist(), strict=True))
+    layers = []
+    for layer in cls.layers:
+        if layer.hollow:
+            layers.append(layer)
+            continue
+        mu_s, mu_k = scale_friction(layer.static_friction, layer.kinetic_friction,
+                                    m["static_friction"], m["kinetic_friction"])
+        layers.append(replace(
+            layer,
+            toughness=layer.toughness * m[f"toughness.{layer.name}"],
+            face_pressure=layer.face_pressure * m["face_pressure"],
+            static_friction=mu_s,
+            kinetic_friction=mu_k,
+            viscosity=layer.viscosity * m["viscosity"],
+            # The aging gain is a fraction of the static coefficient (rate-and-state friction):
+            # it scales with it, or a lowered mu_s would leave an outsized dwell grip.
+            dwell_stiction=layer.dwell_stiction * m["static_friction"],
+        ))
+    return replace(cls, layers=tuple(layers))
 
 
 @dataclass(frozen=True)
@@ -180,12 +261,17 @@ class ObjectInstance:
         }
 
 
-def sample_instance(cls: ObjectClass, rng: np.random.Generator, seed: int) -> ObjectInstance:
-    """Draw an instance of ``cls``: size, position and material jitter from ``rng``.
+def sample_instance(cls: ObjectClass, rng: np.random.Generator, seed: int,
+                    draw: str = "jitter") -> ObjectInstance:
+    """Draw an instance of ``cls``: size, position and material from ``rng``.
 
-    Size factors are normal around 1 (clipped to +-3 std), material factors log-normal, one per
-    layer and field, so that no two peppers are alike while the class keeps its character.
+    Size factors are normal around 1 (clipped to +-3 std). The material is either jittered
+    log-normally, one factor per layer and field (``draw="jitter"``: no two peppers alike while
+    the class keeps its character), or, with ``draw="calibrated"``, one member of the class's
+    calibration ensemble (a class without one is jittered as before).
     """
+    if draw not in INSTANCE_DRAWS:
+        raise InputError(f"instance draw {draw!r}: expected one of {', '.join(INSTANCE_DRAWS)}")
     v = cls.variation
 
     def size_factor() -> float:
@@ -196,6 +282,20 @@ def sample_instance(cls: ObjectClass, rng: np.random.Generator, seed: int) -> Ob
     shape = replace(cls.shape, width=cls.shape.width * fw, height=cls.shape.height * fh)
     y_offset = float(v.position_std * np.clip(rng.standard_normal(), -3.0, 3.0))
     factors: dict[str, float] = {"width": fw, "height": fh}
+    if draw == "calibrated" and cls.calibration is not None:
+        cal = cls.calibration
+        k = int(rng.integers(len(cal.samples)))
+        factors["calibration_member"] = float(k)
+        layers = list(scaled_class(cls, cal.samples[k], cal.parameters).layers)
+    else:
+        layers = _jittered_layers(cls, v, rng, factors)
+    # The instance is one draw: it does not carry the ensemble it came from.
+    inst_cls = replace(cls, shape=shape, layers=tuple(layers), calibration=None)
+    return ObjectInstance(inst_cls, cls, y_offset, seed, factors)
+
+
+def _jittered_layers(cls: ObjectClass, v: Variation, rng: np.random.Generator,
+                     factors: dict[str, float]) -> list[Layer]:
     layers = []
     for layer in cls.layers:
         if layer.hollow:
@@ -212,8 +312,7 @@ def sample_instance(cls: ObjectClass, rng: np.random.Generator, seed: int) -> Ob
         changes["static_friction"] = layer.static_friction * factors[f"{layer.name}.kinetic_friction"]
         factors[f"{layer.name}.static_friction"] = factors[f"{layer.name}.kinetic_friction"]
         layers.append(replace(layer, **changes))
-    inst_cls = replace(cls, shape=shape, layers=tuple(layers))
-    return ObjectInstance(inst_cls, cls, y_offset, seed, factors)
+    return layers
 
 
 # ----------------------------------------------------------------------------------------------
@@ -252,7 +351,7 @@ def parse_object(data: dict[str, Any], origin: str) -> ObjectClass:
     Raises:
         InputError: naming ``origin`` (the file) and the offending field.
     """
-    _check_keys(origin, "", data, ("name", "description", "shape", "variation", "layers"))
+    _check_keys(origin, "", data, ("name", "description", "shape", "variation", "layers", "calibration"))
     name = data.get("name")
     if not isinstance(name, str) or not _NAME_RE.match(name):
         raise _fail(origin, "name", "expected an identifier of lowercase letters, digits and '_'")
@@ -328,8 +427,39 @@ def parse_object(data: dict[str, Any], origin: str) -> ObjectClass:
                     "the innermost layer must start at 0")
     if layers[0].hollow:
         raise _fail(origin, "layers[0].hollow", "the outermost layer cannot be hollow")
-    return ObjectClass(name=name, shape=Shape(kind, width, height), layers=tuple(layers),
-                       variation=variation, description=description, source_file=origin)
+    cls = ObjectClass(name=name, shape=Shape(kind, width, height), layers=tuple(layers),
+                      variation=variation, description=description, source_file=origin)
+    if "calibration" in data:
+        cls = replace(cls, calibration=_parse_calibration(origin, data["calibration"], cls))
+    return cls
+
+
+#: A member's log-multiplier stays within a factor of 20 of the class's value.
+_MAX_LOG_MULTIPLIER = math.log(20.0)
+
+
+def _parse_calibration(origin: str, raw: Any, cls: ObjectClass) -> Calibration:
+    table = _table(origin, "calibration", raw)
+    _check_keys(origin, "calibration.", table, ("source", "parameters", "samples"))
+    source = table.get("source", "")
+    if not isinstance(source, str):
+        raise _fail(origin, "calibration.source", "expected a string")
+    names = table.get("parameters")
+    known = cls.material_parameters()
+    if (not isinstance(names, list) or not names or len(set(names)) != len(names)
+            or not all(isinstance(n, str) and n in known for n in names)):
+        raise _fail(origin, "calibration.parameters",
+                    f"expected distinct names among {', '.join(known)}")
+    samples = table.get("samples")
+    if not isinstance(samples, list) or not samples:
+        raise _fail(origin, "calibration.samples", "expected a non-empty array of arrays")
+    rows = []
+    for i, row in enumerate(samples):
+        where = f"calibration.samples[{i}]"
+        if not isinstance(row, list) or len(row) != len(names):
+            raise _fail(origin, where, f"expected {len(names)} numbers (one per parameter)")
+        rows.append(tuple(_number(origin, where, v, -_MAX_LOG_MULTIPLIER, _MAX_LOG_MULTIPLIER) for v in row))
+    return Calibration(tuple(names), tuple(rows), source)
 
 
 def load_objects_file(path: str | Path) -> list[ObjectClass]:

@@ -54,7 +54,7 @@ def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
     """
     config = config or RigConfig()
     inst_rng, sensor_rng = _seed_streams(seed)
-    instance = sample_instance(object_class, inst_rng, seed)
+    instance = sample_instance(object_class, inst_rng, seed, config.instance_draw)
     physics = RigPhysics(config, instance)
     # The trial loop's wall time (logging included) starts once the model is built.
     wall0 = time.perf_counter()

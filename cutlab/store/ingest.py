@@ -24,6 +24,7 @@ from typing import Any
 from cutlab.errors import InputError
 from cutlab.progress import Progress, tell
 from cutlab.store.trials import TrialStore, sha256_file
+from cutlab.trial import TrialLog
 
 KIND_MCAP = "mcap"
 KIND_ROSBAG2 = "rosbag2"
@@ -59,6 +60,7 @@ class IngestResult:
     reason: str | None = None
     samples: int | None = None
     duration_s: float | None = None
+    warning: str | None = None  # stored, but something in it contradicts itself (e.g. its gain)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if v is not None}
@@ -181,7 +183,22 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
         return IngestResult(shown, kind, "rejected", reason=reason)
     return IngestResult(shown, kind, "added" if stored.added else "duplicate",
                         trial_id=stored.trial_id, object=stored.row.object,
-                        samples=stored.row.samples, duration_s=round(stored.row.duration_s, 3))
+                        samples=stored.row.samples, duration_s=round(stored.row.duration_s, 3),
+                        warning=_gain_warning(log, stored.row.source_name))
+
+
+def _gain_warning(log: TrialLog, name: str) -> str | None:
+    """A real run whose described K_a contradicts the gain its logs identify (cutlab.gains)."""
+    from cutlab.gains import gain_conflict, identify
+
+    params = (log.metadata.get("controller") or {}).get("params") or {}
+    if log.metadata.get("source") != "real" or "k_a" not in params:
+        return None
+    try:
+        conflict = gain_conflict(identify(log, params["k_a"]))
+    except InputError:
+        return None  # nothing to identify from: the description is all there is
+    return f"run {name}: {conflict}; calibrate replays it with the identified gain" if conflict else None
 
 
 def ingest(store: TrialStore, paths: Iterable[Path], options: IngestOptions,

@@ -11,9 +11,9 @@ import pytest
 from typer.testing import CliRunner
 
 from cutlab.calibrate.fit import evaluate
-from cutlab.calibrate.identify import identify
 from cutlab.calibrate.replay import real_run
 from cutlab.cli import app
+from cutlab.gains import identify
 from cutlab.logs.trial_mcap import read_log
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig
@@ -86,23 +86,31 @@ def test_tiny_calibration_is_deterministic_and_writes_toml_and_report(real_home,
             "potato", "--budget", "3", "--seed", "7", "--workers", "1"]
     outs = []
     for i in range(2):
-        res = runner.invoke(app, [*args, "--out", str(tmp_path / f"potato{i}.toml")])
+        res = runner.invoke(app, [*args, "--out", str(tmp_path / f"fit{i}")])
         assert res.exit_code == 0, res.output
         outs.append(json.loads(res.stdout))
     a, b = outs
-    assert a["runs"] == b["runs"] and a["multipliers"] == b["multipliers"] and a["loss"] == b["loss"]
-    assert a["loss"] <= a["prior_loss"]
-    assert len(a["fit_runs"]) + len(a["check_runs"]) == len(POTATO_RUNS)
-    assert set(a["median_ratio"]) == {"descent_rate", "peak_fz", "peak_fy", "y_amplitude"}
+    pa, pb = a["classes"]["potato"], b["classes"]["potato"]
+    assert a["runs"] == b["runs"] and pa["multipliers"] == pb["multipliers"] and a["loss"] == b["loss"]
+    assert a["loss"] <= a["prior_loss"] and a["evaluations"] <= 3
+    assert not a["fit_rig"] and a.get("rig_factors") is None  # one class: the rig stays as it is
+    assert len(pa["fit_runs"]) + len(pa["check_runs"]) == len(POTATO_RUNS)
+    assert set(pa["median_ratio"]) == {"descent_rate", "peak_fz", "peak_fy", "y_amplitude"}
     for row in a["runs"]:
         assert row["split"] in ("fit", "check") and row["peak_fz_ratio"] > 0
-    (fitted,) = load_objects_file(tmp_path / "potato0.toml")
-    text = (tmp_path / "potato0.toml").read_text()
+    assert set(a["spread"]) == {f"potato.{p}" for p in pa["multipliers"]}
+    for s in a["spread"].values():
+        assert s["p05"] <= s["p50"] <= s["p95"]
+    toml = tmp_path / "fit0" / "potato.toml"
+    (fitted,) = load_objects_file(toml)
+    text = toml.read_text()
     assert "dataset: yumi@v1" in text and "fit runs:" in text and "check runs:" in text
     assert fitted.name == "potato" and all("calibrated" in layer.source for layer in fitted.layers)
-    assert (tmp_path / "potato0.toml").read_bytes() == (tmp_path / "potato1.toml").read_bytes()
+    assert fitted.calibration is not None and fitted.calibration.parameters == tuple(pa["multipliers"])
+    assert toml.read_bytes() == (tmp_path / "fit1" / "potato.toml").read_bytes()
     report = Path(a["report"])
     assert report.exists() and list((report.parent / "figures").glob("overlay-*.png"))
+    assert json.loads((report.parent / "calibration.json").read_text())["loss"] == a["loss"]
 
 
 def test_check_only_json_shape(real_home):
@@ -110,12 +118,19 @@ def test_check_only_json_shape(real_home):
                               "--object", "potato", "--check-only"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
-    assert out["object"] == "potato" and out["mode"] == "check-only"
+    assert list(out["classes"]) == ["potato"] and out["mode"] == "check-only"
     assert {r["run"] for r in out["runs"]} == set(POTATO_RUNS)
     for r in out["runs"]:
-        for k in ("split", "descent_rate_ratio", "peak_fz_ratio", "peak_fy_ratio", "y_amplitude_ratio"):
+        for k in ("split", "descent_rate_ratio", "peak_fz_ratio", "peak_fy_ratio", "y_amplitude_ratio",
+                  "real_fy_asymmetry", "sim_fy_asymmetry"):
             assert k in r
-    assert set(out["median_ratio"]) == {"descent_rate", "peak_fz", "peak_fy", "y_amplitude"}
+    assert set(out["classes"]["potato"]["median_ratio"]) == {"descent_rate", "peak_fz", "peak_fy",
+                                                             "y_amplitude"}
+    # Every described gain agrees with what the logs identify, so nothing is flagged.
+    assert {g["run"] for g in out["gains"]} == set(POTATO_RUNS)
+    for g in out["gains"]:
+        assert g["source"] == "identified" and g["conflict"] is None
+        assert g["k_a_identified"] == pytest.approx(g["k_a_described"], rel=0.02)
 
 
 def test_calibrate_errors_exit_2(real_home):
@@ -127,10 +142,10 @@ def test_calibrate_errors_exit_2(real_home):
 
 
 def test_scaled_class_keeps_static_above_kinetic():
-    from cutlab.calibrate.fit import parameter_names, scaled_class
+    from cutlab.rig.objects import scaled_class
 
     cls = builtin_objects()["carrot"]
-    names = parameter_names(cls)
+    names = cls.material_parameters()
     x = np.zeros(len(names))
     x[names.index("kinetic_friction")] = np.log(3.0)
     x[names.index("static_friction")] = np.log(1 / 3.0)
