@@ -5,11 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 
 from cutlab.cli._state import emit, fail
 from cutlab.errors import CutlabError
-from cutlab.rig.objects import MATERIAL_FIELDS, get_object, object_registry
+from cutlab.rig.config import RigConfig
+from cutlab.rig.objects import MATERIAL_FIELDS, ObjectClass, get_object, object_registry
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -34,28 +36,67 @@ def list_objects(ctx: typer.Context, objects_file: ObjectsFile = None) -> None:
     emit(ctx, {"objects": rows}, "\n".join(lines))
 
 
+#: The RigConfig factor that multiplies each material field on the rig (docs/calibration.md).
+RIG_FACTOR_OF = {"toughness": "toughness_scale", "face_pressure": "face_pressure_scale",
+                 "static_friction": "friction_scale", "kinetic_friction": "friction_scale",
+                 "dwell_stiction": "friction_scale"}
+
+
+def _ensemble_range(obj: ObjectClass, layer: str, key: str) -> tuple[float, float] | None:
+    """5th-95th percentile multiplier of a field over the class's calibration ensemble."""
+    cal = obj.calibration
+    name = f"toughness.{layer}" if key == "toughness" else key
+    if cal is None or name not in cal.parameters:
+        return None
+    col = np.exp(np.array(cal.samples)[:, cal.parameters.index(name)])
+    lo, hi = np.percentile(col, [5, 95])
+    return float(lo), float(hi)
+
+
 @app.command("show")
 def show_object(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Object class.")],
                 objects_file: ObjectsFile = None) -> None:
-    """Show one class: shape, variation, and every layer's parameters with units."""
+    """Show one class: shape, variation, every layer's parameters with units, where each value
+    came from, what the rig-wide factors make of it and the calibration's spread."""
     try:
         obj = get_object(name, objects_file or [])
     except CutlabError as exc:
         fail(ctx, exc)
+    rig = RigConfig()
     data = obj.to_dict()
     data["source_file"] = obj.source_file
+    data["rig_factors"] = {f: getattr(rig, f) for f in sorted(set(RIG_FACTOR_OF.values()))}
     lines = [f"{obj.name}: {obj.description}",
+             f"file: {obj.source_file}",
              f"shape: {obj.shape.kind}, {1e3 * obj.shape.width:.1f} mm wide (Y) x "
              f"{1e3 * obj.shape.height:.1f} mm high (Z)",
              f"variation: size {obj.variation.size_rel_std:.0%}, position "
-             f"{1e3 * obj.variation.position_std:.1f} mm, material {obj.variation.material_rel_std:.0%}"]
+             f"{1e3 * obj.variation.position_std:.1f} mm, material {obj.variation.material_rel_std:.0%}",
+             "rig-wide factors (RigConfig): "
+             + ", ".join(f"{k} = {v:.4g}" for k, v in data["rig_factors"].items()),
+             "columns: value in the file, on the rig (x rig-wide factor), origin, calibration 5-95 % range"]
+    if obj.calibration is not None:
+        lines.append(f"calibration: {len(obj.calibration.samples)} ensemble members "
+                     f"({obj.calibration.source}); trials draw instances from them with "
+                     "`--param instance_draw=calibrated`")
     upper = 1.0
-    for layer in obj.layers:
+    for i, layer in enumerate(obj.layers):
         lines.append(f"layer {layer.name} (rho {layer.rho_inner:.2f}-{upper:.2f})"
                      + (": hollow" if layer.hollow else ""))
+        origin = "calibrated" if "calibrated" in layer.source else "literature"
+        effective = {}
         if not layer.hollow:
             for key, (unit, _lo, _hi) in MATERIAL_FIELDS.items():
-                lines.append(f"  {key:<22}{getattr(layer, key):>12.6g} {unit}")
+                value = getattr(layer, key)
+                factor = getattr(rig, RIG_FACTOR_OF[key]) if key in RIG_FACTOR_OF else 1.0
+                effective[key] = value * factor
+                fitted = key in ("toughness", "face_pressure", "static_friction", "kinetic_friction",
+                                 "viscosity")
+                span = _ensemble_range(obj, layer.name, key)
+                spread = f"  [{value * factor * span[0]:.4g}-{value * factor * span[1]:.4g}]" if span else ""
+                lines.append(f"  {key:<22}{value:>12.6g} {unit:<7}{value * factor:>12.6g}  "
+                             f"{origin if fitted else 'literature':<11}{spread}")
+        data["layers"][i]["on_rig"] = effective
         if layer.source:
             lines.append(f"  source: {layer.source}")
         upper = layer.rho_inner
