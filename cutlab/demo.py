@@ -106,7 +106,7 @@ def _dataset(store: TrialStore, name: str, trial_ids: list[str]) -> str:
     latest = store.catalog.latest_version(name)
     if latest and sorted(store.catalog.version_trials(name, latest)) == sorted(trial_ids):
         return f"{name}@v{latest}"
-    return create_version(store, name, Selection(trial_refs=tuple(trial_ids)))["ref"]
+    return create_version(store, name, Selection(trial_refs=tuple(trial_ids))).ref
 
 
 def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> DemoResult:

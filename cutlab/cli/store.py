@@ -230,8 +230,8 @@ def dataset_create(
             doc = create_version(store, name, sel)
     except CutlabError as exc:
         fail(ctx, exc)
-    emit(ctx, doc, f"created {doc['ref']}: {doc['n_trials']} trials "
-                   f"({', '.join(f'{k} {v}' for k, v in doc['objects'].items())})")
+    emit(ctx, doc, f"created {doc.ref}: {doc.n_trials} trials "
+                   f"({', '.join(f'{k} {v}' for k, v in doc.objects.items())})")
 
 
 @dataset_app.command("list")
@@ -244,7 +244,7 @@ def dataset_list(ctx: typer.Context) -> None:
             versions = store.catalog.versions()
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"{v['ref']:<24} {v['n_trials']:5d} trials  {v['created_at']}" for v in versions]
+    lines = [f"{v.ref:<24} {v.n_trials:5d} trials  {v.created_at}" for v in versions]
     emit(ctx, {"versions": versions}, "\n".join(lines) or "no datasets yet")
 
 
@@ -259,9 +259,9 @@ def dataset_show(ctx: typer.Context, ref: Annotated[str, typer.Argument(help="NA
             doc = describe_version(store, ref)
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"{doc['ref']}: {doc['n_trials']} trials, {doc['samples']} samples, "
-             f"{doc['duration_s']:.1f} s, created {doc['created_at']}",
-             "  objects: " + ", ".join(f"{k} {v}" for k, v in doc["objects"].items()),
-             "  sources: " + ", ".join(f"{k} {v}" for k, v in doc["sources"].items()),
-             f"  selection: {json.dumps(doc['filters'])}"]
+    lines = [f"{doc.ref}: {doc.n_trials} trials, {doc.samples} samples, "
+             f"{doc.duration_s:.1f} s, created {doc.created_at}",
+             "  objects: " + ", ".join(f"{k} {v}" for k, v in doc.objects.items()),
+             "  sources: " + ", ".join(f"{k} {v}" for k, v in doc.sources.items()),
+             f"  selection: {json.dumps(doc.filters)}"]
     emit(ctx, doc, "\n".join(lines))

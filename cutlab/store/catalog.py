@@ -82,6 +82,18 @@ _COLUMNS = ("id", "object", "source", "controller", "duration_s", "samples", "ra
 _JSON_COLUMNS = ("rates", "provenance", "params")
 
 
+@dataclass(frozen=True)
+class VersionRow:
+    """One dataset version in the catalog."""
+
+    name: str
+    version: int
+    ref: str  # NAME@vK
+    created_at: str
+    filters: dict[str, Any]  # the selection it was made with (Selection.to_dict)
+    n_trials: int
+
+
 def _row(values: tuple) -> TrialRow:
     d = dict(zip(_COLUMNS, values, strict=True))
     for k in _JSON_COLUMNS:
@@ -188,15 +200,14 @@ class Catalog:
         db.executemany("INSERT INTO dataset_trials VALUES (?, ?, ?)",
                        [(name, version, t) for t in trial_ids])
 
-    def versions(self, name: str | None = None) -> list[dict[str, Any]]:
+    def versions(self, name: str | None = None) -> list[VersionRow]:
         sql = "SELECT name, version, created_at, filters, n_trials FROM dataset_versions"
         args: tuple = ()
         if name:
             sql += " WHERE name = ?"
             args = (name,)
         rows = self.db.execute(sql + " ORDER BY name, version", args).fetchall()
-        return [{"name": n, "version": v, "ref": f"{n}@v{v}", "created_at": c,
-                 "filters": json.loads(f), "n_trials": k} for n, v, c, f, k in rows]
+        return [VersionRow(n, v, f"{n}@v{v}", c, json.loads(f), k) for n, v, c, f, k in rows]
 
     def version_trials(self, name: str, version: int) -> list[str]:
         rows = self.db.execute("SELECT trial_id FROM dataset_trials WHERE name = ? AND version = ? "

@@ -90,7 +90,25 @@ def _select(store: TrialStore, sel: Selection) -> list[str]:
     return sorted(pool)
 
 
-def create_version(store: TrialStore, name: str, selection: Selection) -> dict[str, Any]:
+@dataclass(frozen=True)
+class VersionInfo:
+    """A dataset version: its catalog row, trials, counts per object and source, folder."""
+
+    name: str
+    version: int
+    ref: str
+    created_at: str
+    filters: dict[str, Any]
+    n_trials: int
+    trial_ids: list[str]
+    objects: dict[str, int]
+    sources: dict[str, int]
+    samples: int
+    duration_s: float
+    folder: str
+
+
+def create_version(store: TrialStore, name: str, selection: Selection) -> VersionInfo:
     """Make ``NAME@v(K+1)`` from the trials the selection matches; returns its description."""
     check_name(name)
     trial_ids = _select(store, selection)
@@ -108,7 +126,7 @@ def create_version(store: TrialStore, name: str, selection: Selection) -> dict[s
     return describe_version(store, f"{name}@v{version}")
 
 
-def describe_version(store: TrialStore, ref: str) -> dict[str, Any]:
+def describe_version(store: TrialStore, ref: str) -> VersionInfo:
     """A version's trials, per object and source, and where its folder is."""
     name, version = resolve_version(store, ref)
     ids = store.catalog.version_trials(name, version)
@@ -118,8 +136,8 @@ def describe_version(store: TrialStore, ref: str) -> dict[str, Any]:
     for r in rows:
         per_object[r.object] = per_object.get(r.object, 0) + 1
         per_source[r.source] = per_source.get(r.source, 0) + 1
-    meta = next(v for v in store.catalog.versions(name) if v["version"] == version)
-    return {**meta, "trial_ids": ids, "objects": dict(sorted(per_object.items())),
-            "sources": per_source, "samples": sum(r.samples for r in rows),
-            "duration_s": round(sum(r.duration_s for r in rows), 3),
-            "folder": str(store.home.version_dir(name, version))}
+    meta = next(v for v in store.catalog.versions(name) if v.version == version)
+    return VersionInfo(**meta.__dict__, trial_ids=ids, objects=dict(sorted(per_object.items())),
+                       sources=per_source, samples=sum(r.samples for r in rows),
+                       duration_s=round(sum(r.duration_s for r in rows), 3),
+                       folder=str(store.home.version_dir(name, version)))
