@@ -90,13 +90,17 @@ class Problem:
     """The parameter vector's layout: rig-wide factors (if free), then each class's block."""
 
     classes: dict[str, ClassRuns]
-    fit_rig: bool
+    rig_factors: tuple[str, ...]  # the free rig-wide factors (names of RIG_FACTORS; () for none)
     config: RigConfig
     seed: int
 
     @property
+    def fit_rig(self) -> bool:
+        return bool(self.rig_factors)
+
+    @property
     def names(self) -> tuple[str, ...]:
-        rig = tuple(f"rig.{k}" for k in RIG_FACTORS) if self.fit_rig else ()
+        rig = tuple(f"rig.{k}" for k in self.rig_factors)
         per = (f"{c}.{p}" for c, cr in self.classes.items() for p in cr.prior.material_parameters())
         return rig + tuple(per)
 
@@ -107,8 +111,8 @@ class Problem:
     def split(self, x: np.ndarray) -> tuple[dict[str, float], dict[str, np.ndarray]]:
         """(rig-wide multipliers, per-class log-multipliers) of a parameter vector."""
         x = np.asarray(x, dtype=float)
-        i = len(RIG_FACTORS) if self.fit_rig else 0
-        rig = {k: float(math.exp(v)) for k, v in zip(RIG_FACTORS, x[:i], strict=True)} if self.fit_rig else {}
+        i = len(self.rig_factors)
+        rig = {k: float(math.exp(v)) for k, v in zip(self.rig_factors, x[:i], strict=True)}
         per: dict[str, np.ndarray] = {}
         for c, cr in self.classes.items():
             n = len(cr.prior.material_parameters())
@@ -128,7 +132,7 @@ class Problem:
     def penalty(self, x: np.ndarray) -> float:
         """The per-class prior: (s^2 / n) sum (x / (bound / 2))^2, the likelihood's scale."""
         _, per = self.split(x)
-        b = self.bounds()[len(RIG_FACTORS) if self.fit_rig else 0:]
+        b = self.bounds()[len(self.rig_factors):]
         z = np.concatenate(list(per.values())) / (0.5 * b)
         return RUN_SCATTER ** 2 / max(self.n_runs, 1) * float(z @ z)
 

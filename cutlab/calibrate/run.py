@@ -44,7 +44,9 @@ class CalibrateConfig:
             ``objects`` whatever the catalog says (for runs without a description).
         gain: the K_a of the replays: identified from the logs (default) or described.
         fit_rig: fit the rig-wide factors too (None: when there are several classes).
+        rig_factors: which of :data:`RIG_FACTORS` that fit frees (the others keep ``rig``'s).
         transfer: also fit each class alone and check its rig-wide factors on the others.
+        rig: the rig the replays run on; rig-wide factors multiply its values.
     """
 
     dataset: str
@@ -61,6 +63,8 @@ class CalibrateConfig:
     gain: GainSource = "identified"
     fit_rig: bool | None = None
     transfer: bool = False
+    rig_factors: tuple[str, ...] = RIG_FACTORS  # which rig-wide factors a rig fit frees
+    rig: RigConfig = field(default_factory=RigConfig)  # the rig the fit starts from
 
 
 @dataclass(frozen=True)
@@ -219,6 +223,10 @@ def _check(cfg: CalibrateConfig) -> None:
         raise InputError(f"fit fraction {cfg.fit_fraction:g}: must lie strictly between 0 and 1")
     if cfg.budget < 1:
         raise InputError(f"budget {cfg.budget}: must be at least 1")
+    unknown = sorted(set(cfg.rig_factors) - set(RIG_FACTORS))
+    if unknown or not cfg.rig_factors:
+        raise InputError(f"rig factors {', '.join(unknown) or '(none)'}: "
+                         f"expected some of {', '.join(RIG_FACTORS)}")
     if cfg.transfer and len(cfg.objects) < 2:
         raise InputError("calibrate: leave-one-class-out transfer needs at least two classes")
 
@@ -230,7 +238,7 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
 
     _check(cfg)
     fit_rig = (len(cfg.objects) > 1) if cfg.fit_rig is None else cfg.fit_rig
-    config = RigConfig()
+    config = cfg.rig
     workers = cfg.workers or os.cpu_count() or 1
     priors: dict[str, ObjectClass] = {}
     runs: dict[str, dict[str, RealRun]] = {}
@@ -259,7 +267,7 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
     problem: Problem | None = None
     if not cfg.check_only:
         fit_sets = {n: ClassRuns(priors[n], tuple(runs[n][r] for r in splits[n][0])) for n in cfg.objects}
-        problem = Problem(fit_sets, fit_rig, config, cfg.seed)
+        problem = Problem(fit_sets, cfg.rig_factors if fit_rig else (), config, cfg.seed)
         result = fit(problem, cfg.budget, workers, progress)
         fitted_config, fitted = problem.fitted(result.x)
 
@@ -291,7 +299,7 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
         doc = doc.replace(loss=result.loss, prior_loss=result.prior_loss, evaluations=result.evaluations,
                           spread=ensemble.spread)
         if fit_rig:
-            doc = doc.replace(rig_factors=rig, rig_values={k: getattr(fitted_config, k) for k in RIG_FACTORS})
+            doc = doc.replace(rig_factors=rig, rig_values={k: getattr(fitted_config, k) for k in rig})
         new_classes = {}
         for name in cfg.objects:
             params, samples = ensemble.class_samples(problem, result.x, name)
@@ -317,7 +325,7 @@ def _transfer(problem: Problem, priors: dict[str, ObjectClass], runs: dict[str, 
     runs with only those rig-wide factors (their own values stay at the prior)."""
     out = []
     for name in cfg.objects:
-        alone = Problem({name: problem.classes[name]}, True, config, cfg.seed)
+        alone = Problem({name: problem.classes[name]}, cfg.rig_factors, config, cfg.seed)
         res = fit(alone, cfg.budget, workers)
         rig, _ = alone.split(res.x)
         rig_config, _ = alone.fitted(res.x)

@@ -57,7 +57,7 @@ class Ensemble:
         params = cls.material_parameters()
         idx = [self.names.index(f"{name}.{p}") for p in params]
         rig_dev = {k: (self.members[:, self.names.index(f"rig.{k}")] - best[self.names.index(f"rig.{k}")])
-                   if problem.fit_rig else np.zeros(len(self.members)) for k in RIG_FACTORS}
+                   if k in problem.rig_factors else np.zeros(len(self.members)) for k in RIG_FACTORS}
         out = self.members[:, idx] - best[idx]
         for j, p in enumerate(params):
             if p.startswith("toughness."):

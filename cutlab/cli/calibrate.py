@@ -8,9 +8,10 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from cutlab.cli._state import emit, fail, state, stderr
+from cutlab.cli._state import emit, fail, parse_params, state, stderr
 from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home
+from cutlab.rig.config import rig_config
 
 
 def calibrate_command(
@@ -36,6 +37,11 @@ def calibrate_command(
         "--fit-rig/--no-fit-rig", help="Fit the rig-wide factors (default: with several classes).")] = None,
     transfer: Annotated[bool, typer.Option(
         "--transfer", help="Also fit each class alone and check it on the others (leave one out).")] = False,
+    rig_factors: Annotated[str, typer.Option(
+        "--rig-factors", help="Comma-separated rig-wide factors a rig fit frees.")]
+        = "toughness_scale,face_pressure_scale,friction_scale",
+    param: Annotated[list[str] | None, typer.Option(
+        "--param", help="Rig override KEY=VALUE of the replays (e.g. toughness_scale=0.3333).")] = None,
 ) -> None:
     """Replay real runs with their own controller gains; fit material and rig-wide factors."""
     from cutlab.calibrate.run import CalibrateConfig, calibrate
@@ -43,10 +49,15 @@ def calibrate_command(
 
     if gain not in ("identified", "described"):
         fail(ctx, InputError(f"--gain {gain!r}: expected identified or described"))
+    try:
+        rig = rig_config(parse_params(param))
+    except CutlabError as exc:
+        fail(ctx, exc)
     cfg = CalibrateConfig(dataset=dataset, objects=tuple(object_names), fit_fraction=fit_fraction, seed=seed,
                           budget=budget, check_only=check_only, out=out, workers=workers,
                           objects_files=tuple(str(p) for p in objects_file or []), runs=tuple(run or ()),
-                          gain=gain, fit_rig=fit_rig, transfer=transfer)  # type: ignore[arg-type]
+                          gain=gain, fit_rig=fit_rig, transfer=transfer, rig=rig,
+                          rig_factors=tuple(f.strip() for f in rig_factors.split(",") if f.strip()))  # type: ignore[arg-type]
     try:
         with TrialStore(Home(state(ctx).home)) as store, Progress(
                 TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),

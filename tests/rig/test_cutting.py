@@ -64,10 +64,15 @@ def _mean_push(ph, saw_amplitude: float, duration: float = 12.0) -> float:
     return float(f[len(f) // 2:].mean())
 
 
+#: The model's own mechanics, without the calibrated rig-wide factors: the block's values are
+#: what the rig applies.
+UNSCALED = RigConfig(toughness_scale=1.0, face_pressure_scale=1.0, friction_scale=1.0)
+
+
 def test_sawing_lowers_the_vertical_force_at_equal_descent():
-    cls = block_class(toughness=1500.0, face_pressure=1000.0, height=0.04)
-    pressing = _mean_push(make_physics(cls), saw_amplitude=0.0)
-    sawing = _mean_push(make_physics(cls), saw_amplitude=0.01)
+    cls = block_class(toughness=500.0, face_pressure=1000.0, height=0.04)
+    pressing = _mean_push(make_physics(cls, UNSCALED), saw_amplitude=0.0)
+    sawing = _mean_push(make_physics(cls, UNSCALED), saw_amplitude=0.01)
     assert pressing > 5.0
     assert sawing < 0.6 * pressing
 
