@@ -11,8 +11,10 @@ import pytest
 from cutlab.calibrate.toml import object_text
 from cutlab.config import ConfigError
 from cutlab.errors import InputError
-from cutlab.rig.config import rig_config
+from cutlab.rig.config import RigConfig, rig_config
+from cutlab.rig.controllers import make_controller
 from cutlab.rig.objects import Calibration, builtin_objects, load_objects_file, sample_instance, scaled_class
+from cutlab.rig.runner import run_trial
 
 MEMBERS = ((0.0, 0.0, 0.0, 0.0), (np.log(2.0), 0.0, np.log(0.5), 0.0), (0.0, np.log(3.0), 0.0, 0.0))
 
@@ -72,3 +74,12 @@ def test_bad_ensembles_and_draws_are_rejected_with_the_field(tmp_path):
         rig_config({"instance_draw": "posterior"})
     with pytest.raises(InputError, match="instance draw"):
         sample_instance(_calibrated(), np.random.default_rng(0), 0, draw="posterior")
+
+
+def test_a_trial_on_the_calibrated_draw_records_its_member():
+    config = dataclasses.replace(RigConfig(), time_limit=0.5, instance_draw="calibrated")
+    res = run_trial(_calibrated(), make_controller("fixed"), 5, config)
+    inst = res.record.metadata["object_instance"]
+    k = int(inst["factors"]["calibration_member"])
+    assert 0 <= k < len(MEMBERS) and "calibration" not in inst["instance"]
+    assert res.record.metadata["rig"]["instance_draw"] == "calibrated"
