@@ -110,18 +110,21 @@ class RigConfig:
     # Plant tissue relaxes over ms to s (its viscoelasticity); 10 ms damps the knife's ~30 Hz
     # contact oscillation, whose sampled peaks would otherwise depend on the timestep.
     contact_relaxation_time: float = 0.01
-    # Systematic factors between the literature material values and this rig, found by
-    # calibrating against the real YuMi runs (issue 4, docs/calibration.md): both the carrot and
-    # the potato fit pushed every layer's toughness to the lower bound (x1/3) and the face
-    # pressure to x2.5-3. Toughness from wedge and crack-opening tests overstates what a sharp
-    # kitchen blade pays per area, and the face pressure derived for docs/materials.md was
-    # deliberately halved; the factors apply to every class alike, so the classes keep their
+    # Rig-wide factors between the class files' material values and this rig, fitted jointly
+    # with per-class factors over every calibrated class (carrot and potato, the real YuMi runs;
+    # docs/calibration.md, docs/calibration/rig-factors.toml), so that the classes without real
+    # runs inherit what the data taught. They are properties of the blade and the rig, not of a
+    # food: literature toughness comes from wedge and crack-opening tests that overstate what a
+    # sharp kitchen blade pays per area (the fit sits at its bound, 1/18 of the literature:
+    # 1/3 found by the first, per-class calibration, times 1/6); the cut faces press on the blade
+    # harder than the literature-derived face pressures (x3.5) and slide on it with less
+    # friction (x0.40). The factors apply to every class alike, so the classes keep their
     # literature ordering.
-    toughness_scale: float = 1.0 / 3.0
-    face_pressure_scale: float = 1.0
+    toughness_scale: float = 0.0555731
+    face_pressure_scale: float = 3.47328
     # Blade-food friction (static, kinetic and dwell coefficients alike) relative to the class
-    # files: a property of this blade and rig, fitted jointly over the calibrated classes.
-    friction_scale: float = 1.0
+    # files.
+    friction_scale: float = 0.396947
     # How a trial draws its object instance: "jitter" (log-normal material jitter of
     # variation.material_rel_std) or "calibrated" (one member of a calibrated class's
     # ensemble, docs/calibration.md; classes without one are jittered).
@@ -146,7 +149,6 @@ class RigConfig:
                 f"physics_rate ({self.physics_rate:g} Hz) must be a whole multiple of "
                 f"control_rate ({self.control_rate:g} Hz)")
         return n
-
 
 
 def rig_config(overrides: dict[str, Any] | None = None) -> RigConfig:

@@ -11,7 +11,7 @@ from cutlab.preprocess.manifest import BlocksConfig, Manifest, TrialEntry
 from tests.mpc.helpers import tiny_meta, tiny_net
 
 
-def tiny_run(home: Path, run_id: str = "tiny", seen: tuple[str, ...] = ("cake",)) -> str:
+def tiny_run(home: Path, run_id: str = "tiny", seen: tuple[str, ...] = ("zucchini",)) -> str:
     pre = home / "datasets" / "x" / "v1" / "pre-abc"
     pre.mkdir(parents=True)
     trials = {f"{i:064x}": TrialEntry(object=o, split="train", fold=-1, samples=20, blocks=2, t0_ns=0,

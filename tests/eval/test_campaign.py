@@ -28,7 +28,7 @@ class Killed(Exception):
 
 
 def _cfg(run: str, **kw) -> CampaignConfig:
-    base = dict(run=run, objects=("cake", "carrot"), trials=2, controllers=("mpc", "baseline"), workers=1,
+    base = dict(run=run, objects=("zucchini", "carrot"), trials=2, controllers=("mpc", "baseline"), workers=1,
                 tuning=TuningConfig(candidates=2, seeds=1), mpc=MPC, rig=RIG)
     return CampaignConfig(**{**base, **kw})
 
@@ -63,7 +63,7 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
     seeds = results.groupby(["object", "controller"])["seed"].apply(sorted)
     assert all(s == [10_000, 10_001] for s in seeds)
     assert not set(results["seed"]) & {TUNING_SEED_BASE + i for i in range(3)}
-    assert dict(results.groupby("object")["seen"].first()) == {"cake": True, "carrot": False}
+    assert dict(results.groupby("object")["seen"].first()) == {"zucchini": True, "carrot": False}
     mpc = results[results.controller == "mpc"]
     assert (mpc["mpc_latency_p50_ms"] > 0).all() and (mpc["mpc_steps"] > 0).all()
     assert results[results.controller == "baseline"]["mpc_latency_p50_ms"].isna().all()
@@ -73,9 +73,9 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
 
     campaign = json.loads((folder / "campaign.json").read_text())
     assert set(campaign["tuning"]) == {"baseline", "mpc"}
-    assert campaign["tuning"]["mpc"]["mpc"]["objects"] == ["cake"]  # tuned on seen classes only
+    assert campaign["tuning"]["mpc"]["mpc"]["objects"] == ["zucchini"]  # tuned on seen classes only
     assert campaign["tuning"]["baseline"]["carrot"]["seeds"] == [TUNING_SEED_BASE]
-    assert campaign["controller_params"]["baseline"]["cake"] in [to_table(c) for c in
+    assert campaign["controller_params"]["baseline"]["zucchini"] in [to_table(c) for c in
                                                                baseline_candidates(cfg.tuning)]
 
     assert campaign["run"] == run and campaign["controllers"] == ["mpc", "baseline"]
@@ -85,14 +85,15 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
     verify_recording(folder / "campaign.rrd")
 
     # Tuning is cached: a second campaign (another name) reuses it and runs only its own trials.
-    again = run_campaign(_cfg(run, name="again", objects=("cake",), trials=1), home)
+    again = run_campaign(_cfg(run, name="again", objects=("zucchini",), trials=1), home)
     assert again.ran == 2
 
 
 def test_campaign_logs_ingest_back(tmp_path):
     home = Home(tmp_path)
     run = tiny_run(tmp_path)
-    summary = run_campaign(_cfg(run, objects=("cake",), trials=1, tune_mpc=False, tune_baseline=False), home)
+    cfg = _cfg(run, objects=("zucchini",), trials=1, tune_mpc=False, tune_baseline=False)
+    summary = run_campaign(cfg, home)
     assert summary.ran == 2
     trials = str(summary.folder / "trials")
     res = CliRunner().invoke(app, ["--home", str(tmp_path), "--json", "ingest", trials])
@@ -108,18 +109,19 @@ def test_cli_eval_errors_and_json(tmp_path):
     run = tiny_run(tmp_path)
     res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--controllers", "mpc,pid"])
     assert res.exit_code == 2 and "pid" in res.output
-    res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--objects", "cake",
+    res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--objects", "zucchini",
                               "--mpc", "optimizer=magic"])
     assert res.exit_code == 2 and "optimizer" in res.output
-    res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--objects", "cake",
+    res = runner.invoke(app, ["--home", str(tmp_path), "eval", "--run", run, "--objects", "zucchini",
                               "--mpc", "samples=abc"])
     assert res.exit_code == 2 and "mpc.samples" in res.output
-    res = runner.invoke(app, ["--home", str(tmp_path), "--json", "eval", "--run", run, "--objects", "cake",
-                              "--trials", "1", "--workers", "1", "--tuning-candidates", "1",
+    res = runner.invoke(app, ["--home", str(tmp_path), "--json", "eval", "--run", run,
+                              "--objects", "zucchini", "--trials", "1", "--workers", "1",
+                              "--tuning-candidates", "1",
                               "--tuning-seeds", "1", "--mpc", "samples=16", "--param", "time_limit=10"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
-    assert doc["trials"] == 2 and set(doc["faster"]) == {"cake"}
+    assert doc["trials"] == 2 and set(doc["faster"]) == {"zucchini"}
     assert all(not math.isnan(r["rate_mean"]) for r in doc["summary"])
 
 

@@ -162,7 +162,7 @@ def test_mpc_trial_on_the_rig_logs_its_steps(tmp_path):
     cfg = MpcConfig(samples=32, horizon_blocks=2, seed=0)
     ctrl = MpcController(tiny_net(), tiny_meta(), cfg)
     rig = RigConfig(time_limit=8.0)
-    res = run_trial(get_object("cake"), ctrl, seed=7, config=rig, log_path=tmp_path / "t.mcap")
+    res = run_trial(get_object("zucchini"), ctrl, seed=7, config=rig, log_path=tmp_path / "t.mcap")
     assert ctrl.takeover_index is not None and len(ctrl.steps) > 5
     record, _ = read_trial(tmp_path / "t.mcap")
     lat = record.aux["mpc_latency_s"]

@@ -97,8 +97,16 @@ def test_crack_only_grows_and_never_beyond_the_edge():
 
 @pytest.mark.parametrize("name", ["bell_pepper", "red_pepper"])
 def test_pepper_force_drops_in_the_cavity_and_rises_at_the_far_wall(name):
+    """The cavity removes the fracture force: only the side walls' face friction is left.
+
+    Checked on the pepper's own values with the first calibration's toughness factor (1/3) and no
+    face pressure or friction factor: the joint calibration's rig-wide toughness (1/18 of the
+    literature, fitted on carrot and potato) brings the wall's fracture force down to the cavity's
+    friction (bell pepper top wall 0.74 N against 0.71 N in the cavity), a measured consequence
+    reported in docs/calibration.md, not a property of the cavity model.
+    """
     cls = builtin_objects()[name]
-    config = RigConfig()
+    config = RigConfig(toughness_scale=1.0 / 3.0, face_pressure_scale=1.0, friction_scale=1.0)
     ph = make_physics(cls, config=config)
     inst = ph.instance.object_class
     out = drive(ph, lambda t: np.array([0.0, 0.0, -3.0e-3]), duration=32.0, every=10)

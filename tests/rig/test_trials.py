@@ -46,13 +46,21 @@ def test_harder_materials_cut_slower():
     assert rate["cucumber"] > rate["potato"]
 
 
-def test_carrot_core_is_not_cut_with_the_controller_that_cuts_cucumber():
+def test_carrot_is_not_cut_through_with_the_controller_that_cuts_cucumber():
     cucumber = _run("cucumber").outcome
     carrot = _run("carrot").outcome
     assert cucumber["completed"]
     assert not carrot["completed"]
     assert carrot["outcome"] in ("time_limit", "protective_stop")
-    # It stalls at the core: the cut stops well short of the carrot's height.
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "joint calibration (issue 13, docs/calibration.md): the real carrot runs descend 12-33 mm, so "
+    "the fit softened the task-design core (x0.39, toughness_scale 1/18); in 60 s the knife now "
+    "reaches ~81 % of the height, past the core's lower edge at the centre (72.5 %)"))
+def test_carrot_stalls_at_its_core():
+    carrot = _run("carrot").outcome
+    # The core spans 27.5-72.5 % of the height at the centre: a stall above 80 % is not the core's.
     assert carrot["cut_depth_mm"] < 0.8 * carrot["object_height_mm"]
 
 
