@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cutlab.config import ConfigError
 from cutlab.documents import Document, plain
 from cutlab.errors import InputError
 
@@ -183,11 +184,11 @@ def find_preprocessing(home: Home, name: str, version: int, pre: str | None = No
         pre = pre.removeprefix(PREFIX)
         found = [p for p in found if p.name[len(PREFIX):].startswith(pre)]
         if len(found) != 1:
-            raise InputError(f"--pre {pre!r}: {'no' if not found else 'several'} preprocessings of "
-                             f"{ref} match")
+            raise ConfigError("preprocessing", f" {pre!r}: {'no' if not found else 'several'} "
+                              f"preprocessings of {ref} match")
     if not found:
         raise InputError(f"{ref} has not been preprocessed (run `cutlab preprocess {ref}`)")
     if len(found) > 1:
-        raise InputError(f"{ref} has {len(found)} preprocessings ("
-                         f"{', '.join(p.name[len(PREFIX):] for p in found)}): choose one with --pre HASH")
+        raise ConfigError("preprocessing", f" not chosen: {ref} has {len(found)} preprocessings ("
+                          f"{', '.join(p.name[len(PREFIX):] for p in found)}): choose one by its hash")
     return found[0]

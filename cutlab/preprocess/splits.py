@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cutlab.errors import InputError
+from cutlab.config import ConfigError
 
 SPLITS = ("train", "val", "test")
 
@@ -31,15 +31,16 @@ def parse_split(text: str) -> dict[str, float]:
         except ValueError:
             frac = float("nan")
         if not sep or name not in SPLITS or name in out or not math.isfinite(frac) or frac < 0:
-            raise InputError(f"--split {text!r}: expected NAME=FRACTION,... with names from "
+            raise ConfigError("preprocess.split", f" = {text!r}: expected NAME=FRACTION,... with names from "
                              f"{', '.join(SPLITS)} (each once) and fractions >= 0, "
                              f"e.g. train=0.8,val=0.1,test=0.1")
         out[name] = frac
     if "train" not in out or out["train"] <= 0:
-        raise InputError(f"--split {text!r}: needs a train fraction above 0 (the scalers fit on train)")
+        raise ConfigError("preprocess.split",
+                          f" = {text!r}: needs a train fraction above 0 (the scalers fit on train)")
     total = sum(out.values())
     if abs(total - 1.0) > 1e-6:
-        raise InputError(f"--split {text!r}: fractions sum to {total:g}, not 1")
+        raise ConfigError("preprocess.split", f" = {text!r}: fractions sum to {total:g}, not 1")
     return {k: out[k] for k in SPLITS if k in out}
 
 
@@ -85,9 +86,9 @@ def assign_splits(objects: dict[str, str], fractions: dict[str, float], seed: in
 def assign_folds(objects: dict[str, str], k: int, seed: int) -> dict[str, int]:
     """trial id -> fold index in ``0 .. k-1`` (grouped by trial, stratified by class)."""
     if k < 2:
-        raise InputError(f"--folds {k}: need at least 2 folds")
+        raise ConfigError("preprocess.folds", f" = {k}: need at least 2 folds")
     if k > len(objects):
-        raise InputError(f"--folds {k}: more folds than trials ({len(objects)})")
+        raise ConfigError("preprocess.folds", f" = {k}: more folds than trials ({len(objects)})")
     out: dict[str, int] = {}
     nxt = 0
     for _, ids in _by_class(objects, seed):
@@ -102,21 +103,23 @@ def read_split_file(path: Path, trial_ids: list[str]) -> dict[str, str]:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise InputError(f"--split-file {path}: no such file") from None
+        raise ConfigError("preprocess.split_file", f" = {path}: no such file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"--split-file {path}: not valid JSON ({exc})") from None
+        raise ConfigError("preprocess.split_file", f" = {path}: not valid JSON ({exc})") from None
     if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
-        raise InputError(f"--split-file {path}: expected an object {{trial_id: split}}")
+        raise ConfigError("preprocess.split_file", f" = {path}: expected an object {{trial_id: split}}")
     bad = sorted({v for v in data.values() if v not in SPLITS})
     if bad:
-        raise InputError(f"--split-file {path}: unknown split {bad[0]!r} (splits: {', '.join(SPLITS)})")
+        raise ConfigError("preprocess.split_file",
+                          f" = {path}: unknown split {bad[0]!r} (splits: {', '.join(SPLITS)})")
     unknown = sorted(set(data) - set(trial_ids))
     if unknown:
-        raise InputError(f"--split-file {path}: trial {unknown[0]} is not in the dataset version")
+        raise ConfigError("preprocess.split_file",
+                          f" = {path}: trial {unknown[0]} is not in the dataset version")
     missing = sorted(set(trial_ids) - set(data))
     if missing:
-        raise InputError(f"--split-file {path}: no split for trial {missing[0]} "
+        raise ConfigError("preprocess.split_file", f" = {path}: no split for trial {missing[0]} "
                          f"({len(missing)} trials missing)")
     if "train" not in data.values():
-        raise InputError(f"--split-file {path}: no trial in train (the scalers fit on train)")
+        raise ConfigError("preprocess.split_file", f" = {path}: no trial in train (the scalers fit on train)")
     return dict(sorted(data.items()))

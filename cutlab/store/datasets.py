@@ -15,6 +15,7 @@ from typing import Any
 
 from cutlab import __version__
 from cutlab.atomic import write_json_atomic
+from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.paths import check_name
 from cutlab.store.trials import TrialStore
@@ -76,7 +77,7 @@ def resolve_version(store: TrialStore, ref: DatasetRef | str) -> tuple[str, int]
 
 def _select(store: TrialStore, sel: Selection) -> list[str]:
     if sel.source not in (None, "sim", "real"):
-        raise InputError(f"--source {sel.source!r}: expected sim or real")
+        raise ConfigError("dataset.source", f" = {sel.source!r}: expected sim or real")
     if sel.base:
         name, version = resolve_version(store, sel.base)
         pool = set(store.catalog.version_trials(name, version))
