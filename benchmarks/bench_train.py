@@ -25,6 +25,7 @@ from bench_ingest import _samples, ensure_collection
 
 from cutlab.model.runs import create_run
 from cutlab.model.stages import STAGES, RunConfig, TrainConfig, load_config, stage_horizon
+from cutlab.model.threads import torch_threads
 from cutlab.model.train import train_run
 from cutlab.paths import Home
 from cutlab.preprocess import PreprocessConfig, preprocess
@@ -38,10 +39,11 @@ TARGET_S = 15 * 60
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=3, help="epochs measured per stage (default 3)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch threads of train_run (default: cutlab's choice; 0: torch's default)")
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "cutlab-bench-collection")
     args = ap.parse_args()
     files = ensure_collection(args.cache)
-    import torch
 
     with tempfile.TemporaryDirectory() as tmp:
         home = Home(Path(tmp))
@@ -54,7 +56,8 @@ def main() -> None:
         mcfg, tcfg = load_config(None, 10, {f"{s}_epochs": n for s in STAGES} | {"patience": n + 1})
         run = create_run(home, folder, RunConfig(mcfg, tcfg), STAGES, "bench")
         t0 = time.perf_counter()
-        doc = train_run(home, run).to_dict()
+        with torch_threads(args.threads) as used:
+            doc = train_run(home, run, threads=args.threads).to_dict()
         wall = time.perf_counter() - t0
     full = TrainConfig()
     blocks = sum(d["blocks"] for d in out.splits.values())
@@ -62,7 +65,7 @@ def main() -> None:
     print(f"collection: {len(files)} trials, {_samples(files):,} samples -> {blocks:,} blocks ({per_split})")
     print(f"network: {mcfg.to_dict()}")
     print(f"train: batch {tcfg.batch_size}, horizon {tcfg.horizon}, lr {tcfg.lr}; torch threads "
-          f"{torch.get_num_threads()}; measured {n} epoch(s) per stage")
+          f"{used}; measured {n} epoch(s) per stage")
     total_extra = 0.0
     for s in STAGES:
         d = doc["stages"][s]

@@ -29,6 +29,9 @@ def train_command(
     cv: Annotated[bool, typer.Option(
         "--cv", "--folds", help="Cross-validate a k-fold preprocessing: one model per held-out fold "
         "(runs/<run-id>/folds/<k>/, mean table in cv.json).")] = False,
+    threads: Annotated[int | None, typer.Option(
+        "--threads", help="Torch threads while training (default 1: fastest for this network; "
+        "0: torch's default).", min=0)] = None,
 ) -> None:
     """Train the dynamics network in stages (autoencoder, single step, full) into runs/<run-id>/.
 
@@ -59,9 +62,9 @@ def train_command(
         with _progress(ctx) as bar:
             tick = phase_ticker(bar, "stage ")
             if RunDoc.load(run_dir).kind == "cv":
-                doc = train_cv(home, run_dir, progress=tick)
+                doc = train_cv(home, run_dir, progress=tick, threads=threads)
             else:
-                doc = train_run(home, run_dir, progress=tick)
+                doc = train_run(home, run_dir, progress=tick, threads=threads)
         ev = EvaluationDoc.load(run_dir) if EvaluationDoc.exists_in(run_dir) else None
         cvd = CvDoc.load(run_dir) if CvDoc.exists_in(run_dir) else None
     except CutlabError as exc:

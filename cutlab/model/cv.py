@@ -67,7 +67,8 @@ def create_cv(home: Home, folder: Path, config: RunConfig, stages: tuple[str, ..
     return run_dir
 
 
-def train_cv(home: Home, run_dir: Path, progress: Progress | None = None) -> RunDoc:
+def train_cv(home: Home, run_dir: Path, progress: Progress | None = None,
+             threads: int | None = None) -> RunDoc:
     """Train (or continue) every fold of a cross-validation run; writes ``cv.json`` at the end."""
     doc = RunDoc.load(run_dir).with_status(RUNNING)
     doc.save(run_dir)
@@ -79,7 +80,7 @@ def train_cv(home: Home, run_dir: Path, progress: Progress | None = None) -> Run
             def tick(stage: str, epoch: int, total: int, _i: int = i) -> None:
                 if progress:
                     progress(f"fold {_i} {stage}", epoch, total)
-            fdoc = train_run(home, fdir, progress=tick)
+            fdoc = train_run(home, fdir, progress=tick, threads=threads)
             last = fdoc.stages[list(fdoc.stages)[-1]]
             doc = doc.with_stage(f"fold{i}", StageRecord(
                 fdoc.status, best_val=last.best_val, best_epoch=last.best_epoch, epochs=last.epochs,

@@ -25,6 +25,7 @@ from cutlab.model.stages import (
     stage_metrics,
     windows,
 )
+from cutlab.model.threads import torch_threads
 from cutlab.paths import Home
 from cutlab.preprocess.manifest import Manifest, Stats
 from cutlab.progress import Progress
@@ -47,8 +48,17 @@ def _write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def train_run(home: Home, run_dir: Path, hook: EpochHook | None = None,
-              progress: Progress | None = None) -> RunDoc:
-    """Train (or continue) every requested stage of a run; writes ``model/`` at the end."""
+              progress: Progress | None = None, threads: int | None = None) -> RunDoc:
+    """Train (or continue) every requested stage of a run; writes ``model/`` at the end.
+
+    ``threads``: torch threads while training (None: :data:`cutlab.model.threads.TRAIN_THREADS`,
+    0: torch's default); an execution setting, not part of the run's configuration.
+    """
+    with torch_threads(threads):
+        return _train_run(home, run_dir, hook, progress)
+
+
+def _train_run(home: Home, run_dir: Path, hook: EpochHook | None, progress: Progress | None) -> RunDoc:
     doc = RunDoc.load(run_dir)
     folder = doc.blocks_folder(home)
     if Manifest.file_sha256(folder) != doc.dataset.manifest_sha256:

@@ -343,3 +343,16 @@ def test_cli_cross_validation(sim_home: Path, tmp_path: Path):
     assert sorted(p.name for p in (run / "folds").iterdir()) == ["0", "1", "2"]
     assert len(got["cv"]["per_fold"]) == 3 and len(got["cv"]["mean_horizon_rmse_mm"]["model"]) == 2
     assert json.loads((run / "cv.json").read_text()) == got["cv"]
+
+
+@pytest.mark.parametrize("threads, expect", [(None, 1), (2, 2)])
+def test_training_runs_on_the_chosen_thread_count_and_restores_it(home: Home, threads, expect):
+    from cutlab.model.threads import TRAIN_THREADS
+
+    assert TRAIN_THREADS == 1
+    before = torch.get_num_threads()
+    seen = set()
+    train_run(home, _new(home, name=f"threads-{expect}"), hook=lambda *_: seen.add(torch.get_num_threads()),
+              threads=threads)
+    assert seen == {expect}
+    assert torch.get_num_threads() == before
