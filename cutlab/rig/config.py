@@ -97,6 +97,11 @@ class RigConfig:
     # Protective stop: |F_s| above this (N) for stop_duration (s), as a torque supervisor would.
     stop_force: float = 15.0
     stop_duration: float = 0.2
+    # End a trial early once its cut has advanced less than stall_progress (m) in stall_window (s)
+    # after first contact: its outcome is decided (it would reach the time limit at that depth).
+    # 0 s: never (trials run to their outcome or time limit).
+    stall_window: float = 0.0
+    stall_progress: float = 2.0e-4
     critical_force: float = 10.0  # N, threshold for "force-critical" time in reports
     contact_force: float = 0.3  # N, |F_s| above which the knife counts as in contact
     cut_through_margin: float = 0.5e-3  # m, edge within this of the table counts as cut through

@@ -33,6 +33,9 @@ class TaskMetrics:
     critical_time: float = 0.0  # s, time with |F_s| above the force-critical threshold
     over_stop_force: float = 0.0  # s, current run of |F_s| above the stop force
     protective_stops: int = 0
+    progress_depth: float = 0.0  # m, cut depth when the cut last advanced by stall_progress
+    progress_time: float = 0.0  # s, and when
+    stopped_early: float | None = None  # s, when a stalled trial was ended before its time limit
 
 
 class CuttingTask:
@@ -84,7 +87,21 @@ class CuttingTask:
             return self._end(PROTECTIVE_STOP, t)
         if t >= c.time_limit - 1e-9:
             return self._end(TIME_LIMIT, t)
+        if c.stall_window > 0.0 and m.contact_time is not None and self._stalled(physics, t):
+            # Decided: no progress for the window, so the trial would reach its time limit at
+            # this depth. It ends now with the outcome and the clock it would have ended with.
+            m.stopped_early = t
+            return self._end(TIME_LIMIT, c.time_limit)
         return None
+
+    def _stalled(self, physics: RigPhysics, t: float) -> bool:
+        """Whether the cut has advanced by less than ``stall_progress`` over ``stall_window``."""
+        c, m = self.config, self.metrics
+        depth = physics.cut.cut_depth()
+        if depth >= m.progress_depth + c.stall_progress or m.progress_time < m.contact_time:
+            m.progress_depth, m.progress_time = depth, t
+            return False
+        return t - m.progress_time >= c.stall_window - 1e-9
 
     def _end(self, outcome: str, t: float) -> str:
         self.outcome = outcome
@@ -93,7 +110,11 @@ class CuttingTask:
 
     def results(self, physics: RigPhysics) -> dict:
         """Outcome metrics as in DESIGN.md (cutting rate in mm/s: height cut over the time from
-        first contact; for an incomplete trial, the depth reached over the time in contact)."""
+        first contact; for an incomplete trial, the depth reached over the time in contact). A
+        trial ended early as stalled reports what it would have reached by its time limit: the
+        same depth over the full time, outcome ``time_limit``; ``stopped_early_s`` says when it
+        stopped (None: it ran to its end). Its peak force and force-critical time are those up to
+        the stop (a lower bound)."""
         m = self.metrics
         completed = self.outcome == CUT_THROUGH
         height = physics.cut.object_top
@@ -112,4 +133,5 @@ class CuttingTask:
             "peak_force_n": m.peak_force,
             "critical_time_s": m.critical_time,
             "protective_stops": m.protective_stops,
+            "stopped_early_s": m.stopped_early,
         }
