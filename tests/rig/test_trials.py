@@ -109,3 +109,27 @@ def test_halving_the_timestep_changes_cut_time_and_peak_force_by_under_5_percent
         mean_a = np.mean([o[k] for o in a])
         mean_b = np.mean([o[k] for o in b])
         assert mean_b == pytest.approx(mean_a, rel=0.05), k
+
+
+def test_a_stalled_trial_ends_early_with_the_outcome_and_rate_of_the_full_trial():
+    """A carrot the default controller cannot cut: with a 5 s stall window the trial stops once
+    the cut has advanced < 0.2 mm in 5 s, and reports what the full 60 s trial reports. The creep
+    it skips is what a stalled cut keeps doing: less than the threshold per window, so at most
+    stall_progress per window of the time that was left."""
+    full = _run("carrot").outcome
+    early = _run("carrot", stall_window=5.0).outcome
+    assert full["stopped_early_s"] is None and early["stopped_early_s"] is not None
+    assert early["sim_time_s"] < 0.8 * full["sim_time_s"]
+    assert early["outcome"] == full["outcome"] == "time_limit" and not early["completed"]
+    cfg = RigConfig()
+    windows_left = np.ceil((cfg.time_limit - early["stopped_early_s"]) / 5.0)
+    assert 0.0 <= full["cut_depth_mm"] - early["cut_depth_mm"] < 1e3 * cfg.stall_progress * windows_left
+    assert early["cutting_rate_mm_s"] == pytest.approx(full["cutting_rate_mm_s"], rel=0.02)
+
+
+def test_a_trial_that_keeps_cutting_is_not_stopped():
+    a = _run("zucchini", stall_window=5.0).outcome
+    b = _run("zucchini").outcome
+    assert a["stopped_early_s"] is None and a["outcome"] == "cut_through"
+    a.pop("wall_time_s"), b.pop("wall_time_s")
+    assert a == b
