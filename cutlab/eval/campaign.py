@@ -49,7 +49,7 @@ CAMPAIGN_FORMAT = 2
 RESULT_COLUMNS = ("object", "controller", "seed", "completed", "outcome", "cutting_rate_mm_s", "cut_time_s",
                   "cut_depth_mm", "object_height_mm", "peak_force_n", "critical_time_s", "protective_stops",
                   "contact_time_s", "mpc_latency_p50_ms", "mpc_latency_p99_ms", "mpc_steps", "mpc_fallbacks",
-                  "mpc_stalls", "seen", "trial_file", "sim_time_s", "wall_time_s")
+                  "mpc_stalls", "seen", "trial_file", "sim_time_s", "wall_time_s", "stopped_early_s")
 RESULTS = "results.parquet"
 RECORDING = "campaign.rrd"
 TRIALS = "trials"
