@@ -221,6 +221,9 @@ def _check(cfg: CalibrateConfig) -> None:
         raise InputError("calibrate: selected runs are calibrated as one class (name one object)")
     if not 0.0 < cfg.fit_fraction < 1.0:
         raise InputError(f"fit fraction {cfg.fit_fraction:g}: must lie strictly between 0 and 1")
+    if cfg.out is not None and (cfg.out.suffix == ".toml" or cfg.out.is_file()):
+        raise InputError(f"{cfg.out}: the output is a folder (one fitted <object>.toml per class), "
+                         "not a file")
     if cfg.budget < 1:
         raise InputError(f"budget {cfg.budget}: must be at least 1")
     unknown = sorted(set(cfg.rig_factors) - set(RIG_FACTORS))

@@ -136,7 +136,12 @@ def test_check_only_json_shape(real_home):
 def test_calibrate_errors_exit_2(real_home):
     for args, msg in ((["--dataset", "nope@v1", "--object", "potato"], "does not exist"),
                       (["--dataset", "yumi@v1", "--object", "cake"], "no real runs"),
-                      (["--dataset", "yumi@v1", "--object", "potato", "--fit-fraction", "1.5"], "between")):
+                      (["--dataset", "yumi@v1", "--object", "potato", "--fit-fraction", "1.5"], "between"),
+                      (["--dataset", "yumi@v1", "--object", "potato", "--out", "p.toml"], "is a folder"),
+                      (["--dataset", "yumi@v1", "--object", "potato", "--object", "potato"], "named twice"),
+                      (["--dataset", "yumi@v1", "--object", "potato", "--transfer"], "two classes"),
+                      (["--dataset", "yumi@v1", "--object", "potato", "--gain", "guess"], "or described"),
+                      (["--dataset", "yumi@v1", "--object", "potato", "--rig-factors", "hue"], "factors")):
         res = runner.invoke(app, ["--home", str(real_home), "calibrate", *args])
         assert res.exit_code == 2 and msg in res.stderr, res.output
 
