@@ -45,7 +45,8 @@ RIG_FACTOR_OF = {"toughness": "toughness_scale", "face_pressure": "face_pressure
 def _ensemble_range(obj: ObjectClass, layer: str, key: str) -> tuple[float, float] | None:
     """5th-95th percentile multiplier of a field over the class's calibration ensemble."""
     cal = obj.calibration
-    name = f"toughness.{layer}" if key == "toughness" else key
+    # The dwell stiction is a fraction of the static coefficient and is scaled with it.
+    name = f"toughness.{layer}" if key == "toughness" else {"dwell_stiction": "static_friction"}.get(key, key)
     if cal is None or name not in cal.parameters:
         return None
     col = np.exp(np.array(cal.samples)[:, cal.parameters.index(name)])
@@ -91,7 +92,7 @@ def show_object(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Ob
                 factor = getattr(rig, RIG_FACTOR_OF[key]) if key in RIG_FACTOR_OF else 1.0
                 effective[key] = value * factor
                 fitted = key in ("toughness", "face_pressure", "static_friction", "kinetic_friction",
-                                 "viscosity")
+                                 "viscosity", "dwell_stiction")
                 span = _ensemble_range(obj, layer.name, key)
                 spread = f"  [{value * factor * span[0]:.4g}-{value * factor * span[1]:.4g}]" if span else ""
                 lines.append(f"  {key:<22}{value:>12.6g} {unit:<7}{value * factor:>12.6g}  "
