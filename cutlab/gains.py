@@ -149,7 +149,8 @@ def velocity_check(log: TrialLog) -> VelocityCheck | None:
 
 
 def identify(log: TrialLog, described_k_a: float | None = None, z_decrement: float | None = None,
-             stroke_duration: float | None = None, gain: GainSource = "identified") -> IdentifiedController:
+             stroke_duration: float | None = None, gain: GainSource = "identified",
+             check_velocity: bool = True) -> IdentifiedController:
     """Identify the run's controller on the pose clock (see the module docstring).
 
     Args:
@@ -158,6 +159,7 @@ def identify(log: TrialLog, described_k_a: float | None = None, z_decrement: flo
         z_decrement, stroke_duration: the description's descent per stroke (m) and stroke time
             (s): the nominal descent where the log cannot identify one.
         gain: which K_a the replay uses: the identified one (default) or the described one.
+        check_velocity: also run :func:`velocity_check` (the ``tracking`` fields; None without).
 
     Raises:
         InputError: the gain asked for is not available (no description, or a log that lacks
@@ -202,7 +204,7 @@ def identify(log: TrialLog, described_k_a: float | None = None, z_decrement: flo
     (slope, c_z), _ = _lstsq(np.column_stack([ts, np.ones_like(ts)]), k_a * fz - k_p * z)
     vz = slope / k_p
     zd0 = (vz - c_z) / k_p
-    check = velocity_check(log)
+    check = velocity_check(log) if check_velocity else None
     tracking = check.k_a / k_a_id if check is not None and k_a_id else None
     return IdentifiedController(
         float(k_a), float(k_p), float(fd_y), float(zd0), float(vz), float(r2), True, gain,

@@ -45,9 +45,10 @@ LOG_BOUNDS = {"face_pressure": math.log(6.0)}
 RIG_LOG_BOUND = math.log(6.0)
 #: Weight of the normalised trace RMS terms in the loss (the four ratio terms have weight 1).
 RMS_WEIGHT = 0.25
-#: Scatter (sd) of one run's log sim/real ratio that the material cannot explain: the spread of
-#: the per-run ratios of real runs with the same gains (docs/calibration.md, ~0.3). It weighs the
-#: per-class prior against the data.
+#: Scatter (sd) of one run's log sim/real ratio that the material cannot explain, assumed; it
+#: weighs the per-class prior against the data. After the adopted joint fit the measured per-run
+#: scatter is 0.06-0.26 per class and figure, 0.20 pooled (docs/calibration/joint-fit.json), so
+#: 0.3 errs towards the data.
 RUN_SCATTER = 0.3
 #: CMA-ES's initial step, in units of each bound. The rig-wide factors have no prior within
 #: their bounds: they are what the data should teach.

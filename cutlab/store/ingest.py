@@ -195,7 +195,8 @@ def _gain_warning(log: TrialLog, name: str) -> str | None:
     if log.metadata.get("source") != "real" or "k_a" not in params:
         return None
     try:
-        conflict = gain_conflict(identify(log, params["k_a"]))
+        # The conflict needs only the reference-force law, not the arm's velocity check.
+        conflict = gain_conflict(identify(log, params["k_a"], check_velocity=False))
     except InputError:
         return None  # nothing to identify from: the description is all there is
     return f"run {name}: {conflict}; calibrate replays it with the identified gain" if conflict else None
