@@ -9,8 +9,6 @@ resumable and extensible: run again with the same arguments, it finishes the mis
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,9 +16,11 @@ from typing import Any
 import numpy as np
 
 from cutlab import __version__
+from cutlab.atomic import write_bytes_atomic
 from cutlab.config import ConfigError, parse_value
 from cutlab.documents import Document
 from cutlab.errors import InputError
+from cutlab.parallel import Backend, run_unordered
 from cutlab.progress import Progress, tell
 from cutlab.rig.config import RigConfig, rig_config
 
@@ -51,7 +51,7 @@ class CollectConfig:
     trials_per_object: int
     seed: int
     out: Path
-    workers: int = 0  # 0: all cores
+    backend: Backend = field(default_factory=Backend)
     ranges: ParameterRanges = field(default_factory=ParameterRanges)
     rig: RigConfig = field(default_factory=RigConfig)
     objects_files: tuple[str, ...] = ()
@@ -167,16 +167,25 @@ def _done(path: Path, spec: TrialSpec) -> bool:
     return meta.get("seed") == spec.seed and all(params.get(k) == v for k, v in spec.params.items())
 
 
-def _run_spec(spec: TrialSpec, out: str, config: RigConfig, objects_files: tuple[str, ...]) -> dict[str, Any]:
-    """Worker: run one trial and write its log (top-level, so process pools can pickle it)."""
+@dataclass(frozen=True)
+class _Shared:
+    """What every collection trial shares: the rig and the extra object files."""
+
+    rig: RigConfig
+    objects_files: tuple[str, ...]
+
+
+def _run_spec(spec: TrialSpec, shared: _Shared) -> tuple[dict[str, Any], bytes]:
+    """Worker: run one trial; its outcome and its log's bytes (the driver writes the log)."""
+    from cutlab.logs.trial_mcap import encode_trial
     from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
     from cutlab.rig.objects import get_object
     from cutlab.rig.runner import run_trial
 
     controller = FixedTrajectoryController(FixedTrajectoryConfig(**spec.params))
-    obj = get_object(spec.object, objects_files)
-    res = run_trial(obj, controller, spec.seed, config, log_path=Path(out) / spec.file_name)
-    return {"file": spec.file_name, **res.outcome}
+    obj = get_object(spec.object, shared.objects_files)
+    res = run_trial(obj, controller, spec.seed, shared.rig)
+    return {"file": spec.file_name, **res.outcome}, encode_trial(res.record, res.mjcf)
 
 
 def collect(config: CollectConfig, progress: Progress | None = None) -> CollectResult:
@@ -198,18 +207,11 @@ def collect(config: CollectConfig, progress: Progress | None = None) -> CollectR
     total = len(specs)
     tell(progress, "collect", skipped, total)
     outcomes: list[dict[str, Any]] = []
-    workers = config.workers or os.cpu_count() or 1
-    args = (str(config.out), config.rig, config.objects_files)
-    if workers == 1 or len(todo) <= 1:
-        for spec in todo:
-            outcomes.append(_run_spec(spec, *args))
-            tell(progress, "collect", skipped + len(outcomes), total)
-    else:
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
-            futures = [pool.submit(_run_spec, spec, *args) for spec in todo]
-            for fut in as_completed(futures):
-                outcomes.append(fut.result())
-                tell(progress, "collect", skipped + len(outcomes), total)
+    for i, (outcome, log) in run_unordered(_run_spec, todo, config.backend,
+                                           _Shared(config.rig, config.objects_files)):
+        write_bytes_atomic(config.out / todo[i].file_name, log)
+        outcomes.append(outcome)
+        tell(progress, "collect", skipped + len(outcomes), total)
     outcomes.sort(key=lambda o: o["file"])
     return CollectResult(out=config.out, planned=total, ran=len(outcomes), skipped=skipped,
                          completed=sum(bool(o["completed"]) for o in outcomes),

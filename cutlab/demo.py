@@ -26,6 +26,7 @@ from cutlab.eval.campaign import CampaignResult, SummaryRow
 from cutlab.eval.tuning import TuningConfig
 from cutlab.model.stages import TrainConfig
 from cutlab.mpc.controller import MpcConfig
+from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.progress import Progress, tell
 from cutlab.rig.config import RigConfig
@@ -48,7 +49,7 @@ class DemoConfig:
     eval_trials: int
     tuning: TuningConfig
     mpc: MpcConfig = field(default_factory=MpcConfig)
-    workers: int = 0
+    backend: Backend = field(default_factory=Backend)
     seed: int = 0
     rig: RigConfig = field(default_factory=RigConfig)
 
@@ -125,7 +126,7 @@ def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> D
     # The raw collection stays under datasets/ (user data, git-ignored) for a later run to resume.
     out = home.datasets / "demo-collect" / f"{cfg.name}-trials"
     col = collect(CollectConfig(objects=TRAINING_CLASSES, trials_per_object=cfg.trials_per_class,
-                                seed=cfg.seed, out=out, workers=cfg.workers, rig=cfg.rig), progress)
+                                seed=cfg.seed, out=out, backend=cfg.backend, rig=cfg.rig), progress)
     with TrialStore(home) as store:
         files = sorted(out.glob("*.mcap"))
         summary = ingest(store, files, IngestOptions(), progress)
@@ -150,7 +151,7 @@ def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> D
 
     camp: CampaignResult = run_campaign(CampaignConfig(
         run=run_dir.name, objects=cfg.eval_objects, trials=cfg.eval_trials, controllers=("mpc", "baseline"),
-        name=cfg.name, workers=cfg.workers, tuning=cfg.tuning, mpc=cfg.mpc, rig=cfg.rig), home, progress)
+        name=cfg.name, backend=cfg.backend, tuning=cfg.tuning, mpc=cfg.mpc, rig=cfg.rig), home, progress)
     steps = DemoSteps(collected=col.ran, collect_skipped=col.skipped, ingested=counts["added"],
                       ingest_duplicates=counts["duplicate"], dataset=ref, preprocess=pre.status,
                       blocks=pre.folder, run=run_dir.name, run_reused=reused, eval_ran=camp.ran,

@@ -9,6 +9,7 @@ from cutlab.demo import TRAINING_CLASSES, DemoConfig, run_demo
 from cutlab.eval.tuning import TuningConfig
 from cutlab.model.stages import TrainConfig
 from cutlab.mpc.controller import MpcConfig
+from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig
 
@@ -17,7 +18,8 @@ def test_demo_runs_then_reuses_everything(tmp_path):
     cfg = DemoConfig(name="micro", trials_per_class=3,
                      train=TrainConfig(ae_epochs=2, single_epochs=2, full_epochs=1),
                      eval_objects=("cake", "carrot"), eval_trials=1,
-                     tuning=TuningConfig(candidates=1, seeds=1), mpc=MpcConfig(samples=64), workers=1,
+                     tuning=TuningConfig(candidates=1, seeds=1), mpc=MpcConfig(samples=64),
+                     backend=Backend(workers=1),
                      rig=RigConfig(time_limit=12.0))
     home = Home(tmp_path)
     first = run_demo(cfg, home)

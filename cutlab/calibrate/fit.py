@@ -28,12 +28,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from cutlab.calibrate.replay import METRICS, RealRun, compare, replay
+from cutlab.parallel import Backend, run_ordered
 from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import ObjectClass, scaled_class
 
@@ -144,8 +144,7 @@ class Problem:
                          for c, cr in self.classes.items() for run in cr.runs])
 
 
-def _point(args: tuple[Problem, np.ndarray]) -> np.ndarray:
-    problem, x = args
+def _point(x: np.ndarray, problem: Problem) -> np.ndarray:
     return problem.run_losses(x)
 
 
@@ -176,23 +175,22 @@ class FitResult:
         return {k: float(math.exp(v)) for k, v in zip(self.names, self.x, strict=True)}
 
 
-def fit(problem: Problem, budget: int, workers: int = 1,
+def fit(problem: Problem, budget: int, backend: Backend | None = None,
         progress: Callable[[int, int, float], None] | None = None) -> FitResult:
-    """Minimise the objective with CMA-ES over at most ``budget`` evaluations (module doc)."""
+    """Minimise the objective with CMA-ES over at most ``budget`` evaluations (module doc); each
+    generation's points are evaluated on ``backend`` (default: in this process)."""
     import cma
 
     names, bound = problem.names, problem.bounds()
     dim = len(names)
     budget = max(int(budget), 1)
-    pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+    backend = backend or Backend(workers=1)
     xs: list[np.ndarray] = []
     runs: list[np.ndarray] = []
     pens: list[float] = []
 
     def run_batch(points: list[np.ndarray]) -> list[float]:
-        args = [(problem, p) for p in points]
-        parallel = pool is not None and len(points) > 1
-        out = list(pool.map(_point, args)) if parallel else [_point(a) for a in args]
+        out = run_ordered(_point, points, backend, shared=problem)
         values = []
         for p, r in zip(points, out, strict=True):
             pen = problem.penalty(p)
@@ -202,31 +200,27 @@ def fit(problem: Problem, budget: int, workers: int = 1,
             values.append(float(r.mean()) + pen)
         return values
 
-    try:
-        x0 = np.zeros(dim)
-        prior = run_batch([x0])[0]
-        best_x, best = x0, prior
-        history = [(1, best)]
+    x0 = np.zeros(dim)
+    prior = run_batch([x0])[0]
+    best_x, best = x0, prior
+    history = [(1, best)]
+    if progress:
+        progress(1, budget, best)
+    popsize = min(4 + int(3 * math.log(dim)), max(budget - 1, 2))
+    # cma's seed 0 means "from the clock": shift by one to stay deterministic for seed 0.
+    es = cma.CMAEvolutionStrategy(np.zeros(dim), CMA_SIGMA0, {
+        "bounds": [-1.0, 1.0], "popsize": popsize, "seed": problem.seed + 1, "verbose": -9,
+        "CMA_diagonal": False})
+    while len(xs) + popsize <= budget:
+        zs = es.ask()
+        values = run_batch([np.asarray(z) * bound for z in zs])
+        es.tell(zs, values)
+        i = int(np.argmin(values))
+        if values[i] < best:
+            best_x, best = np.asarray(zs[i]) * bound, values[i]
+        history.append((len(xs), best))
         if progress:
-            progress(1, budget, best)
-        popsize = min(4 + int(3 * math.log(dim)), max(budget - 1, 2))
-        # cma's seed 0 means "from the clock": shift by one to stay deterministic for seed 0.
-        es = cma.CMAEvolutionStrategy(np.zeros(dim), CMA_SIGMA0, {
-            "bounds": [-1.0, 1.0], "popsize": popsize, "seed": problem.seed + 1, "verbose": -9,
-            "CMA_diagonal": False})
-        while len(xs) + popsize <= budget:
-            zs = es.ask()
-            values = run_batch([np.asarray(z) * bound for z in zs])
-            es.tell(zs, values)
-            i = int(np.argmin(values))
-            if values[i] < best:
-                best_x, best = np.asarray(zs[i]) * bound, values[i]
-            history.append((len(xs), best))
-            if progress:
-                progress(len(xs), budget, best)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+            progress(len(xs), budget, best)
     return FitResult(names, np.asarray(best_x), float(best), float(prior), len(xs), history,
                      np.array(xs), np.array(runs), np.array(pens))
 

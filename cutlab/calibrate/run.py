@@ -10,7 +10,6 @@ rig-wide factors it teaches are checked on the other classes' held-out runs
 from __future__ import annotations
 
 import dataclasses
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from cutlab.calibrate.toml import object_toml, rig_toml
 from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.gains import GainSource, gain_conflict
+from cutlab.parallel import Backend
 from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import Calibration, ObjectClass, get_object
 from cutlab.store.datasets import resolve_version
@@ -57,7 +57,7 @@ class CalibrateConfig:
     check_only: bool = False
     out: Path | None = None  # folder of the fitted TOMLs; default the report folder
     report_dir: Path | None = None  # default <home>/reports/calibrate-<objects>-<name>-v<k>-s<seed>
-    workers: int = 0
+    backend: Backend = field(default_factory=Backend)  # where the fit's replays run
     objects_files: tuple[str, ...] = ()
     runs: tuple[str, ...] = ()
     gain: GainSource = "identified"
@@ -242,7 +242,6 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
     _check(cfg)
     fit_rig = (len(cfg.objects) > 1) if cfg.fit_rig is None else cfg.fit_rig
     config = cfg.rig
-    workers = cfg.workers or os.cpu_count() or 1
     priors: dict[str, ObjectClass] = {}
     runs: dict[str, dict[str, RealRun]] = {}
     splits: dict[str, tuple[list[str], list[str]]] = {}
@@ -271,7 +270,7 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
     if not cfg.check_only:
         fit_sets = {n: ClassRuns(priors[n], tuple(runs[n][r] for r in splits[n][0])) for n in cfg.objects}
         problem = Problem(fit_sets, cfg.rig_factors if fit_rig else (), config, cfg.seed)
-        result = fit(problem, cfg.budget, workers, progress)
+        result = fit(problem, cfg.budget, cfg.backend, progress)
         fitted_config, fitted = problem.fitted(result.x)
 
     rows: list[RunRatios] = []
@@ -315,21 +314,21 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
         if fit_rig:
             doc = doc.replace(rig_toml=str(rig_toml(out_dir / "rig-factors.toml", fitted_config, doc)))
         if cfg.transfer:
-            doc = doc.replace(transfer=_transfer(problem, priors, runs, splits, config, cfg, workers))
+            doc = doc.replace(transfer=_transfer(problem, priors, runs, splits, config, cfg))
     doc = doc.replace(report=str(write_report(report_dir, doc, fitted, priors, runs, fitted_config, config)))
     doc.save(report_dir)
     return doc
 
 
 def _transfer(problem: Problem, priors: dict[str, ObjectClass], runs: dict[str, dict[str, RealRun]],
-              splits: dict[str, tuple[list[str], list[str]]], config: RigConfig, cfg: CalibrateConfig,
-              workers: int) -> list[Transfer]:
+              splits: dict[str, tuple[list[str], list[str]]], config: RigConfig, cfg: CalibrateConfig
+              ) -> list[Transfer]:
     """Leave-one-class-out: fit rig-wide and own factors on one class, check the others' held-out
     runs with only those rig-wide factors (their own values stay at the prior)."""
     out = []
     for name in cfg.objects:
         alone = Problem({name: problem.classes[name]}, cfg.rig_factors, config, cfg.seed)
-        res = fit(alone, cfg.budget, workers)
+        res = fit(alone, cfg.budget, cfg.backend)
         rig, _ = alone.split(res.x)
         rig_config, _ = alone.fitted(res.x)
         for other in cfg.objects:

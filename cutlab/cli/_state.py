@@ -55,7 +55,8 @@ def _json_default(obj: Any) -> Any:
 #: The flag that sets a config key, for keys whose flag is not ``--`` + the key's last part.
 _FLAGS = {"preprocess.rate_hz": "--rate", "preprocess.input_kind": "--input",
           "tuning.candidates": "--tuning-candidates", "tuning.seeds": "--tuning-seeds",
-          "train.stages": "--stages", "dataset.source": "--source", "preprocessing": "--pre HASH"}
+          "train.stages": "--stages", "dataset.source": "--source", "preprocessing": "--pre HASH",
+          "backend": "--backend", "workers": "--workers", "address": "--address"}
 #: Config sections set by KEY=VALUE options.
 _ASSIGNED = {"rig": "--param KEY=VALUE", "controller": "--param controller.KEY=VALUE",
              "mpc": "--mpc KEY=VALUE or --mpc-config", "model": "--config [model]",

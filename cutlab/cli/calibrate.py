@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._state import emit, fail, parse_params, state, stderr
 from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home
@@ -26,7 +27,9 @@ def calibrate_command(
     check_only: Annotated[bool, typer.Option("--check-only", help="Replay and compare, do not fit.")] = False,
     out: Annotated[Path | None, typer.Option(
         "--out", help="Folder for the fitted TOMLs (default: the report folder).")] = None,
-    workers: Annotated[int, typer.Option("--workers", help="Worker processes (0: all cores).")] = 0,
+    workers: WorkersOption = 0,
+    backend: BackendOption = "process",
+    address: AddressOption = None,
     objects_file: Annotated[list[Path] | None, typer.Option(
         "--objects-file", help="Priors to start from (e.g. docs/literature/carrot.toml).")] = None,
     run: Annotated[list[str] | None, typer.Option(
@@ -51,10 +54,11 @@ def calibrate_command(
         fail(ctx, InputError(f"--gain {gain!r}: expected identified or described"))
     try:
         rig = rig_config(parse_params(param))
+        where = backend_of(backend, workers, address)
     except CutlabError as exc:
         fail(ctx, exc)
     cfg = CalibrateConfig(dataset=dataset, objects=tuple(object_names), fit_fraction=fit_fraction, seed=seed,
-                          budget=budget, check_only=check_only, out=out, workers=workers,
+                          budget=budget, check_only=check_only, out=out, backend=where,
                           objects_files=tuple(str(p) for p in objects_file or []), runs=tuple(run or ()),
                           gain=gain, fit_rig=fit_rig, transfer=transfer, rig=rig,
                           rig_factors=tuple(f.strip() for f in rig_factors.split(",") if f.strip()))  # type: ignore[arg-type]

@@ -6,6 +6,7 @@ from typing import Annotated
 
 import typer
 
+from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._state import emit, fail, state
 from cutlab.cli.evaluate import phase_ticker, result_lines
 from cutlab.cli.store import _progress
@@ -16,7 +17,9 @@ from cutlab.paths import Home
 def demo_command(
     ctx: typer.Context,
     quick: Annotated[bool, typer.Option("--quick", help="A first look in under 3 minutes.")] = False,
-    workers: Annotated[int, typer.Option("--workers", help="Worker processes (0: all cores).")] = 0,
+    workers: WorkersOption = 0,
+    backend: BackendOption = "process",
+    address: AddressOption = None,
 ) -> None:
     """Collect, ingest, preprocess, train, tune and evaluate on the rig (reuses what is there)."""
     import dataclasses
@@ -24,9 +27,9 @@ def demo_command(
     from cutlab.demo import DemoConfig, run_demo
 
     cfg = DemoConfig.quick() if quick else DemoConfig.full()
-    cfg = dataclasses.replace(cfg, workers=workers)
     home = Home(state(ctx).home)
     try:
+        cfg = dataclasses.replace(cfg, backend=backend_of(backend, workers, address))
         with _progress(ctx) as bar:
             out = run_demo(cfg, home, phase_ticker(bar))
     except CutlabError as exc:

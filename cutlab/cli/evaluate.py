@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import typer
 from rich.progress import Progress, TaskID
 
+from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._state import emit, fail, parse_params, state
 from cutlab.cli.store import _csv, _progress
 from cutlab.errors import CutlabError
@@ -36,7 +37,9 @@ def eval_command(
         "--controllers", help="Comma-separated: mpc (the paper's shooting), mpc-cem, mpc-mppi, baseline.")
     ] = "mpc,baseline",
     name: Annotated[str, typer.Option("--name", help="Campaign name (the id's prefix).")] = "eval",
-    workers: Annotated[int, typer.Option("--workers", help="Worker processes (0: all cores).")] = 0,
+    workers: WorkersOption = 0,
+    backend: BackendOption = "process",
+    address: AddressOption = None,
     tuning_candidates: Annotated[int, typer.Option(
         "--tuning-candidates", help="Candidates of each tuning search.")] = 32,
     tuning_seeds: Annotated[int, typer.Option("--tuning-seeds", help="Tuning seeds per class.")] = 3,
@@ -68,7 +71,8 @@ def eval_command(
         names = tuple(builtin_objects()) if objects.strip() == "all" else _csv(objects)
         cfg = CampaignConfig(
             run=run, objects=names, trials=trials, controllers=parse_controllers(controllers), name=name,
-            workers=workers, tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds),
+            backend=backend_of(backend, workers, address),
+            tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds),
             mpc=_mpc_config(mpc_config, parse_params(mpc, "--mpc")), tune_mpc=not no_tune_mpc,
             tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(param)), objects_files=files)
         with _progress(ctx) as bar:

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._state import emit, fail, parse_params, state, stderr
 from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home
@@ -37,7 +38,9 @@ def collect_command(
     trials_per_object: Annotated[int, typer.Option("--trials-per-object", help="Trials per class.")],
     out: Annotated[Path, typer.Option("--out", help="Folder for the trial logs.", file_okay=False)],
     seed: Annotated[int, typer.Option("--seed", help="Campaign seed.")] = 0,
-    workers: Annotated[int, typer.Option("--workers", help="Worker processes (0: all cores).")] = 0,
+    workers: WorkersOption = 0,
+    backend: BackendOption = "process",
+    address: AddressOption = None,
     param: Annotated[list[str] | None, typer.Option(
         "--param", help="Rig override KEY=VALUE for every trial (repeatable).")] = None,
     objects_file: Annotated[list[Path] | None, typer.Option(
@@ -50,7 +53,8 @@ def collect_command(
 
     try:
         cfg = CollectConfig(objects=_csv(objects), trials_per_object=trials_per_object, seed=seed,
-                            out=out, workers=workers, rig=rig_config(parse_params(param)),
+                            out=out, backend=backend_of(backend, workers, address),
+                            rig=rig_config(parse_params(param)),
                             objects_files=tuple(str(p) for p in objects_file or []))
         with _progress(ctx) as bar:
             summary = collect(cfg, phase_ticker(bar))

@@ -36,6 +36,7 @@ from cutlab.eval.tuning import (
 from cutlab.model.package import package_folder
 from cutlab.model.runs import RunDoc, run_dir_of
 from cutlab.mpc.controller import MpcConfig
+from cutlab.parallel import Backend
 from cutlab.paths import Home, check_name, sidecar_path
 from cutlab.preprocess.manifest import Manifest
 from cutlab.progress import Progress, tell
@@ -65,7 +66,7 @@ class CampaignConfig:
         trials: evaluation seeds per class (the same for every controller).
         controllers: "mpc" (the paper's shooting), "mpc-cem", "mpc-mppi", "baseline".
         name: campaign name (the id's prefix).
-        workers: worker processes (0: all cores).
+        backend: where the trials run (a local process pool by default; Ray).
         tuning: the tuning protocol of both the baseline and the MPC.
         mpc: the MPC's configuration before tuning (its optimizer is each variant's).
         tune_mpc: tune ``K_a`` and the cost weights (else use ``mpc`` as given).
@@ -79,7 +80,7 @@ class CampaignConfig:
     trials: int = 5
     controllers: tuple[str, ...] = ("mpc", BASELINE)
     name: str = "eval"
-    workers: int = 0
+    backend: Backend = field(default_factory=Backend)
     tuning: TuningConfig = field(default_factory=TuningConfig)
     mpc: MpcConfig = field(default_factory=MpcConfig)
     tune_mpc: bool = True
@@ -221,7 +222,7 @@ def _tune(cfg: CampaignConfig, home: Home, run_dir: Path, run: RunDoc, seen: set
           progress: Progress | None) -> tuple[Specs, dict[str, TuningSummary], dict[str, TuningSummary]]:
     """Per object and controller the spec to evaluate, and the tuning summaries (baseline per class,
     MPC per variant); tuning is cached under ``reports/tuning/`` across campaigns."""
-    trun = TuningRun(home.reports / "tuning", cfg.workers, cfg.rig, cfg.objects_files)
+    trun = TuningRun(home.reports / "tuning", cfg.backend, cfg.rig, cfg.objects_files)
     specs: Specs = {o: {} for o in cfg.objects}
     tuned_baseline: dict[str, TuningSummary] = {}
     tuned_mpc: dict[str, TuningSummary] = {}
@@ -273,7 +274,7 @@ def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
         done += 1
         tell(progress, "trials", done, total)
 
-    run_jobs(jobs, cfg.workers, finished)
+    run_jobs(jobs, cfg.backend, finished)
     return total, len(jobs)
 
 

@@ -3,13 +3,15 @@
 A spec is typed data (picklable): the baseline is a fixed-trajectory controller with its
 :class:`~cutlab.rig.controllers.FixedTrajectoryConfig`; an MPC variant is a model folder and its
 :class:`~cutlab.mpc.controller.MpcConfig`, whose optimizer the variant's name fixes. Workers load a
-model once per process and keep it.
+model once per process and keep it; workers on other machines get the package as bytes
+(:func:`ship_models`, :func:`install_models`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from cutlab.config import ConfigError, digest, to_table
@@ -22,7 +24,8 @@ MPC_VARIANTS = {"mpc": "shooting", "mpc-cem": "cem", "mpc-mppi": "mppi"}
 BASELINE = "baseline"
 KNOWN = (*MPC_VARIANTS, BASELINE)
 
-_MODELS: dict[str, Any] = {}
+_MODELS: dict[str, Any] = {}  # model folder -> (network, package), loaded once per process
+_SHIPPED: dict[str, str] = {}  # model folder -> the sha256 of the bytes it was installed from
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,58 @@ def _model(model_dir: str) -> Any:
 
         _MODELS[model_dir] = load_model(model_dir)
     return _MODELS[model_dir]
+
+
+@dataclass(frozen=True)
+class ShippedModel:
+    """A model package as bytes, for workers that cannot read the driver's folder (a Ray cluster).
+
+    Attributes:
+        files: file name -> contents (``model.json``, ``weights.pt``).
+        sha256: hash of the files (names and contents), so a worker installs each model once.
+    """
+
+    files: dict[str, bytes]
+    sha256: str
+
+
+def ship_models(model_dirs: set[str]) -> dict[str, ShippedModel]:
+    """The packages of ``model_dirs`` as bytes, keyed by folder (the key the specs name)."""
+    import hashlib
+
+    from cutlab.model.package import WEIGHTS, ModelPackage
+
+    out = {}
+    for d in sorted(model_dirs):
+        files = {}
+        for name in (ModelPackage.FILE, WEIGHTS):
+            path = Path(d) / name
+            try:
+                files[name] = path.read_bytes()
+            except OSError as exc:
+                raise InputError(f"{path}: cannot read the model package ({exc.strerror})") from None
+        h = hashlib.sha256()
+        for name, data in files.items():
+            h.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
+        out[d] = ShippedModel(files, h.hexdigest())
+    return out
+
+
+def install_models(models: dict[str, ShippedModel]) -> None:
+    """Load shipped packages (unless this process holds the same bytes already) under the folder
+    names the specs use; each is written to a private temporary folder, read, then removed."""
+    import tempfile
+
+    from cutlab.model.package import WEIGHTS, ModelPackage, load_model
+
+    for d, shipped in models.items():
+        if _SHIPPED.get(d) == shipped.sha256:
+            continue
+        with tempfile.TemporaryDirectory(prefix="cutlab-model-") as tmp:
+            for name in (ModelPackage.FILE, WEIGHTS):  # our names, never the message's
+                (Path(tmp) / name).write_bytes(shipped.files[name])
+            _MODELS[d] = load_model(tmp)
+        _SHIPPED[d] = shipped.sha256
 
 
 def build(spec: ControllerSpec) -> Any:

@@ -1,7 +1,8 @@
-"""Trials as jobs for a process pool: one function runs one trial and returns its results row.
+"""Trials as jobs for a backend (:mod:`cutlab.parallel`): one function runs one trial and returns its
+results row and its log's bytes; the driver writes the log.
 
-Shared by baseline tuning, MPC tuning and evaluation campaigns. Each worker process runs torch on
-one thread (workers are the parallelism; one thread per MPC is also what the latency benchmark
+Shared by baseline tuning, MPC tuning and evaluation campaigns. Each worker runs torch on one
+thread (workers are the parallelism; one thread per MPC is also what the latency benchmark
 measures), and loads a model once.
 """
 
@@ -9,16 +10,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cutlab.eval.controllers import MPC_VARIANTS, ControllerSpec, build
+from cutlab.atomic import write_bytes_atomic
+from cutlab.eval.controllers import (
+    MPC_VARIANTS,
+    ControllerSpec,
+    ShippedModel,
+    build,
+    install_models,
+    ship_models,
+)
+from cutlab.parallel import Backend, run_unordered
 from cutlab.paths import sidecar_path
 from cutlab.rig.config import RigConfig
 
@@ -36,12 +44,6 @@ class TrialJob:
     key: str = ""  # the caller's identifier of the job (returned in the row)
 
 
-def _init_worker() -> None:
-    import torch
-
-    torch.set_num_threads(1)
-
-
 def _latency_stats(ctrl: Any) -> dict[str, Any]:
     steps = getattr(ctrl, "steps", None)
     if steps is None:
@@ -55,9 +57,19 @@ def _latency_stats(ctrl: Any) -> dict[str, Any]:
             "mpc_stalls": int(sum(s.stall for s in steps))}
 
 
-def run_job(job: TrialJob) -> dict[str, Any]:
-    """Run one trial (top-level, so pools can pickle it); write its log and MPC sidecar if asked."""
-    from cutlab.atomic import write_bytes_atomic
+@dataclass(frozen=True)
+class JobOutput:
+    """What a worker sends back: the results row, and the trial's log and MPC sidecar as bytes
+    (the driver writes them: workers may run on machines that cannot see its folders)."""
+
+    row: dict[str, Any]
+    log: bytes | None = None
+    sidecar: bytes | None = None
+
+
+def run_job(job: TrialJob) -> JobOutput:
+    """Run one trial (top-level, so pools can pickle it); encode its log and sidecar if asked."""
+    from cutlab.logs.trial_mcap import encode_trial
     from cutlab.rig.objects import get_object
     from cutlab.rig.runner import run_trial
 
@@ -65,49 +77,53 @@ def run_job(job: TrialJob) -> dict[str, Any]:
     if spec.name in MPC_VARIANTS:  # the optimizer's sampling follows the trial's seed
         spec = dataclasses.replace(spec, config=dataclasses.replace(spec.config, seed=job.seed))
     ctrl = build(spec)
-    res = run_trial(get_object(job.object, job.objects_files), ctrl, job.seed, job.rig,
-                    log_path=job.log_path)
+    res = run_trial(get_object(job.object, job.objects_files), ctrl, job.seed, job.rig)
     row: dict[str, Any] = {"key": job.key, "controller": job.controller.name, **res.outcome,
                            **_latency_stats(ctrl)}
-    if job.log_path is not None and hasattr(ctrl, "sidecar"):
+    if job.log_path is None:
+        return JobOutput(row)
+    sidecar = None
+    if hasattr(ctrl, "sidecar"):
         import io
 
         buf = io.BytesIO()
         np.savez(buf, **ctrl.sidecar())
-        write_bytes_atomic(Path(sidecar_path(job.log_path)), buf.getvalue())
-    return row
+        sidecar = buf.getvalue()
+    return JobOutput(row, encode_trial(res.record, res.mjcf), sidecar)
 
 
-def run_jobs(jobs: Iterable[TrialJob], workers: int = 0,
+def run_shipped_job(job: TrialJob, models: dict[str, ShippedModel]) -> JobOutput:
+    """:func:`run_job` on a worker that gets the model packages as bytes (Ray)."""
+    install_models(models)
+    return run_job(job)
+
+
+def _save(job: TrialJob, out: JobOutput) -> None:
+    """The driver's half of a job: the log, then its sidecar, each atomically (a row is written
+    after both, so a trial with a row has its files)."""
+    if job.log_path is None or out.log is None:
+        return
+    write_bytes_atomic(Path(job.log_path), out.log)
+    if out.sidecar is not None:
+        write_bytes_atomic(Path(sidecar_path(job.log_path)), out.sidecar)
+
+
+def run_jobs(jobs: Iterable[TrialJob], backend: Backend | None = None,
              on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Run jobs in ``workers`` processes (0: all cores; 1: in this process) and return their rows
-    in completion order; ``on_done(row)`` is called as each finishes (it may persist the row, so a
-    killed run keeps every finished trial)."""
+    """Run jobs on ``backend`` (default: a process per core) and return their rows in completion
+    order; each job's log is written here as it finishes, then ``on_done(row)`` is called (it may
+    persist the row, so a killed run keeps every finished trial)."""
     jobs = list(jobs)
+    backend = backend or Backend()
     rows: list[dict[str, Any]] = []
-    workers = workers or os.cpu_count() or 1
-    if workers == 1 or len(jobs) <= 1:
-        import torch
-
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            for job in jobs:
-                rows.append(run_job(job))
-                if on_done:
-                    on_done(rows[-1])
-        finally:
-            torch.set_num_threads(threads)
-        return rows
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_init_worker) as pool:
-        futures = [pool.submit(run_job, job) for job in jobs]
-        try:
-            for fut in as_completed(futures):
-                rows.append(fut.result())
-                if on_done:
-                    on_done(rows[-1])
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    if backend.name == "ray":
+        models = ship_models({j.controller.model_dir for j in jobs if j.controller.model_dir})
+        done = run_unordered(run_shipped_job, jobs, backend, shared=models, one_thread=True)
+    else:
+        done = run_unordered(run_job, jobs, backend, one_thread=True)
+    for i, out in done:
+        _save(jobs[i], out)
+        rows.append(out.row)
+        if on_done:
+            on_done(out.row)
     return rows

@@ -33,6 +33,7 @@ from cutlab.errors import InputError
 from cutlab.eval.controllers import ControllerSpec
 from cutlab.eval.jobs import TrialJob, run_jobs
 from cutlab.mpc.controller import MpcConfig
+from cutlab.parallel import Backend
 from cutlab.progress import Progress, tell
 from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import FixedTrajectoryConfig
@@ -236,10 +237,10 @@ class _Journal:
 
 @dataclass(frozen=True)
 class TuningRun:
-    """Where and how tuning trials run: the cache folder, worker processes, the rig, extra object files."""
+    """Where and how tuning trials run: the cache folder, the backend, the rig, extra object files."""
 
     cache_dir: Path
-    workers: int = 0
+    backend: Backend = field(default_factory=Backend)
     rig: RigConfig = field(default_factory=RigConfig)
     objects_files: tuple[str, ...] = ()
 
@@ -295,7 +296,7 @@ def _search(kind: str, groups: dict[str, _Group], run: TuningRun,
         done += 1
         tell(progress, f"tuning {kind}", done, total)
 
-    run_jobs(jobs, run.workers, finished)
+    run_jobs(jobs, run.backend, finished)
     for gname, (path, journal, g) in pending.items():
         table = [score(ci, spec.config, [TuningRow.of(journal.rows[f"{gname}/{ci}/{o}/{s}"])
                                          for o in g.objects for s in g.seeds])

@@ -174,6 +174,17 @@ _RECORD_WIDTHS = {
 }
 
 
+def _checked_log(record: TrialRecord, mjcf: str | None) -> TrialLog:
+    t = np.asarray(record.t_ns)
+    if t.ndim != 1:
+        raise ValueError(f"TrialRecord.t_ns must be a 1-D integer array, got {t.dtype} {t.shape}")
+    for name, width in _RECORD_WIDTHS.items():
+        value = getattr(record, name)
+        if value is not None and np.shape(value) != (len(t), width):
+            raise ValueError(f"TrialRecord.{name} must have shape {(len(t), width)}, got {np.shape(value)}")
+    return record_to_log(record, mjcf)
+
+
 def write_trial(path: PathLike, record: TrialRecord, mjcf: str | None = None) -> str:
     """Write a rig trial: ``write_log(path, record_to_log(record, mjcf))``.
 
@@ -188,14 +199,12 @@ def write_trial(path: PathLike, record: TrialRecord, mjcf: str | None = None) ->
             written).
         OSError: the file could not be written (nothing is left behind).
     """
-    t = np.asarray(record.t_ns)
-    if t.ndim != 1:
-        raise ValueError(f"TrialRecord.t_ns must be a 1-D integer array, got {t.dtype} {t.shape}")
-    for name, width in _RECORD_WIDTHS.items():
-        value = getattr(record, name)
-        if value is not None and np.shape(value) != (len(t), width):
-            raise ValueError(f"TrialRecord.{name} must have shape {(len(t), width)}, got {np.shape(value)}")
-    return write_log(path, record_to_log(record, mjcf))
+    return write_log(path, _checked_log(record, mjcf))
+
+
+def encode_trial(record: TrialRecord, mjcf: str | None = None) -> bytes:
+    """The bytes :func:`write_trial` would write (a worker's log, sent to the driver to write)."""
+    return b"".join(encode_log(_checked_log(record, mjcf)))
 
 
 # ----------------------------------------------------------------------------------- reading

@@ -14,6 +14,7 @@ from cutlab.config import to_table
 from cutlab.eval.campaign import RESULT_COLUMNS, CampaignConfig, run_campaign
 from cutlab.eval.tuning import TUNING_SEED_BASE, TuningConfig, baseline_candidates
 from cutlab.mpc.controller import MpcConfig
+from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig, rig_config
 from cutlab.viz.recording import verify_recording
@@ -28,7 +29,8 @@ class Killed(Exception):
 
 
 def _cfg(run: str, **kw) -> CampaignConfig:
-    base = dict(run=run, objects=("zucchini", "carrot"), trials=2, controllers=("mpc", "baseline"), workers=1,
+    base = dict(run=run, objects=("zucchini", "carrot"), trials=2, controllers=("mpc", "baseline"),
+                backend=Backend(workers=1),
                 tuning=TuningConfig(candidates=2, seeds=1), mpc=MPC, rig=RIG)
     return CampaignConfig(**{**base, **kw})
 
