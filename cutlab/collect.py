@@ -23,6 +23,7 @@ from cutlab.errors import InputError
 from cutlab.parallel import Backend, run_unordered
 from cutlab.progress import Progress, tell
 from cutlab.rig.config import RigConfig, rig_config
+from cutlab.rig.objects import ObjectClass
 
 
 @dataclass(frozen=True)
@@ -169,22 +170,21 @@ def _done(path: Path, spec: TrialSpec) -> bool:
 
 @dataclass(frozen=True)
 class _Shared:
-    """What every collection trial shares: the rig and the extra object files."""
+    """What every collection trial shares: the rig and the object classes (parsed on the driver,
+    so workers on other machines need no object files)."""
 
     rig: RigConfig
-    objects_files: tuple[str, ...]
+    classes: dict[str, ObjectClass]
 
 
 def _run_spec(spec: TrialSpec, shared: _Shared) -> tuple[dict[str, Any], bytes]:
     """Worker: run one trial; its outcome and its log's bytes (the driver writes the log)."""
     from cutlab.logs.trial_mcap import encode_trial
     from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
-    from cutlab.rig.objects import get_object
     from cutlab.rig.runner import run_trial
 
     controller = FixedTrajectoryController(FixedTrajectoryConfig(**spec.params))
-    obj = get_object(spec.object, shared.objects_files)
-    res = run_trial(obj, controller, spec.seed, shared.rig)
+    res = run_trial(shared.classes[spec.object], controller, spec.seed, shared.rig)
     return {"file": spec.file_name, **res.outcome}, encode_trial(res.record, res.mjcf)
 
 
@@ -197,8 +197,8 @@ def collect(config: CollectConfig, progress: Progress | None = None) -> CollectR
         raise ConfigError("collect.trials_per_object", f" = {config.trials_per_object}: must be at least 1")
     if not config.objects:
         raise ConfigError("collect.objects", ": name at least one object class")
-    for name in config.objects:
-        get_object(name, config.objects_files)  # unknown names fail before any work
+    # Unknown names fail before any work.
+    classes = {name: get_object(name, config.objects_files) for name in config.objects}
     _ = config.rig.substeps
     _check_folder(config)
     specs = plan(config)
@@ -208,7 +208,7 @@ def collect(config: CollectConfig, progress: Progress | None = None) -> CollectR
     tell(progress, "collect", skipped, total)
     outcomes: list[dict[str, Any]] = []
     for i, (outcome, log) in run_unordered(_run_spec, todo, config.backend,
-                                           _Shared(config.rig, config.objects_files)):
+                                           _Shared(config.rig, classes)):
         write_bytes_atomic(config.out / todo[i].file_name, log)
         outcomes.append(outcome)
         tell(progress, "collect", skipped + len(outcomes), total)

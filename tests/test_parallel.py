@@ -149,3 +149,15 @@ def test_a_campaign_on_ray_killed_and_resumed_writes_the_process_pools_rows(loca
     a, b = (pd.read_parquet(r.results).drop(columns=TIMING) for r in (reference, resumed))
     pd.testing.assert_frame_equal(a, b)
     assert len(list((resumed.folder / "trials").glob("*.mpc.npz"))) == 4
+
+
+def test_a_collection_on_ray_writes_the_same_log_bytes(local_ray, tmp_path):
+    from cutlab.collect import CollectConfig, collect
+
+    def logs(out: Path, backend: Backend) -> dict[str, bytes]:
+        collect(CollectConfig(objects=("zucchini", "cake"), trials_per_object=1, seed=3, out=out,
+                              backend=backend, rig=RigConfig(time_limit=2.0)))
+        return {p.name: p.read_bytes() for p in sorted(out.glob("*.mcap"))}
+
+    here, there = logs(tmp_path / "local", Backend(workers=1)), logs(tmp_path / "ray", local_ray)
+    assert len(here) == 2 and here == there

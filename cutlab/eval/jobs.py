@@ -29,6 +29,7 @@ from cutlab.eval.controllers import (
 from cutlab.parallel import Backend, run_unordered
 from cutlab.paths import sidecar_path
 from cutlab.rig.config import RigConfig
+from cutlab.rig.objects import ObjectClass
 
 
 @dataclass(frozen=True)
@@ -67,17 +68,40 @@ class JobOutput:
     sidecar: bytes | None = None
 
 
-def run_job(job: TrialJob) -> JobOutput:
-    """Run one trial (top-level, so pools can pickle it); encode its log and sidecar if asked."""
+@dataclass(frozen=True)
+class JobContext:
+    """What every job of a batch shares, sent once per worker batch rather than read from the
+    driver's files: the object classes the jobs name (parsed on the driver, extra TOML files
+    included) and, for workers that cannot read the driver's folders, the model packages."""
+
+    classes: dict[tuple[str, tuple[str, ...]], ObjectClass]
+    models: dict[str, ShippedModel] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, jobs: list[TrialJob], ship: bool) -> JobContext:
+        from cutlab.rig.objects import get_object
+
+        classes = {(j.object, j.objects_files): get_object(j.object, j.objects_files) for j in jobs}
+        models = ship_models({j.controller.model_dir for j in jobs if j.controller.model_dir}) if ship else {}
+        return cls(classes, models)
+
+
+def run_job(job: TrialJob, context: JobContext | None = None) -> JobOutput:
+    """Run one trial (top-level, so pools can pickle it); encode its log and sidecar if asked.
+    Without a ``context`` the job reads its object class here."""
     from cutlab.logs.trial_mcap import encode_trial
     from cutlab.rig.objects import get_object
     from cutlab.rig.runner import run_trial
 
+    if context is not None and context.models:
+        install_models(context.models)
     spec = job.controller
     if spec.name in MPC_VARIANTS:  # the optimizer's sampling follows the trial's seed
         spec = dataclasses.replace(spec, config=dataclasses.replace(spec.config, seed=job.seed))
     ctrl = build(spec)
-    res = run_trial(get_object(job.object, job.objects_files), ctrl, job.seed, job.rig)
+    obj = (context.classes[(job.object, job.objects_files)] if context is not None
+           else get_object(job.object, job.objects_files))
+    res = run_trial(obj, ctrl, job.seed, job.rig)
     row: dict[str, Any] = {"key": job.key, "controller": job.controller.name, **res.outcome,
                            **_latency_stats(ctrl)}
     if job.log_path is None:
@@ -90,12 +114,6 @@ def run_job(job: TrialJob) -> JobOutput:
         np.savez(buf, **ctrl.sidecar())
         sidecar = buf.getvalue()
     return JobOutput(row, encode_trial(res.record, res.mjcf), sidecar)
-
-
-def run_shipped_job(job: TrialJob, models: dict[str, ShippedModel]) -> JobOutput:
-    """:func:`run_job` on a worker that gets the model packages as bytes (Ray)."""
-    install_models(models)
-    return run_job(job)
 
 
 def _save(job: TrialJob, out: JobOutput) -> None:
@@ -116,11 +134,8 @@ def run_jobs(jobs: Iterable[TrialJob], backend: Backend | None = None,
     jobs = list(jobs)
     backend = backend or Backend()
     rows: list[dict[str, Any]] = []
-    if backend.name == "ray":
-        models = ship_models({j.controller.model_dir for j in jobs if j.controller.model_dir})
-        done = run_unordered(run_shipped_job, jobs, backend, shared=models, one_thread=True)
-    else:
-        done = run_unordered(run_job, jobs, backend, one_thread=True)
+    context = JobContext.of(jobs, ship=backend.name == "ray")
+    done = run_unordered(run_job, jobs, backend, shared=context, one_thread=True)
     for i, out in done:
         _save(jobs[i], out)
         rows.append(out.row)
