@@ -55,6 +55,7 @@ def _json_default(obj: Any) -> Any:
 #: The flag that sets a config key, for keys whose flag is not ``--`` + the key's last part.
 _FLAGS = {"preprocess.rate_hz": "--rate", "preprocess.input_kind": "--input",
           "tuning.candidates": "--tuning-candidates", "tuning.seeds": "--tuning-seeds",
+          "tuning.method": "--tuning-method", "tuning.eta": "--tuning-eta",
           "train.stages": "--stages", "dataset.source": "--source", "preprocessing": "--pre HASH",
           "backend": "--backend", "workers": "--workers", "address": "--address"}
 #: Config sections set by KEY=VALUE options.

@@ -43,6 +43,11 @@ def eval_command(
     tuning_candidates: Annotated[int, typer.Option(
         "--tuning-candidates", help="Candidates of each tuning search.")] = 32,
     tuning_seeds: Annotated[int, typer.Option("--tuning-seeds", help="Tuning seeds per class.")] = 3,
+    tuning_method: Annotated[str, typer.Option(
+        "--tuning-method", help="random (every candidate on every seed) or halving (successive halving).")
+    ] = "random",
+    tuning_eta: Annotated[int, typer.Option(
+        "--tuning-eta", help="Halving: the best 1/ETA go on to ETA times the seeds.")] = 3,
     no_tune_mpc: Annotated[bool, typer.Option(
         "--no-tune-mpc", help="Use the MPC table as given (no K_a / weight search).")] = False,
     no_tune_baseline: Annotated[bool, typer.Option(
@@ -72,7 +77,8 @@ def eval_command(
         cfg = CampaignConfig(
             run=run, objects=names, trials=trials, controllers=parse_controllers(controllers), name=name,
             backend=backend_of(backend, workers, address),
-            tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds),
+            tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds, method=tuning_method,
+                                eta=tuning_eta),
             mpc=_mpc_config(mpc_config, parse_params(mpc, "--mpc")), tune_mpc=not no_tune_mpc,
             tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(param)), objects_files=files)
         with _progress(ctx) as bar:

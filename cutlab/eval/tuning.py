@@ -7,6 +7,12 @@
 - The MPC: one ``K_a`` and one set of cost weights for every class, chosen by the same search over
   the run's seen classes (unseen classes stay unseen), candidate 0 the configured default.
 
+The search either runs every candidate on every tuning seed (``method = "random"``, the paper's
+protocol) or by successive halving (``"halving"``): every candidate on the first seed, then the best
+``1/eta`` of them (and always the default) on ``eta`` seeds, ``eta**2``, ... up to all of them; the
+winner is the best of those that reached every seed. Each document records the simulated seconds
+its trials took, the budget two searches are compared on.
+
 A candidate's score is (completed trials, mean fraction of the height cut, mean cutting rate) over
 its tuning trials, compared in that order: a faster controller that fails to cut through does not
 win, and where nothing cuts through (a carrot's core) the deepest cut wins, not the quickest
@@ -39,7 +45,8 @@ from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import FixedTrajectoryConfig
 
 #: Layout of the cached tuning documents; part of the cache key, so an older layout is recomputed.
-TUNING_FORMAT = 3
+TUNING_FORMAT = 4
+TUNING_METHODS = ("random", "halving")
 #: Evaluation and tuning seeds never overlap: evaluation seeds count from 10 000, tuning from 20 000.
 TUNING_SEED_BASE = 20_000
 
@@ -62,19 +69,45 @@ MPC_SPACE: dict[str, tuple[float, float, bool]] = {
 
 @dataclass(frozen=True)
 class TuningConfig:
-    """The tuning protocol (defaults: the issue's 32 candidates x 3 seeds per class)."""
+    """The tuning protocol (defaults: the issue's 32 candidates x 3 seeds per class, every candidate
+    on every seed).
+
+    Attributes:
+        candidates: candidates per search (candidate 0 is the default).
+        seeds: tuning seeds per class.
+        seed: draws the candidates.
+        method: "random" (every candidate on every seed) or "halving" (successive halving).
+        eta: halving's ratio: the best ``1/eta`` go on to ``eta`` times the seeds.
+    """
 
     candidates: int = 32
     seeds: int = 3
-    seed: int = 0  # draws the candidates
+    seed: int = 0
+    method: str = "random"
+    eta: int = 3
 
     def __post_init__(self) -> None:
         for key in ("candidates", "seeds"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"tuning.{key}", f" = {getattr(self, key)}: must be at least 1")
+        if self.method not in TUNING_METHODS:
+            raise ConfigError("tuning.method", f" = {self.method!r}: not one of {', '.join(TUNING_METHODS)}")
+        if self.eta < 2:
+            raise ConfigError("tuning.eta", f" = {self.eta}: must be at least 2")
 
     def seed_list(self) -> list[int]:
         return [TUNING_SEED_BASE + i for i in range(self.seeds)]
+
+    def rungs(self) -> tuple[int, ...]:
+        """How many of the seeds each round has run by its end: ``(seeds,)`` for a random search;
+        ``1, eta, eta**2, ...`` up to ``seeds`` for halving."""
+        if self.method == "random":
+            return (self.seeds,)
+        out, n = [], 1
+        while n < self.seeds:
+            out.append(n)
+            n *= self.eta
+        return (*out, self.seeds)
 
 
 def _draw(space: dict[str, tuple[float, float, bool]], rng: np.random.Generator) -> dict[str, float]:
@@ -127,6 +160,7 @@ class TuningRow:
     protective_stops: int
     mpc_latency_p50_ms: float | None = None
     mpc_latency_p99_ms: float | None = None
+    sim_time_s: float = 0.0  # simulated seconds the trial ran (to its stall stop, if it had one)
 
     @classmethod
     def of(cls, row: dict[str, Any]) -> TuningRow:
@@ -135,7 +169,8 @@ class TuningRow:
                    cut_depth_mm=float(row["cut_depth_mm"]), object_height_mm=float(row["object_height_mm"]),
                    peak_force_n=float(row["peak_force_n"]), protective_stops=int(row["protective_stops"]),
                    mpc_latency_p50_ms=optional_float(row.get("mpc_latency_p50_ms")),
-                   mpc_latency_p99_ms=optional_float(row.get("mpc_latency_p99_ms")))
+                   mpc_latency_p99_ms=optional_float(row.get("mpc_latency_p99_ms")),
+                   sim_time_s=float(row.get("sim_time_s", 0.0)))
 
 
 @dataclass(frozen=True)
@@ -182,6 +217,9 @@ class TuningDoc(Document):
     best: CandidateResult
     default: CandidateResult
     candidates: tuple[CandidateResult, ...]
+    method: str = "random"
+    trials: int = 0  # tuning trials run (every candidate's)
+    sim_time_s: float = 0.0  # their simulated seconds: the search's budget
     format: int = TUNING_FORMAT
 
     def summary(self) -> TuningSummary:
@@ -189,7 +227,8 @@ class TuningDoc(Document):
         return TuningSummary(params=b.params, candidate=b.candidate, completed=b.completed, trials=b.trials,
                              depth_fraction=b.depth_fraction, mean_rate_mm_s=b.mean_rate_mm_s,
                              default_completed=d.completed, default_mean_rate_mm_s=d.mean_rate_mm_s,
-                             objects=self.objects, seeds=self.seeds, candidates=len(self.candidates))
+                             objects=self.objects, seeds=self.seeds, candidates=len(self.candidates),
+                             method=self.method, search_trials=self.trials, sim_time_s=self.sim_time_s)
 
 
 @dataclass(frozen=True)
@@ -207,6 +246,9 @@ class TuningSummary:
     objects: tuple[str, ...]
     seeds: tuple[int, ...]
     candidates: int
+    method: str = "random"
+    search_trials: int = 0
+    sim_time_s: float = 0.0
 
 
 def _hash(doc: Any) -> str:
@@ -255,55 +297,97 @@ class _Group:
     id: dict[str, str]
 
 
-def _cache_path(kind: str, gname: str, g: _Group, run: TuningRun) -> Path:
+def _cache_path(kind: str, gname: str, g: _Group, run: TuningRun, cfg: TuningConfig) -> Path:
     key = _hash({"kind": kind, "id": g.id, "candidates": [[c.name, c.config] for c in g.candidates],
                  "objects": g.objects, "seeds": g.seeds, "rig": run.rig, "version": __version__,
-                 "format": TUNING_FORMAT})
+                 "format": TUNING_FORMAT, "method": cfg.method, "rungs": cfg.rungs()})
     return run.cache_dir / f"{kind}-{gname}-{key}.json"
 
 
-def _search(kind: str, groups: dict[str, _Group], run: TuningRun,
+def _survivors(table: list[CandidateResult], eta: int) -> list[int]:
+    """The best ``ceil(n / eta)`` candidates of a rung, and the default (candidate 0) always: the
+    winner is then never worse than the default on the tuning seeds."""
+    ranked = sorted(table, key=CandidateResult.rank_key, reverse=True)
+    keep = {r.candidate for r in ranked[:max(1, math.ceil(len(table) / eta))]} | {0}
+    return sorted(keep)
+
+
+def _search(kind: str, groups: dict[str, _Group], cfg: TuningConfig, run: TuningRun,
             progress: Progress | None) -> dict[str, TuningDoc]:
-    """Run every group's candidates x objects x seeds (cached groups are read back) and pick each
-    group's best."""
+    """Run every group's search, rung by rung (cached groups are read back), and pick each group's
+    best among the candidates that ran on every seed."""
     results: dict[str, TuningDoc] = {}
     pending: dict[str, tuple[Path, _Journal, _Group]] = {}
-    jobs: list[TrialJob] = []
     for gname, g in groups.items():
-        path = _cache_path(kind, gname, g, run)
+        path = _cache_path(kind, gname, g, run, cfg)
         if path.exists():
             try:
                 results[gname] = TuningDoc.load(path.parent, path.name)
                 continue
             except InputError:
                 path.unlink(missing_ok=True)  # our writes are atomic: a damaged cache is recomputed
-        journal = _Journal(path.with_suffix(".partial.jsonl"))
-        pending[gname] = (path, journal, g)
-        for ci, spec in enumerate(g.candidates):
-            for obj in g.objects:
-                for seed in g.seeds:
-                    jkey = f"{gname}/{ci}/{obj}/{seed}"
-                    if jkey not in journal.rows:
-                        jobs.append(TrialJob(obj, seed, spec, None, run.rig, run.objects_files, jkey))
-    total = sum(len(g.candidates) * len(g.objects) * len(g.seeds) for _, _, g in pending.values())
-    done = total - len(jobs)
-    if pending:
-        tell(progress, f"tuning {kind}", done, total)
+        pending[gname] = (path, _Journal(path.with_suffix(".partial.jsonl")), g)
+    if not pending:
+        return results
+    rungs = cfg.rungs()
+    phase = f"tuning {kind}"
+    active = {gname: list(range(len(g.candidates))) for gname, (_, _, g) in pending.items()}
+
+    def key(gname: str, ci: int, obj: str, seed: int) -> str:
+        return f"{gname}/{ci}/{obj}/{seed}"
+
+    def later(r: int) -> int:
+        """Trials of the rungs after ``r`` (their sizes as halving will cut them, at most)."""
+        n = 0
+        for gname, (_, _, g) in pending.items():
+            size = len(active[gname])
+            for prev, upto in zip(rungs[r:], rungs[r + 1:], strict=False):
+                size = min(size, math.ceil(size / cfg.eta) + 1)
+                n += size * len(g.objects) * (upto - prev)
+        return n
+
+    done = total = 0
 
     def finished(row: dict[str, Any]) -> None:
         nonlocal done
         pending[row["key"].split("/")[0]][1].add(row)
         done += 1
-        tell(progress, f"tuning {kind}", done, total)
+        tell(progress, phase, done, total)
 
-    run_jobs(jobs, run.backend, finished)
+    finished_before = 0  # trials of the rungs already done
+    for r, upto in enumerate(rungs):
+        prev = rungs[r - 1] if r else 0
+        jobs: list[TrialJob] = []
+        rung_trials = 0
+        for gname, (_, journal, g) in pending.items():
+            rung_trials += len(active[gname]) * len(g.objects) * (upto - prev)
+            for ci in active[gname]:
+                spec = g.candidates[ci]
+                for obj in g.objects:
+                    for seed in g.seeds[:upto]:
+                        if (jkey := key(gname, ci, obj, seed)) in journal.rows:
+                            continue
+                        jobs.append(TrialJob(obj, seed, spec, None, run.rig, run.objects_files, jkey))
+        total = finished_before + rung_trials + later(r)
+        done = finished_before + rung_trials - len(jobs)
+        tell(progress, phase, done, total)
+        run_jobs(jobs, run.backend, finished)
+        finished_before += rung_trials
+        if r + 1 < len(rungs):
+            for gname, (_, journal, g) in pending.items():
+                table = [score(ci, g.candidates[ci].config,
+                               [TuningRow.of(journal.rows[key(gname, ci, o, s)])
+                                for o in g.objects for s in g.seeds[:upto]]) for ci in active[gname]]
+                active[gname] = _survivors(table, cfg.eta)
     for gname, (path, journal, g) in pending.items():
-        table = [score(ci, spec.config, [TuningRow.of(journal.rows[f"{gname}/{ci}/{o}/{s}"])
-                                         for o in g.objects for s in g.seeds])
+        table = [score(ci, spec.config, [TuningRow.of(journal.rows[k]) for o in g.objects for s in g.seeds
+                                         if (k := key(gname, ci, o, s)) in journal.rows])
                  for ci, spec in enumerate(g.candidates)]
+        rows = [TuningRow.of(row) for row in journal.rows.values()]
         doc = TuningDoc(kind=kind, group=gname, objects=g.objects, seeds=g.seeds,
-                        best=max(table, key=CandidateResult.rank_key), default=table[0],
-                        candidates=tuple(table))
+                        best=max((table[ci] for ci in active[gname]), key=CandidateResult.rank_key),
+                        default=table[0], candidates=tuple(table), method=cfg.method, trials=len(rows),
+                        sim_time_s=float(sum(x.sim_time_s for x in rows)))
         doc.save(path.parent, path.name)
         journal.path.unlink(missing_ok=True)
         results[gname] = doc
@@ -315,7 +399,7 @@ def tune_baseline(objects: list[str], cfg: TuningConfig, run: TuningRun,
     """Per class: the tuning search and its best fixed-trajectory parameters (``.best.params``)."""
     cands = tuple(ControllerSpec.baseline(p) for p in baseline_candidates(cfg))
     groups = {o: _Group(cands, (o,), tuple(cfg.seed_list()), {"object": o}) for o in objects}
-    return _search("baseline", groups, run, progress)
+    return _search("baseline", groups, cfg, run, progress)
 
 
 def tune_mpc(name: str, objects: list[str], model_dir: Path, model_id: str, base: MpcConfig,
@@ -326,4 +410,4 @@ def tune_mpc(name: str, objects: list[str], model_dir: Path, model_id: str, base
     """
     cands = tuple(ControllerSpec.mpc(name, p, str(model_dir)) for p in mpc_candidates(cfg, base))
     groups = {name: _Group(cands, tuple(objects), tuple(cfg.seed_list()), {"model": model_id})}
-    return _search("mpc", groups, run, progress)[name]
+    return _search("mpc", groups, cfg, run, progress)[name]
