@@ -73,6 +73,14 @@ class RigPhysics:
         self._xfrc = self.data.xfrc_applied[self.knife_id]
         self._dof_damping = self.model.dof_damping
         _warm_up_kernel()
+        from cutlab.rig.stepping import physics_steps
+
+        self._fused = physics_steps
+        t = self.cut.tables
+        # The cutting model keeps these arrays for the trial (it updates them in place).
+        self._fused_args = (self.model._address, self.data._address, t.cells, t.nodes, t.top, self.cut.zc,
+                            self.cut.params, self.cut.state, self._qpos, self._qvel, self._com,
+                            self.edge_dz, self._xfrc, self._dof_damping)
 
     # -- state --------------------------------------------------------------------------------
 
@@ -177,7 +185,15 @@ class RigPhysics:
     # -- stepping -----------------------------------------------------------------------------
 
     def step(self, n: int) -> None:
-        """Advance ``n`` physics steps, applying the cutting model before each."""
+        """Advance ``n`` physics steps, applying the cutting model before each (in one compiled
+        loop, :mod:`cutlab.rig.stepping`, where MuJoCo's library is found)."""
+        if self._fused is not None:
+            self._fused(n, *self._fused_args)
+            return
+        self.step_python(n)
+
+    def step_python(self, n: int) -> None:
+        """:meth:`step` as a Python loop over the compiled cutting kernel and ``mj_step``."""
         m, d = self.model, self.data
         cut = self.cut
         t = cut.tables
