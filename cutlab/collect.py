@@ -9,7 +9,7 @@ resumable and extensible: run again with the same arguments, it finishes the mis
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +44,61 @@ class ParameterRanges:
     kp: tuple[float, float] = (0.5, 2.0)
     fd_z: tuple[float, float] = (0.0, 2.0)
     stepped_fraction: float = 0.5  # share of trials with a stepped (not steady) descent
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            key = f"collect.range.{f.name}"
+            if f.name == "stepped_fraction":
+                if not 0.0 <= value <= 1.0:
+                    raise ConfigError(key, f" = {value}: must be within [0, 1]")
+                continue
+            lo, hi = value
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ConfigError(key, f" = {lo}:{hi}: expected LO:HI with LO <= HI")
+            if f.name in _POSITIVE and lo <= 0.0:
+                raise ConfigError(key, f" = {lo}:{hi}: must be positive")
+            if lo < 0.0:
+                raise ConfigError(key, f" = {lo}:{hi}: must be >= 0")
+
+    def with_overrides(self, table: dict[str, Any]) -> ParameterRanges:
+        """These ranges with ``table``'s: ``NAME = VALUE`` fixes a parameter (every trial gets VALUE),
+        ``NAME = "LO:HI"`` or ``[LO, HI]`` ranges it (keys: the field names). The other parameters'
+        draws stay the same per trial seed: a fixed value is still drawn, from a range of width 0."""
+        names = {f.name for f in fields(self)}
+        out: dict[str, Any] = {}
+        for name, value in table.items():
+            key = f"collect.range.{name}"
+            if name not in names:
+                raise ConfigError(key, f": unknown (known: {', '.join(sorted(names))})")
+            out[name] = _range_value(key, value, name == "stepped_fraction")
+        return replace(self, **out)
+
+
+#: Ranges that must stay above zero (log-uniform draws, or a gain).
+_POSITIVE = ("k_a", "kp", "stroke_duration", "sawing_range", "z_decrement")
+
+
+def _range_value(key: str, value: Any, scalar: bool) -> Any:
+    if scalar:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(key, f" = {value!r}: expected a number")
+        return float(value)
+    if isinstance(value, bool):
+        raise ConfigError(key, f" = {value!r}: expected VALUE, LO:HI or [LO, HI]")
+    if isinstance(value, int | float):
+        return (float(value), float(value))
+    if isinstance(value, str) and ":" in value:
+        parts = value.split(":")
+    elif isinstance(value, list | tuple):
+        parts = list(value)
+    else:
+        raise ConfigError(key, f" = {value!r}: expected VALUE, LO:HI or [LO, HI]")
+    try:
+        lo, hi = (float(x) for x in parts)
+    except (TypeError, ValueError):
+        raise ConfigError(key, f" = {value!r}: expected VALUE, LO:HI or [LO, HI]") from None
+    return (lo, hi)
 
 
 @dataclass(frozen=True)
@@ -114,7 +169,8 @@ class TrialSpec:
 def draw_params(ranges: ParameterRanges, rng: np.random.Generator) -> dict[str, Any]:
     """Controller parameters of one trial (``FixedTrajectoryConfig`` fields)."""
     lo, hi = ranges.k_a
-    k_a = float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+    u = rng.uniform(math.log(lo), math.log(hi))
+    k_a = lo if lo == hi else float(math.exp(u))  # a fixed gain is exactly its value
     return {
         "k_a": k_a,
         "kp_y": float(rng.uniform(*ranges.kp)),

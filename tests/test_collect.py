@@ -57,3 +57,21 @@ def test_collect_writes_one_log_per_trial_and_resumes(tmp_path):
     other_args[args.index("--seed") + 1] = "6"
     other = runner.invoke(app, other_args)
     assert other.exit_code == 2 and "another seed" in other.stderr
+
+
+def test_a_fixed_or_ranged_controller_parameter_leaves_the_other_draws_alone(tmp_path):
+    from cutlab.config import ConfigError
+
+    base = CollectConfig(objects=("cake", "lemon"), trials_per_object=6, seed=2, out=tmp_path)
+    fixed = CollectConfig(objects=base.objects, trials_per_object=6, seed=2, out=tmp_path,
+                          ranges=ParameterRanges().with_overrides({"k_a": 0.008, "kp": "0.9:1.1"}))
+    for a, b in zip(plan(base), plan(fixed), strict=True):
+        assert b.params["k_a"] == 0.008 and 0.9 <= b.params["kp_y"] <= 1.1
+        assert a.seed == b.seed
+        for name in ("fd_z", "sawing_range", "stroke_duration", "z_decrement", "descent"):
+            assert a.params[name] == b.params[name]
+    assert len({s.params["k_a"] for s in plan(base)}) == 12  # drawn per trial by default
+    for bad in ({"k_a": 0}, {"k_a": "0.01:0.001"}, {"kp": [1, "x"]}, {"stroke": 1},
+                {"stepped_fraction": 1.5}):
+        with pytest.raises(ConfigError, match=r"collect\.range"):
+            ParameterRanges().with_overrides(bad)

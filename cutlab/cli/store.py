@@ -43,17 +43,22 @@ def collect_command(
     address: AddressOption = None,
     param: Annotated[list[str] | None, typer.Option(
         "--param", help="Rig override KEY=VALUE for every trial (repeatable).")] = None,
+    range_: Annotated[list[str] | None, typer.Option(
+        "--range", help="Controller parameter NAME=VALUE (fixed) or NAME=LO:HI (drawn per trial), e.g. "
+        "k_a=0.008; names: k_a, kp, fd_z, stroke_duration, sawing_range, z_decrement, stepped_fraction.")
+    ] = None,
     objects_file: Annotated[list[Path] | None, typer.Option(
         "--objects-file", help="Extra object classes (TOML).")] = None,
 ) -> None:
     """Collect training trials on the rig with randomised controller gains (resumable)."""
     from cutlab.cli.evaluate import phase_ticker
-    from cutlab.collect import CollectConfig, collect
+    from cutlab.collect import CollectConfig, ParameterRanges, collect
     from cutlab.rig.config import rig_config
 
     try:
+        ranges = ParameterRanges().with_overrides(parse_params(range_, "--range"))
         cfg = CollectConfig(objects=_csv(objects), trials_per_object=trials_per_object, seed=seed,
-                            out=out, backend=backend_of(backend, workers, address),
+                            ranges=ranges, out=out, backend=backend_of(backend, workers, address),
                             rig=rig_config(parse_params(param)),
                             objects_files=tuple(str(p) for p in objects_file or []))
         with _progress(ctx) as bar:
