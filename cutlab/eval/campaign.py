@@ -50,7 +50,8 @@ CAMPAIGN_FORMAT = 2
 RESULT_COLUMNS = ("object", "controller", "seed", "completed", "outcome", "cutting_rate_mm_s", "cut_time_s",
                   "cut_depth_mm", "object_height_mm", "peak_force_n", "critical_time_s", "protective_stops",
                   "contact_time_s", "mpc_latency_p50_ms", "mpc_latency_p99_ms", "mpc_steps", "mpc_fallbacks",
-                  "mpc_stalls", "seen", "trial_file", "sim_time_s", "wall_time_s", "stopped_early_s")
+                  "mpc_stalls", "seen", "trial_file", "sim_time_s", "wall_time_s", "stopped_early_s",
+                  "depth_fraction", "time_to_90_s", "reference_force_p95_n")
 RESULTS = "results.parquet"
 RECORDING = "campaign.rrd"
 TRIALS = "trials"
@@ -286,7 +287,8 @@ def _results(cfg: CampaignConfig, trials_dir: Path) -> pd.DataFrame:
         if col not in results:
             results[col] = math.nan
     results = results[list(RESULT_COLUMNS)]
-    results["cut_time_s"] = results["cut_time_s"].astype(float)
+    for col in ("cut_time_s", "time_to_90_s", "stopped_early_s"):  # None (not reached) -> NaN
+        results[col] = results[col].astype(float)
     return results
 
 

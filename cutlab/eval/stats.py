@@ -22,7 +22,8 @@ REQUIRED_COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_m
 #: Columns it summarises when present, with the value a missing column stands for.
 OPTIONAL_COLUMNS = {
     "cut_time_s": math.nan, "peak_force_n": math.nan, "protective_stops": 0, "critical_time_s": math.nan,
-    "mpc_latency_p50_ms": math.nan, "mpc_latency_p99_ms": math.nan,
+    "mpc_latency_p50_ms": math.nan, "mpc_latency_p99_ms": math.nan, "depth_fraction": math.nan,
+    "time_to_90_s": math.nan, "reference_force_p95_n": math.nan,
 }
 
 
@@ -141,7 +142,10 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
     NaN if none), ``cut_time_mean_s`` (completed trials), ``peak_force_max_n``,
     ``protective_stops`` (sum), ``critical_time_mean_s``, ``latency_p50_ms`` and
     ``latency_p99_ms`` (medians over trials of each trial's MPC latency percentiles; NaN for the
-    baseline) and ``seen`` (whether the run's training data held the class, when known).
+    baseline), ``depth_fraction_mean`` (the fraction of the height cut, 1 for a completion),
+    ``time_to_90_median_s`` (over the trials that reached 90 % of the height; NaN if none),
+    ``reached_90`` (how many did), ``reference_force_p95_n`` (median over trials of each trial's
+    p95 commanded |F_r|, N) and ``seen`` (whether the run's training data held the class, when known).
     Rows keep the order in which objects and controllers first appear.
 
     An optional column that is missing counts as NaN (zero protective stops).
@@ -157,6 +161,7 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
         if column not in df.columns:
             df[column] = default
     df["protective_stops"] = df["protective_stops"].fillna(0)
+    df["time_to_90_s"] = df["time_to_90_s"].astype(float)  # None (never reached) -> NaN
     df["completed"] = df["completed"].astype(bool)
     df["_rate_completed"] = df["cutting_rate_mm_s"].where(df["completed"])
     grouped = df.groupby(["object", "controller"], sort=False)
@@ -172,6 +177,10 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
         critical_time_mean_s=("critical_time_s", "mean"),
         latency_p50_ms=("mpc_latency_p50_ms", "median"),
         latency_p99_ms=("mpc_latency_p99_ms", "median"),
+        depth_fraction_mean=("depth_fraction", "mean"),
+        time_to_90_median_s=("time_to_90_s", "median"),
+        reached_90=("time_to_90_s", "count"),
+        reference_force_p95_n=("reference_force_p95_n", "median"),
     ).reset_index()
     out["completions"] = out["completions"].astype(int)
     out["protective_stops"] = out["protective_stops"].astype(int)

@@ -41,6 +41,33 @@ def _seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(inst), np.random.default_rng(sensor)
 
 
+def _progress_metrics(outcome: dict[str, Any], depth: np.ndarray, f_ref: np.ndarray, dt: float
+                      ) -> dict[str, Any]:
+    """What the rate hides (an incomplete trial's rate is its depth over its whole contact time):
+    the fraction of the height cut, the time from first contact to 90 % of the height (None if
+    never reached), and the 95th percentile of the commanded |F_r| (N) from first contact on (the
+    force a controller actually asked for; over the whole trial if it never touched).
+
+    Args:
+        depth: ``k`` crack depth (m) per control step; f_ref: ``k x 3`` reference force (N).
+    """
+    height_mm = outcome["object_height_mm"]
+    height = 1e-3 * height_mm
+    fraction = 1.0 if outcome["completed"] else min(1.0, outcome["cut_depth_mm"] / height_mm)
+    contact = outcome["contact_time_s"]
+    first = 0 if contact is None else round(contact / dt)
+    reached = np.flatnonzero(depth >= 0.9 * height - 1e-12)
+    t90 = None
+    if contact is not None:
+        if reached.size:
+            t90 = max(0.0, reached[0] * dt - contact)
+        elif outcome["completed"]:  # through before the crack grid read 90 %: the cut's time
+            t90 = outcome["cut_time_s"]
+    force = np.linalg.norm(f_ref[first:] if first < len(f_ref) else f_ref, axis=1)
+    return {"depth_fraction": float(fraction), "time_to_90_s": t90,
+            "reference_force_p95_n": float(np.percentile(force, 95)) if force.size else 0.0}
+
+
 def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
               config: RigConfig | None = None, log_path: str | Path | None = None) -> TrialResult:
     """Run one trial: draw the instance from ``seed``, tare, control until the task ends.
@@ -115,6 +142,7 @@ def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
         physics.step(substeps)
 
     outcome = {"object": object_class.name, "seed": seed, **task.results(physics)}
+    outcome.update(_progress_metrics(outcome, cut_depth[:k], f_ref[:k], dt))
     outcome["sim_time_s"] = (k - 1) * dt
     record = TrialRecord(
         t_ns=np.round(np.arange(k) * dt * 1e9).astype(np.int64),

@@ -140,15 +140,22 @@ def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tupl
 
 def details(ctx: Context) -> list[Block]:
     rows = [[label(ctx, r.object), r.controller, r.trials, r.completions, num(r.rate_mean_completed_mm_s),
-             num(r.cut_time_mean_s), num(r.peak_force_max_n, ".1f"), r.protective_stops,
-             num(r.critical_time_mean_s), num(r.latency_p50_ms, ".1f"), num(r.latency_p99_ms, ".1f")]
+             num(r.cut_time_mean_s), num(r.depth_fraction_mean), f"{num(r.time_to_90_median_s)} "
+             f"({r.reached_90}/{r.trials})", num(r.reference_force_p95_n, ".1f"),
+             num(r.peak_force_max_n, ".1f"), r.protective_stops, num(r.critical_time_mean_s),
+             num(r.latency_p50_ms, ".1f"), num(r.latency_p99_ms, ".1f")]
             for r in ctx.summary.itertuples()]
     return [("h3", "Per class and controller"),
             ("table", ["class", "controller", "trials", "completed", "rate, completed only (mm/s)",
-                       "cut time (s)", "peak |F_s| (N)", "protective stops", "critical time (s)",
-                       "MPC latency p50 (ms)", "p99 (ms)"], rows),
-            ("p", "Rate over completed trials only; cut time: mean over completed trials; peak force: "
-                  "maximum over trials; critical time: mean time with |F_s| above "
+                       "cut time (s)", "depth fraction", "time to 90 % (s)", "p95 |F_r| (N)",
+                       "peak |F_s| (N)", "protective stops", "critical time (s)", "MPC latency p50 (ms)",
+                       "p99 (ms)"], rows),
+            ("p", "Rate over completed trials only; cut time: mean over completed trials; depth fraction: "
+                  "mean share of the height cut (1 for a completion); time to 90 %: median time from "
+                  "first contact to 90 % of the height over the trials that got there (how many did); "
+                  "p95 |F_r|: median over trials of the 95th percentile of the reference force each "
+                  "controller commanded from first contact on (the force it actually asked for); peak "
+                  "force: maximum over trials; critical time: mean time with |F_s| above "
                   f"{ctx.critical_force:g} N; latencies: medians over trials of each trial's percentile.")]
 
 
