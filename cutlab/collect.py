@@ -109,6 +109,9 @@ class CollectConfig:
     out: Path
     backend: Backend = field(default_factory=Backend)
     ranges: ParameterRanges = field(default_factory=ParameterRanges)
+    # "fixed": the paper's fixed-trajectory controller with drawn gains; "reference": bounded random
+    # reference forces through the admittance law (cutlab.rig.exploration), K_a drawn from ranges.
+    policy: str = "fixed"
     rig: RigConfig = field(default_factory=RigConfig)
     objects_files: tuple[str, ...] = ()
 
@@ -124,6 +127,7 @@ class CollectDoc(Document):
     ranges: ParameterRanges
     cutlab_version: str
     rig: RigConfig | None = None
+    policy: str = "fixed"
     # Written by cutlab before typed configs: the rig as KEY=VALUE strings.
     rig_overrides: dict[str, str] | None = None
 
@@ -160,6 +164,7 @@ class TrialSpec:
     index: int
     seed: int
     params: dict[str, Any]
+    policy: str = "fixed"
 
     @property
     def file_name(self) -> str:
@@ -183,6 +188,16 @@ def draw_params(ranges: ParameterRanges, rng: np.random.Generator) -> dict[str, 
     }
 
 
+POLICIES = ("fixed", "reference")
+
+
+def draw_reference_params(ranges: ParameterRanges, rng: np.random.Generator) -> dict[str, Any]:
+    """Parameters of one reference-force trial (``ReferenceForceConfig`` fields): K_a drawn as for
+    the fixed policy (so ``--range k_a=...`` means the same), and the sequence's seed."""
+    k_a = draw_params(ranges, rng)["k_a"]
+    return {"k_a": k_a, "seed": int(rng.integers(2**31))}
+
+
 def plan(config: CollectConfig) -> list[TrialSpec]:
     """Every trial of the campaign; trial ``i`` of an object is the same whatever N is."""
     specs = []
@@ -191,18 +206,21 @@ def plan(config: CollectConfig) -> list[TrialSpec]:
         for i in range(config.trials_per_object):
             ss = np.random.SeedSequence([config.seed, obj_key, i])
             trial_seed = int(ss.generate_state(1, dtype=np.uint32)[0])
-            params = draw_params(config.ranges, np.random.default_rng(ss.spawn(1)[0]))
-            specs.append(TrialSpec(obj, i, trial_seed, params))
+            rng = np.random.default_rng(ss.spawn(1)[0])
+            params = (draw_params(config.ranges, rng) if config.policy == "fixed"
+                      else draw_reference_params(config.ranges, rng))
+            specs.append(TrialSpec(obj, i, trial_seed, params, config.policy))
     return specs
 
 
 def _check_folder(config: CollectConfig) -> None:
     """An out folder belongs to one collection (seed, ranges, rig): refuse to mix another in."""
-    mine = CollectDoc(seed=config.seed, ranges=config.ranges, cutlab_version=__version__, rig=config.rig)
+    mine = CollectDoc(seed=config.seed, ranges=config.ranges, cutlab_version=__version__, rig=config.rig,
+                      policy=config.policy)
     if CollectDoc.exists_in(config.out):
         theirs = CollectDoc.load(config.out)
         for key, a, b in (("seed", theirs.seed, mine.seed), ("ranges", theirs.ranges, mine.ranges),
-                          ("rig", theirs.rig_config(), mine.rig)):
+                          ("rig", theirs.rig_config(), mine.rig), ("policy", theirs.policy, mine.policy)):
             if a != b:
                 raise InputError(f"{config.out}: holds a collection with another {key}; use another --out "
                                  "folder")
@@ -237,9 +255,11 @@ def _run_spec(spec: TrialSpec, shared: _Shared) -> tuple[dict[str, Any], bytes]:
     """Worker: run one trial; its outcome and its log's bytes (the driver writes the log)."""
     from cutlab.logs.trial_mcap import encode_trial
     from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
+    from cutlab.rig.exploration import ReferenceForceConfig, ReferenceForceController
     from cutlab.rig.runner import run_trial
 
-    controller = FixedTrajectoryController(FixedTrajectoryConfig(**spec.params))
+    controller = (FixedTrajectoryController(FixedTrajectoryConfig(**spec.params)) if spec.policy == "fixed"
+                  else ReferenceForceController(ReferenceForceConfig(**spec.params)))
     res = run_trial(shared.classes[spec.object], controller, spec.seed, shared.rig)
     return {"file": spec.file_name, **res.outcome}, encode_trial(res.record, res.mjcf)
 
@@ -249,6 +269,8 @@ def collect(config: CollectConfig, progress: Progress | None = None) -> CollectR
     at the start and after each trial."""
     from cutlab.rig.objects import get_object
 
+    if config.policy not in POLICIES:
+        raise ConfigError("collect.policy", f" = {config.policy!r}: not one of {', '.join(POLICIES)}")
     if config.trials_per_object < 1:
         raise ConfigError("collect.trials_per_object", f" = {config.trials_per_object}: must be at least 1")
     if not config.objects:

@@ -75,3 +75,22 @@ def test_a_fixed_or_ranged_controller_parameter_leaves_the_other_draws_alone(tmp
                 {"stepped_fraction": 1.5}):
         with pytest.raises(ConfigError, match=r"collect\.range"):
             ParameterRanges().with_overrides(bad)
+
+
+def test_a_reference_force_collection_records_its_policy_and_is_not_mixed(tmp_path):
+    out = tmp_path / "ref"
+    args = ["--json", "collect", "--objects", "zucchini", "--trials-per-object", "2", "--seed", "1",
+            "--out", str(out), "--workers", "1", "--policy", "reference", "--range", "k_a=0.008",
+            "--param", "time_limit=3"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    metas = [read_metadata(p) for p in sorted(out.glob("*.mcap"))]
+    assert [m["controller"]["name"] for m in metas] == ["reference", "reference"]
+    assert {m["controller"]["params"]["k_a"] for m in metas} == {0.008}
+    assert len({m["controller"]["params"]["seed"] for m in metas}) == 2  # a sequence per trial
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0 and json.loads(again.stdout)["skipped"] == 2
+    mixed = runner.invoke(app, [a for a in args if a not in ("--policy", "reference")])
+    assert mixed.exit_code == 2 and "another policy" in mixed.output
+    bad = runner.invoke(app, [*args[:-4], "--policy", "random", "--param", "time_limit=3"])
+    assert bad.exit_code == 2 and "--policy" in bad.output

@@ -47,6 +47,9 @@ def collect_command(
         "--range", help="Controller parameter NAME=VALUE (fixed) or NAME=LO:HI (drawn per trial), e.g. "
         "k_a=0.008; names: k_a, kp, fd_z, stroke_duration, sawing_range, z_decrement, stepped_fraction.")
     ] = None,
+    policy: Annotated[str, typer.Option(
+        "--policy", help="fixed (the fixed-trajectory controller, drawn gains) or reference (bounded "
+        "random reference forces through the admittance law: the MPC's action space).")] = "fixed",
     objects_file: Annotated[list[Path] | None, typer.Option(
         "--objects-file", help="Extra object classes (TOML).")] = None,
 ) -> None:
@@ -58,7 +61,8 @@ def collect_command(
     try:
         ranges = ParameterRanges().with_overrides(parse_params(range_, "--range"))
         cfg = CollectConfig(objects=_csv(objects), trials_per_object=trials_per_object, seed=seed,
-                            ranges=ranges, out=out, backend=backend_of(backend, workers, address),
+                            ranges=ranges, policy=policy, out=out,
+                            backend=backend_of(backend, workers, address),
                             rig=rig_config(parse_params(param)),
                             objects_files=tuple(str(p) for p in objects_file or []))
         with _progress(ctx) as bar:
