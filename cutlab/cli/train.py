@@ -210,7 +210,8 @@ def runs_evaluate(
     dataset: Annotated[str, typer.Option("--dataset", help="Dataset version NAME@vK.")],
     pre: Annotated[str | None, typer.Option(
         "--pre", help="Config hash (prefix) of the preprocessing.")] = None,
-    split: Annotated[str, typer.Option("--split", help="Split to evaluate on.")] = "test",
+    split: Annotated[str, typer.Option(
+        "--split", help="Split to evaluate on (train, val, test, or all: every block).")] = "test",
     horizon: Annotated[int | None, typer.Option("--horizon", help="Blocks (default: the run's).")] = None,
     save: Annotated[bool, typer.Option(
         "--save", help="Write the result to runs/<id>/evaluation-<name>-v<k>-<split>.json.")] = False,
@@ -218,7 +219,7 @@ def runs_evaluate(
     """Multi-step position RMSE (mm) per horizon block vs zero-motion, constant-velocity, linear ARX."""
     from cutlab.cli.blocks import pre_folder
     from cutlab.model.evaluate import EvaluationDoc, evaluate
-    from cutlab.model.runs import run_dir_of
+    from cutlab.model.runs import RunDoc, run_dir_of
     from cutlab.preprocess.manifest import Manifest
 
     home = Home(state(ctx).home)
@@ -226,7 +227,10 @@ def runs_evaluate(
         run_dir = run_dir_of(home, run)
         folder = pre_folder(home, dataset, pre)
         ref = Manifest.load(folder).dataset
-        out = evaluate(run_dir / "model", folder, split, horizon)
+        own = RunDoc.load(run_dir)
+        # The linear baseline learns from what the model learnt from: the run's own training split.
+        out = evaluate(run_dir / "model", folder, split, horizon, train_folder=own.blocks_folder(home),
+                       train_fold=own.dataset.fold)
         doc = EvaluationDoc.of(run, ref, folder.name, out)
         result = doc.to_dict()
         if save:

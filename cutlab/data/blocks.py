@@ -41,9 +41,9 @@ class BlockDataset(Dataset):
 
     Args:
         folder: the preprocessed folder (holding manifest.json).
-        split: ``train``, ``val`` or ``test``; for a k-fold folder (``--folds``) ``all``, or
-            ``train`` / ``val`` / ``test`` with ``fold`` (test: that fold, val: the next fold,
-            train: the other K - 2 folds).
+        split: ``train``, ``val``, ``test`` or ``all`` (every block); for a k-fold folder
+            (``--folds``) ``all``, or ``train`` / ``val`` / ``test`` with ``fold`` (test: that
+            fold, val: the next fold, train: the other K - 2 folds).
         horizon: ``H``; an item holds ``H + 1`` consecutive blocks.
         fold: the held-out fold of a k-fold folder.
 
@@ -71,9 +71,9 @@ class BlockDataset(Dataset):
             if fold is not None:
                 raise InputError(f"{self.folder}: not a k-fold folder (fold={fold})")
             known = sorted({s.split for s in self.manifest.shards})
-            if split not in known:
-                raise InputError(f"{self.folder}: no split {split!r} (splits: {', '.join(known)})")
-            files = [s.file for s in self.manifest.shards if s.split == split]
+            if split not in (*known, "all"):
+                raise InputError(f"{self.folder}: no split {split!r} (splits: {', '.join(known)}, all)")
+            files = [s.file for s in self.manifest.shards if split in (s.split, "all")]
         cols = ["trial_id", "block_index", "fold", "state", "input", "state_raw", "input_raw"]
         table = pa.concat_tables([pq.read_table(self.folder / f, columns=cols) for f in files])
         if k is not None and split != "all":

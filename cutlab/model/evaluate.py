@@ -1,5 +1,9 @@
 """Multi-step position prediction error on a split: the model vs zero-motion, constant-velocity and a
-linear ARX baseline (scikit-learn, fitted on the train split), RMSE in mm per horizon block.
+linear ARX baseline (scikit-learn, fitted on the run's training split), RMSE in mm per horizon block.
+
+Blocks are read in physical units and normalised with the model package's own statistics, so a run
+evaluated on another dataset meets its blocks as a deployed model would (that dataset's own
+normalisation is not the model's).
 
 Predicted relative positions are denormalised and rebuilt into positions relative to the end of block 0
 (cumulative sums of each block's last sample), so errors accumulate as they do for the MPC.
@@ -17,9 +21,9 @@ import torch
 from cutlab.atomic import write_bytes_atomic
 from cutlab.data.blocks import BlockDataset
 from cutlab.documents import Document
-from cutlab.model.package import load_model
+from cutlab.errors import InputError
+from cutlab.model.package import ModelPackage, load_model
 from cutlab.model.runs import EvaluationRef, RunDoc
-from cutlab.model.stages import windows
 from cutlab.preprocess.manifest import Manifest
 
 PLOT = "error_vs_horizon.png"
@@ -76,24 +80,60 @@ def _rmse_mm(pred: np.ndarray, true: np.ndarray) -> tuple[float, ...]:
     return tuple(float(v) * 1000.0 for v in np.sqrt(np.mean(err ** 2, axis=(0, 2, 3))))
 
 
+def raw_windows(folder: Path, split: str, horizon: int, fold: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Windows of ``horizon + 1`` blocks in physical units (m, N): states (N, H+1, M, 6), inputs
+    (N, H+1, M, 3). A model normalises them with its own statistics, not the folder's."""
+    ds = BlockDataset(folder, split, horizon, fold)
+    if len(ds) == 0:
+        where = f"split {split!r}" + (f" of fold {fold}" if fold is not None else "")
+        raise InputError(f"{folder}: {where} has no run of {horizon + 1} consecutive blocks in one trial")
+    rows = ds.starts[:, None] + np.arange(horizon + 1)
+    return ds.state_raw[rows].astype(np.float64), ds.input_raw[rows].astype(np.float64)
+
+
+def _check_blocks(package: ModelPackage, folder: Path) -> None:
+    """The blocks must be what the model reads: block size, rate and input kind."""
+    cfg = Manifest.load(folder).config
+    for what, theirs, ours in (("block size", cfg.block_size, package.block_size),
+                               ("rate (Hz)", cfg.rate_hz, package.rate_hz),
+                               ("input", cfg.input, package.input)):
+        if theirs != ours:
+            raise InputError(f"{folder}: blocks with {what} {theirs}, but the model reads {ours} "
+                             "(preprocess the dataset with the model's settings)")
+
+
 def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | None = None,
-             fold: int | None = None) -> Evaluation:
-    """RMSE tables on ``split``; with ``fold`` (a k-fold folder) on that held-out test fold, the ARX
-    fitted on the training folds."""
+             fold: int | None = None, train_folder: Path | None = None, train_fold: int | None = None
+             ) -> Evaluation:
+    """RMSE tables on ``split`` of ``folder`` (``all``: every block). The blocks are read in
+    physical units and normalised with the model package's statistics, so a model meets another
+    dataset's blocks as it would meet them deployed; the linear ARX is fitted on the single-step
+    pairs of the train split of ``train_folder`` (the run's own training data: default ``folder``)
+    with ``train_fold`` (default ``fold``). With ``fold`` (a k-fold folder) the split is that
+    held-out test fold."""
     from sklearn.linear_model import Ridge
 
     net, package = load_model(model_dir)
+    _check_blocks(package, folder)
     h = int(horizon or package.horizon)
     mean, std = package.stats.mean(), package.stats.std()
     if fold is not None:
         split = "test"
-    s, v = windows(folder, split, h, fold)
+    if train_folder is None:
+        train_folder = folder
+        train_fold = fold if train_fold is None else train_fold
+    _check_blocks(package, train_folder)
+
+    def norm(states: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (states - mean[:6]) / std[:6], (inputs - mean[6:]) / std[6:]
+
+    sn, vn = norm(*raw_windows(folder, split, h, fold))
+    s, v = torch.from_numpy(sn.astype(np.float32)), torch.from_numpy(vn.astype(np.float32))
     with torch.no_grad():
-        pred = net.rollout(s[:, 0], v[:, 1:], s[:, 1:, :, 3:])[0].numpy()
-    sn, vn = s.numpy(), v.numpy()
-    # ARX: x_b (flattened) and v_{b+1} -> p_{b+1}, fitted on single-step pairs of the train split
-    ts, tv = windows(folder, "train", 1, fold)
-    ts, tv = ts.numpy(), tv.numpy()
+        pred = net.rollout(s[:, 0], v[:, 1:], s[:, 1:, :, 3:])[0].numpy().astype(np.float64)
+    # ARX: x_b (flattened) and v_{b+1} -> p_{b+1}, fitted on single-step pairs of the training data
+    ts, tv = norm(*raw_windows(train_folder, "train", 1, train_fold))
     feats = np.concatenate([ts[:, 0].reshape(len(ts), -1), tv[:, 1].reshape(len(tv), -1)], 1)
     arx = Ridge(alpha=1e-3).fit(feats, ts[:, 1, :, :3].reshape(len(ts), -1))
     x = sn[:, 0]
@@ -106,11 +146,12 @@ def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | 
     fixed = package.stats.constant()[:3]
 
     def to_m(a: np.ndarray) -> np.ndarray:
-        """Normalised relative positions -> m; channels constant in the data are that constant."""
+        """Normalised relative positions -> m; channels constant in the training data are that
+        constant (the model cannot predict them)."""
         return np.where(fixed, mean[:3], a * std[:3] + mean[:3])
 
-    true = to_m(sn[:, 1:, :, :3])
-    last = to_m(sn[:, :1, :, :3])
+    true = sn[:, 1:, :, :3] * std[:3] + mean[:3]  # the data itself, in m
+    last = sn[:, :1, :, :3] * std[:3] + mean[:3]
     results = {"model": _rmse_mm(to_m(pred), true),
                "zero": _rmse_mm(np.zeros_like(true), true),
                "constant_velocity": _rmse_mm(np.repeat(last, h, axis=1), true),

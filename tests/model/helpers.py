@@ -23,10 +23,13 @@ def _synthetic_trial(rng: np.random.Generator, blocks: int, m: int) -> tuple[np.
     return np.concatenate([p, f], axis=2), v
 
 
-def synthetic_pre(folder: Path, m: int = 4, blocks: int = 16, seed: int = 0) -> Path:
+def synthetic_pre(folder: Path, m: int = 4, blocks: int = 16, seed: int = 0, position_std: float = 0.001
+                  ) -> Path:
     """``folder`` as a ``pre-<hash>/`` folder: trials per split of ``blocks`` blocks of ``m`` samples.
 
-    Dynamics: the relative positions of block b+1 follow from the input v_{b+1} and the forces of b.
+    Dynamics: the relative positions of block b+1 follow from the input v_{b+1} and the forces of b
+    (positions in mm-scale metres, forces and inputs in N). The folder normalises positions with
+    ``position_std`` (m): the same seed gives the same physical data whatever its normalisation.
     """
     rng = np.random.default_rng(seed)
     folder.mkdir(parents=True, exist_ok=True)
@@ -42,17 +45,18 @@ def synthetic_pre(folder: Path, m: int = 4, blocks: int = 16, seed: int = 0) -> 
             trials[tid] = TrialEntry(object="cake", split=split, fold=-1, samples=blocks * m,
                                      blocks=blocks, t0_ns=0, source="synthetic")
         splits[split] = ids
-        s = np.concatenate(states).astype(np.float32)
+        raw = np.concatenate(states) * np.array([0.001] * 3 + [1.0] * 3)  # m, N
+        s = (raw / np.array([position_std] * 3 + [1.0] * 3)).astype(np.float32)
         i = np.concatenate(inputs).astype(np.float32)
         cols = {"trial_id": np.repeat(np.array(ids, dtype=object), blocks),
                 "block_index": np.tile(np.arange(blocks), n), "start_time_ns": np.zeros(n * blocks, np.int64),
                 "object": np.array(["cake"] * (n * blocks), dtype=object),
                 "split": np.array([split] * (n * blocks), dtype=object),
                 "fold": np.full(n * blocks, -1, np.int32), "state": s, "input": i,
-                "state_raw": s * 0.001, "input_raw": i}
+                "state_raw": raw.astype(np.float32), "input_raw": i}
         shards += write_shards(folder, split, block_table(cols), 10_000)
     mean = np.zeros(9)
-    std = np.array([0.001] * 3 + [1.0] * 6)
+    std = np.array([position_std] * 3 + [1.0] * 6)
     vals = np.concatenate([s.reshape(-1, 6), i.reshape(-1, 3)], axis=1)
     stats_sha = Stats(fitted_on="train", channels=channel_stats(vals, mean, std)).save(folder)
     config = BlocksConfig(dataset="syn@v1", block_size=m, rate_hz=100.0, input="measured_force", seed=0,
@@ -87,7 +91,7 @@ def synthetic_kfold_pre(folder: Path, k: int = 3, trials: int = 6, m: int = 4, b
             "object": np.array(["cake"] * (n * blocks), dtype=object),
             "split": np.array(["all"] * (n * blocks), dtype=object),
             "fold": np.repeat(np.array(folds, np.int32), blocks), "state": s, "input": i,
-            "state_raw": s * 0.001, "input_raw": i}
+            "state_raw": s * np.array([0.001] * 3 + [1.0] * 3, dtype=np.float32), "input_raw": i}
     shards = write_shards(folder, "all", block_table(cols), 10_000)
     vals = np.concatenate([s.reshape(-1, 6), i.reshape(-1, 3)], axis=1)
     stats_sha = Stats(fitted_on="all", channels=channel_stats(

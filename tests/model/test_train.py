@@ -280,6 +280,28 @@ def test_evaluate_against_baselines(home: Home):
     assert r["linear"][0] < r["zero"][0]  # the synthetic dynamics are linear
 
 
+def test_another_datasets_blocks_are_read_with_the_models_own_statistics(home: Home):
+    """The same physical data normalised differently by its own preprocessing: the model and the
+    baselines see the same numbers (they read the raw blocks with the package's statistics), and
+    the zero-motion error is that of the raw data alone (a closed form)."""
+    run = _new(home, stages=("single", "full"))
+    train_run(home, run)
+    own = home.root / "datasets" / "syn" / "v1" / "pre-000000000000"
+    other = synthetic_pre(home.root / "datasets" / "other" / "v1" / "pre-000000000000", position_std=0.004)
+    mine = evaluate(run / "model", own, "test")
+    theirs = evaluate(run / "model", other, "test", train_folder=own)
+    for method, values in mine["horizon_rmse_mm"].items():
+        np.testing.assert_allclose(theirs["horizon_rmse_mm"][method], values, rtol=1e-5)
+    ds = BlockDataset(other, "test", 3)
+    rows = ds.starts[:, None] + np.arange(4)
+    pos = ds.state_raw[rows][:, 1:, :, :3].astype(np.float64)  # blocks 1..3, relative positions (m)
+    absolute = pos + np.cumsum(pos[:, :, -1:], axis=1) - pos[:, :, -1:]
+    zero = np.sqrt(np.mean(absolute ** 2, axis=(0, 2, 3))) * 1e3
+    np.testing.assert_allclose(theirs["horizon_rmse_mm"]["zero"], zero, rtol=1e-5)
+    every = evaluate(run / "model", other, "all", train_folder=own)
+    assert every["windows"] > theirs["windows"] and every["split"] == "all"
+
+
 def test_no_evaluation_without_full_stage(home: Home):
     run = _new(home, stages=("ae", "single"), ae_epochs=1, single_epochs=1)
     doc = train_run(home, run)
