@@ -32,6 +32,9 @@ def train_command(
     threads: Annotated[int | None, typer.Option(
         "--threads", help="Torch threads while training (default 1: fastest for this network; "
         "0: torch's default).", min=0)] = None,
+    seeds: Annotated[str | None, typer.Option(
+        "--seeds", help="Train one replica run per seed (e.g. 0,1,2; overrides train.seed); finished "
+        "replicas are found, an interrupted one resumed.")] = None,
 ) -> None:
     """Train the dynamics network in stages (autoencoder, single step, full) into runs/<run-id>/.
 
@@ -42,6 +45,7 @@ def train_command(
     from cutlab.cli.store import _progress
     from cutlab.model.cv import CvDoc, create_cv, train_cv
     from cutlab.model.evaluate import EvaluationDoc
+    from cutlab.model.replicas import parse_seeds, train_replicas
     from cutlab.model.runs import RunDoc, create_run, run_dir_of
     from cutlab.model.stages import RunConfig, load_config, parse_stages
     from cutlab.model.train import train_run
@@ -57,6 +61,16 @@ def train_command(
             order = parse_stages(stages)
             folder = pre_folder(home, dataset, pre)
             mcfg, tcfg = load_config(config, Manifest.load(folder).block_size)
+            if seeds is not None:
+                if cv:
+                    raise InputError("--seeds and --cv: train the replicas of one split, or cross-validate")
+                with _progress(ctx) as bar:
+                    docs = train_replicas(home, folder, RunConfig(mcfg, tcfg), order, name,
+                                          parse_seeds(seeds), threads, phase_ticker(bar, "replica "))
+                emit(ctx, {"runs": docs}, "\n".join(
+                    f"{d.run_id} (seed {d.seed}): " + ", ".join(
+                        f"{s} best val {r.best_val:.4g}" for s, r in d.stages.items()) for d in docs))
+                return
             create = create_cv if cv else create_run
             run_dir = create(home, folder, RunConfig(mcfg, tcfg), order, name)
         with _progress(ctx) as bar:
