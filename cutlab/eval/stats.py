@@ -133,6 +133,62 @@ def _better(mean: float, labels: Sequence[str], higher_is_better: bool) -> str |
     return labels[0] if (mean > 0.0) == higher_is_better else labels[1]
 
 
+def nested_paired_difference(a: pd.DataFrame, b: pd.Series, *, n_boot: int = 10000,
+                             confidence: float = 0.95, seed: int = 0, labels: Sequence[str] = ("a", "b"),
+                             higher_is_better: bool = True) -> PairedComparison:
+    """``a`` over several models against ``b``, paired by trial seed: the differences
+    ``d[r, s] = a[r, s] - b[s]`` over model runs ``r`` (rows of ``a``) and the seeds ``s``
+    (columns of ``a``, the index of ``b``) that every run and ``b`` have, all finite.
+
+    The mean is that of every ``d``; the interval a two-level percentile bootstrap (resample the
+    runs, then, independently, the seeds: both are samples, of trainings and of object instances);
+    the Wilcoxon test is over the per-seed mean differences (the seeds are the independent pairs).
+    With one run this is :func:`paired_difference` of that run's row.
+    """
+    if n_boot < 1:
+        raise InputError(f"nested_paired_difference: n_boot must be >= 1, got {n_boot}")
+    if not 0.0 < confidence < 1.0:
+        raise InputError(f"nested_paired_difference: confidence must be in (0, 1), got {confidence}")
+    seeds = [s for s in a.columns if s in b.index]
+    d = a[seeds].to_numpy(dtype=np.float64) - b[seeds].to_numpy(dtype=np.float64)[None, :]
+    d = d[:, np.all(np.isfinite(d), axis=0)]
+    runs, n = d.shape
+    if d.size == 0:
+        return PairedComparison(0, math.nan, math.nan, math.nan, math.nan, math.nan, None)
+    if runs == 1:
+        return paired_difference(d[0], np.zeros(n), n_boot=n_boot, confidence=confidence, seed=seed,
+                                 labels=labels, higher_is_better=higher_is_better)
+    mean = float(d.mean())
+    if n == 1:
+        return PairedComparison(runs, mean, math.nan, math.nan, math.nan, math.nan,
+                                _better(mean, labels, higher_is_better))
+    rng = np.random.default_rng(seed)
+    ri = rng.integers(0, runs, size=(n_boot, runs))
+    si = rng.integers(0, n, size=(n_boot, n))
+    boot = (d - mean)[ri[:, :, None], si[:, None, :]].mean(axis=(1, 2))
+    alpha = 1.0 - confidence
+    lo, hi = np.quantile(boot, [alpha / 2.0, 1.0 - alpha / 2.0])
+    stat, p = _wilcoxon(d.mean(axis=0))
+    return PairedComparison(d.size, mean, mean + float(lo), mean + float(hi), stat, p,
+                            _better(mean, labels, higher_is_better))
+
+
+def model_spread(results: pd.DataFrame, controller: str) -> pd.DataFrame:
+    """Per class, how much ``controller``'s mean rate differs between its model runs (the
+    ``run`` column): one row per object with ``runs``, the lowest and highest per-run mean rate
+    (mm/s), their ratio (highest / lowest; inf when the lowest is 0) and the per-run means."""
+    here = results[results["controller"] == controller]
+    rows = []
+    for obj, g in here.groupby("object", sort=False):
+        means = g.groupby("run", sort=False)["cutting_rate_mm_s"].mean()
+        lo, hi = float(means.min()), float(means.max())
+        rows.append({"object": obj, "runs": int(means.size), "rate_min_mm_s": lo, "rate_max_mm_s": hi,
+                     "ratio": hi / lo if lo > 0 else math.inf,
+                     "per_run": {str(k): float(v) for k, v in means.items()}})
+    return pd.DataFrame(rows, columns=["object", "runs", "rate_min_mm_s", "rate_max_mm_s", "ratio",
+                                       "per_run"])
+
+
 def summarise(results: pd.DataFrame) -> pd.DataFrame:
     """One row per (object, controller) of a campaign's results (``results.parquet`` rows).
 

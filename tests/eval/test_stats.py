@@ -135,3 +135,34 @@ def test_summarise_optional_and_required_columns():
     assert s["peak_force_max_n"].isna().all() and "seen" not in s.columns
     with pytest.raises(InputError, match="cutting_rate_mm_s"):
         summarise(df.drop(columns=["cutting_rate_mm_s"]))
+
+
+def test_nested_pairing_over_model_runs_matches_a_hand_computation():
+    from scipy.stats import wilcoxon
+
+    from cutlab.eval.stats import model_spread, nested_paired_difference
+
+    seeds = [10, 11, 12, 13]
+    a = pd.DataFrame([[5.0, 6.0, 7.0, 9.0], [4.0, 6.5, 8.0, 7.0], [6.0, 5.0, 7.5, np.nan]],
+                     index=["r0", "r1", "r2"], columns=seeds)
+    b = pd.Series([3.0, 4.0, 9.0, 5.0, 1.0], index=[10, 11, 12, 13, 14])  # seed 14: no MPC trial
+    c = nested_paired_difference(a, b, labels=("mpc", "baseline"))
+    # Seed 13 has a NaN in one run: it leaves (every run must have the seed).
+    d = a[[10, 11, 12]].to_numpy() - b[[10, 11, 12]].to_numpy()
+    assert c.n == 9 and c.mean_diff == pytest.approx(d.mean())
+    assert c.wilcoxon_p == pytest.approx(wilcoxon(d.mean(axis=0)).pvalue)
+    assert c.ci_low <= c.mean_diff <= c.ci_high and c.better == "mpc"
+    const = nested_paired_difference(pd.DataFrame([[2.0, 2.0], [2.0, 2.0]], columns=[1, 2]),
+                                     pd.Series([1.0, 1.0], index=[1, 2]))
+    assert (const.ci_low, const.mean_diff, const.ci_high) == (1.0, 1.0, 1.0)
+    one = nested_paired_difference(a.iloc[:1], b)  # one run: the plain paired comparison
+    assert one.n == 4 and one.mean_diff == pytest.approx(np.mean([2.0, 2.0, -2.0, 4.0]))
+
+    rates = {"r0": [2.0, 4.0], "r1": [6.0, 6.0]}
+    rows = [{"object": "cake", "controller": "mpc", "run": r, "seed": s, "cutting_rate_mm_s": v}
+            for r, vals in rates.items() for s, v in zip((1, 2), vals, strict=True)]
+    rows.append({"object": "cake", "controller": "baseline", "run": None, "seed": 1,
+                 "cutting_rate_mm_s": 9.0})
+    spread = model_spread(pd.DataFrame(rows), "mpc").iloc[0]
+    assert (spread.runs, spread.rate_min_mm_s, spread.rate_max_mm_s, spread.ratio) == (2, 3.0, 6.0, 2.0)
+    assert spread.per_run == {"r0": 3.0, "r1": 6.0}
