@@ -150,8 +150,9 @@ def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> D
                                                                              epoch, total))
 
     camp: CampaignResult = run_campaign(CampaignConfig(
-        run=run_dir.name, objects=cfg.eval_objects, trials=cfg.eval_trials, controllers=("mpc", "baseline"),
-        name=cfg.name, backend=cfg.backend, tuning=cfg.tuning, mpc=cfg.mpc, rig=cfg.rig), home, progress)
+        runs=(run_dir.name,), objects=cfg.eval_objects, trials=cfg.eval_trials,
+        controllers=("mpc", "baseline"), name=cfg.name, backend=cfg.backend, tuning=cfg.tuning,
+        mpc=cfg.mpc, rig=cfg.rig), home, progress)
     steps = DemoSteps(collected=col.ran, collect_skipped=col.skipped, ingested=counts["added"],
                       ingest_duplicates=counts["duplicate"], dataset=ref, preprocess=pre.status,
                       blocks=pre.folder, run=run_dir.name, run_reused=reused, eval_ran=camp.ran,

@@ -124,7 +124,7 @@ class Killed(Exception):
 
 def test_a_campaign_on_ray_killed_and_resumed_writes_the_process_pools_rows(local_ray, tmp_path):
     def cfg(run: str, backend: Backend) -> CampaignConfig:
-        return CampaignConfig(run=run, objects=("zucchini", "carrot"), trials=2,
+        return CampaignConfig(runs=(run,), objects=("zucchini", "carrot"), trials=2,
                               controllers=("mpc", "baseline"), backend=backend,
                               tuning=TuningConfig(candidates=2, seeds=1),
                               mpc=MpcConfig(samples=32), rig=RigConfig(time_limit=8.0))

@@ -30,7 +30,9 @@ def _mpc_config(path: Path | None, params: dict[str, Any]) -> Any:
 
 def eval_command(
     ctx: typer.Context,
-    run: Annotated[str, typer.Option("--run", help="Training run id (see `cutlab runs list`).")],
+    run: Annotated[list[str], typer.Option(
+        "--run", help="Training run id (see `cutlab runs list`); repeat for several models (e.g. replicas "
+        "over training seeds): each MPC variant runs with each, and the report pools and compares them.")],
     objects: Annotated[str, typer.Option("--objects", help="Comma-separated classes, or 'all'.")] = "all",
     trials: Annotated[int, typer.Option("--trials", help="Evaluation seeds per class.")] = 5,
     controllers: Annotated[str, typer.Option(
@@ -75,7 +77,8 @@ def eval_command(
         files = tuple(str(p) for p in objects_file or [])
         names = tuple(builtin_objects()) if objects.strip() == "all" else _csv(objects)
         cfg = CampaignConfig(
-            run=run, objects=names, trials=trials, controllers=parse_controllers(controllers), name=name,
+            runs=tuple(run), objects=names, trials=trials, controllers=parse_controllers(controllers),
+            name=name,
             backend=backend_of(backend, workers, address),
             tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds, method=tuning_method,
                                 eta=tuning_eta),

@@ -46,12 +46,12 @@ from cutlab.versions import library_versions
 #: Evaluation instance seeds: 10 000, 10 001, ... (tuning seeds start at 20 000).
 EVAL_SEED_BASE = 10_000
 #: Layout of campaign.json and of the protocol its id hashes.
-CAMPAIGN_FORMAT = 2
+CAMPAIGN_FORMAT = 3
 RESULT_COLUMNS = ("object", "controller", "seed", "completed", "outcome", "cutting_rate_mm_s", "cut_time_s",
                   "cut_depth_mm", "object_height_mm", "peak_force_n", "critical_time_s", "protective_stops",
                   "contact_time_s", "mpc_latency_p50_ms", "mpc_latency_p99_ms", "mpc_steps", "mpc_fallbacks",
                   "mpc_stalls", "seen", "trial_file", "sim_time_s", "wall_time_s", "stopped_early_s",
-                  "depth_fraction", "time_to_90_s", "reference_force_p95_n")
+                  "depth_fraction", "time_to_90_s", "reference_force_p95_n", "run")
 RESULTS = "results.parquet"
 RECORDING = "campaign.rrd"
 TRIALS = "trials"
@@ -62,7 +62,9 @@ class CampaignConfig:
     """What a campaign evaluates and how.
 
     Attributes:
-        run: the training run's id (a folder under ``runs/``).
+        runs: the training runs' ids (folders under ``runs/``); each MPC variant runs with each
+            run's model (e.g. replicas of one configuration over training seeds), all trained on
+            the same classes.
         objects: object classes to evaluate.
         trials: evaluation seeds per class (the same for every controller).
         controllers: "mpc" (the paper's shooting), "mpc-cem", "mpc-mppi", "baseline".
@@ -76,7 +78,7 @@ class CampaignConfig:
         objects_files: extra object classes (TOML files).
     """
 
-    run: str
+    runs: tuple[str, ...]
     objects: tuple[str, ...]
     trials: int = 5
     controllers: tuple[str, ...] = ("mpc", BASELINE)
@@ -92,13 +94,36 @@ class CampaignConfig:
     def seeds(self) -> list[int]:
         return [EVAL_SEED_BASE + i for i in range(self.trials)]
 
+    def units(self) -> list[Unit]:
+        """What runs on every seed: the baseline once, each MPC variant once per run."""
+        out = []
+        for c in self.controllers:
+            if c not in MPC_VARIANTS:
+                out.append(Unit(c, c, None))
+            elif len(self.runs) == 1:
+                out.append(Unit(c, c, 0))
+            else:
+                out += [Unit(f"{c}-r{i}", c, i) for i in range(len(self.runs))]
+        return out
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A controller with its model: ``key`` names its trials (``<object>-<key>-s<seed>``; the
+    variant's name alone with one run), ``run`` indexes :attr:`CampaignConfig.runs` (None: the
+    baseline, which has no model)."""
+
+    key: str
+    controller: str
+    run: int | None
+
 
 @dataclass(frozen=True)
 class Protocol:
     """Everything that decides a campaign's trials; the campaign id hashes its typed values."""
 
-    run: str
-    model_manifest: str
+    runs: tuple[str, ...]
+    model_manifests: tuple[str, ...]
     objects: tuple[str, ...]
     seeds: tuple[int, ...]
     controllers: tuple[str, ...]
@@ -113,7 +138,8 @@ class Protocol:
 
 @dataclass(frozen=True)
 class CampaignTuning:
-    """The tuning outcomes of a campaign: the baseline per class, the MPC per variant."""
+    """The tuning outcomes of a campaign: the baseline per class, the MPC per variant (per variant
+    and run, keyed by the unit's key, with several runs)."""
 
     baseline: dict[str, TuningSummary] = field(default_factory=dict)
     mpc: dict[str, TuningSummary] = field(default_factory=dict)
@@ -128,13 +154,13 @@ class CampaignDoc(Document):
 
     id: str
     name: str
-    run: str
+    runs: tuple[str, ...]
     objects: tuple[str, ...]
     seeds: tuple[int, ...]
     controllers: tuple[str, ...]
     protocol: Protocol
     tuning: CampaignTuning
-    controller_params: dict[str, dict[str, dict[str, Any]]]  # controller -> object -> config table
+    controller_params: dict[str, dict[str, dict[str, Any]]]  # unit key -> object -> config table
     seen: tuple[str, ...]
     rig: RigConfig
     versions: dict[str, str]
@@ -169,10 +195,14 @@ class SummaryRow:
     latency_p99_ms: float | None
 
 
-def _check(cfg: CampaignConfig, home: Home) -> Path:
+def _check(cfg: CampaignConfig, home: Home) -> list[Path]:
     from cutlab.rig.objects import get_object
 
     check_name(cfg.name, "campaign name")
+    if not cfg.runs:
+        raise ConfigError("campaign.runs", ": name at least one training run")
+    if len(set(cfg.runs)) != len(cfg.runs):
+        raise ConfigError("campaign.runs", f": a run is named twice ({', '.join(cfg.runs)})")
     if cfg.trials < 1:
         raise ConfigError("campaign.trials", f" = {cfg.trials}: must be at least 1")
     if not cfg.objects:
@@ -182,7 +212,7 @@ def _check(cfg: CampaignConfig, home: Home) -> Path:
     for name in cfg.objects:
         get_object(name, cfg.objects_files)
     check_mpc_base(cfg.mpc.validate())
-    return run_dir_of(home, cfg.run)
+    return [run_dir_of(home, r) for r in cfg.runs]
 
 
 def seen_objects(home: Home, run: RunDoc) -> set[str]:
@@ -190,8 +220,9 @@ def seen_objects(home: Home, run: RunDoc) -> set[str]:
     return Manifest.load(run.blocks_folder(home)).training_objects()
 
 
-def protocol(cfg: CampaignConfig, run: RunDoc) -> Protocol:
-    return Protocol(run=cfg.run, model_manifest=run.dataset.manifest_sha256, objects=cfg.objects,
+def protocol(cfg: CampaignConfig, runs: list[RunDoc]) -> Protocol:
+    return Protocol(runs=cfg.runs, model_manifests=tuple(r.dataset.manifest_sha256 for r in runs),
+                    objects=cfg.objects,
                     seeds=tuple(cfg.seeds()), controllers=cfg.controllers, tuning=cfg.tuning,
                     tune_baseline=cfg.tune_baseline, tune_mpc=cfg.tune_mpc, mpc=cfg.mpc, rig=cfg.rig,
                     objects_files=cfg.objects_files)
@@ -216,13 +247,14 @@ def _row_done(row_path: Path, mcap: Path, sha: str) -> bool:
         return False
 
 
-Specs = dict[str, dict[str, ControllerSpec]]  # object -> controller -> spec
+Specs = dict[str, dict[str, ControllerSpec]]  # object -> unit key -> spec
 
 
-def _tune(cfg: CampaignConfig, home: Home, run_dir: Path, run: RunDoc, seen: set[str],
+def _tune(cfg: CampaignConfig, home: Home, run_dirs: list[Path], runs: list[RunDoc], seen: set[str],
           progress: Progress | None) -> tuple[Specs, dict[str, TuningSummary], dict[str, TuningSummary]]:
-    """Per object and controller the spec to evaluate, and the tuning summaries (baseline per class,
-    MPC per variant); tuning is cached under ``reports/tuning/`` across campaigns."""
+    """Per object and unit the spec to evaluate, and the tuning summaries (baseline per class, MPC
+    per unit: each run's model is tuned on its own); tuning is cached under ``reports/tuning/``
+    across campaigns."""
     trun = TuningRun(home.reports / "tuning", cfg.backend, cfg.rig, cfg.objects_files)
     specs: Specs = {o: {} for o in cfg.objects}
     tuned_baseline: dict[str, TuningSummary] = {}
@@ -234,34 +266,37 @@ def _tune(cfg: CampaignConfig, home: Home, run_dir: Path, run: RunDoc, seen: set
         for o in cfg.objects:
             best = tuned_baseline[o].params if o in tuned_baseline else None
             specs[o][BASELINE] = ControllerSpec.baseline(best)  # type: ignore[arg-type]
-    mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
-    model_dir = package_folder(run_dir) if mpc_names else None
-    for name in mpc_names:
+    for unit in cfg.units():
+        if unit.run is None:
+            continue
+        name, run_dir, run = unit.controller, run_dirs[unit.run], runs[unit.run]
+        model_dir = package_folder(run_dir)
         spec = ControllerSpec.mpc(name, cfg.mpc, str(model_dir))
         if cfg.tune_mpc:
             tuning_objects = [o for o in cfg.objects if o in seen] or list(cfg.objects)
-            doc = tune_mpc(name, tuning_objects, model_dir, f"{cfg.run}:{run.dataset.manifest_sha256}",
+            doc = tune_mpc(name, tuning_objects, model_dir, f"{run.run_id}:{run.dataset.manifest_sha256}",
                            spec.config, cfg.tuning, trun, progress)  # type: ignore[arg-type]
-            tuned_mpc[name] = doc.summary()
+            tuned_mpc[unit.key] = doc.summary()
             spec = ControllerSpec.mpc(name, doc.best.params, str(model_dir))  # type: ignore[arg-type]
         for o in cfg.objects:
-            specs[o][name] = spec
+            specs[o][unit.key] = spec
     return specs, tuned_baseline, tuned_mpc
 
 
 def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
                 seen: set[str], progress: Progress | None) -> tuple[int, int]:
     """The evaluation trials not yet done (resumable per trial); returns (total, ran)."""
-    jobs, total, sha_of = [], 0, {}
+    jobs, total, sha_of, run_of = [], 0, {}, {}
     for o in cfg.objects:
         for seed in cfg.seeds():
-            for c in cfg.controllers:
+            for unit in cfg.units():
                 total += 1
-                stem = trial_stem(o, c, seed)
-                sha_of[stem] = specs[o][c].sha()
+                stem = trial_stem(o, unit.key, seed)
+                sha_of[stem] = specs[o][unit.key].sha()
+                run_of[stem] = None if unit.run is None else cfg.runs[unit.run]
                 if _row_done(trials_dir / f"{stem}.json", trials_dir / f"{stem}.mcap", sha_of[stem]):
                     continue
-                jobs.append(TrialJob(o, seed, specs[o][c], str(trials_dir / f"{stem}.mcap"), cfg.rig,
+                jobs.append(TrialJob(o, seed, specs[o][unit.key], str(trials_dir / f"{stem}.mcap"), cfg.rig,
                                      cfg.objects_files, stem))
     done = total - len(jobs)
     tell(progress, "trials", done, total)
@@ -271,6 +306,7 @@ def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
         row["seen"] = row["object"] in seen
         row["trial_file"] = f"{TRIALS}/{row['key']}.mcap"
         row["controller_sha"] = sha_of[row["key"]]
+        row["run"] = run_of[row["key"]]
         write_text_atomic(trials_dir / f"{row['key']}.json", json.dumps(row, default=float) + "\n")
         done += 1
         tell(progress, "trials", done, total)
@@ -280,8 +316,8 @@ def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
 
 
 def _results(cfg: CampaignConfig, trials_dir: Path) -> pd.DataFrame:
-    rows = [json.loads((trials_dir / f"{trial_stem(o, c, seed)}.json").read_text(encoding="utf-8"))
-            for o in cfg.objects for seed in cfg.seeds() for c in cfg.controllers]
+    rows = [json.loads((trials_dir / f"{trial_stem(o, u.key, seed)}.json").read_text(encoding="utf-8"))
+            for o in cfg.objects for seed in cfg.seeds() for u in cfg.units()]
     results = pd.DataFrame(rows)
     for col in RESULT_COLUMNS:
         if col not in results:
@@ -299,19 +335,23 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
     """
     from cutlab.eval.report import write_report
 
-    run_dir = _check(cfg, home)
-    run = RunDoc.load(run_dir)
-    proto = protocol(cfg, run)
+    run_dirs = _check(cfg, home)
+    runs = [RunDoc.load(d) for d in run_dirs]
+    proto = protocol(cfg, runs)
     cid = campaign_id(cfg, proto)
     out = home.reports / cid
     trials_dir = out / TRIALS
-    seen = seen_objects(home, run)
-    specs, tuned_baseline, tuned_mpc = _tune(cfg, home, run_dir, run, seen, progress)
+    seen = seen_objects(home, runs[0])
+    for other in runs[1:]:
+        if seen_objects(home, other) != seen:
+            raise ConfigError("campaign.runs", f": {other.run_id} was trained on other classes than "
+                              f"{runs[0].run_id}; a campaign's runs share their seen classes")
+    specs, tuned_baseline, tuned_mpc = _tune(cfg, home, run_dirs, runs, seen, progress)
     trials_dir.mkdir(parents=True, exist_ok=True)
     campaign = CampaignDoc(
-        id=cid, name=cfg.name, run=cfg.run, objects=cfg.objects, seeds=tuple(cfg.seeds()),
+        id=cid, name=cfg.name, runs=cfg.runs, objects=cfg.objects, seeds=tuple(cfg.seeds()),
         controllers=cfg.controllers, protocol=proto, tuning=CampaignTuning(tuned_baseline, tuned_mpc),
-        controller_params={c: {o: specs[o][c].params() for o in cfg.objects} for c in cfg.controllers},
+        controller_params={u.key: {o: specs[o][u.key].params() for o in cfg.objects} for u in cfg.units()},
         seen=tuple(sorted(seen)), rig=cfg.rig, versions=library_versions("torch", "mujoco"))
     campaign.save(out)
     total, ran = _run_trials(cfg, specs, trials_dir, seen, progress)
@@ -335,11 +375,14 @@ def write_campaign_recording(out: Path, results: pd.DataFrame) -> Path:
     from cutlab.viz.recording import TrialEntry, write_recording
 
     entries = []
+    several = results["run"].nunique() > 1 if "run" in results.columns else False
     for r in results.itertuples():
         mcap = out / r.trial_file
         side = sidecar_path(mcap)
-        entries.append(TrialEntry(label=f"{r.object}/{r.controller}/s{r.seed}", mcap=mcap,
-                                  sidecar=side if side.exists() else None))
+        # Several model runs: each MPC trial's entity path names its run.
+        model = r.run if several and isinstance(r.run, str) and r.run else None
+        entries.append(TrialEntry(label=f"{r.object}/{r.controller}{f'/{model}' if model else ''}/s{r.seed}",
+                                  mcap=mcap, sidecar=side if side.exists() else None, model=model))
     return write_recording(out / RECORDING, entries, recording_name=out.name)
 
 

@@ -70,11 +70,14 @@ class TrialEntry:
         label: shown in series names and view titles, e.g. ``"carrot/mpc/s1001"``.
         mcap: the canonical trial log (``cutlab.logs.trial_mcap``).
         sidecar: the MPC sidecar ``<stem>.mpc.npz``, or None (baseline trials have none).
+        model: which model the trial's controller ran (a campaign over several runs): the entity
+            root becomes ``/trials/<object>/<controller>/<model>/s<seed>``; None: no such level.
     """
 
     label: str
     mcap: Path
     sidecar: Path | None = None
+    model: str | None = None
 
 
 def entry_for(mcap: Path, sidecar: Path | None = None) -> TrialEntry:
@@ -353,6 +356,9 @@ def write_recording(out: Path, trials: list[TrialEntry], *, application_id: str 
             for entry in trials:
                 record, _ = read_trial(entry.mcap)
                 root = trial_root(record.metadata)
+                if entry.model is not None:
+                    head, _, tail = root.rpartition("/")
+                    root = f"{head}/{_part(entry.model, 'model')}/{tail}"
                 if root in seen:
                     raise InputError(f"{entry.mcap}: trial {root} is also {seen[root].mcap}")
                 seen[root] = entry

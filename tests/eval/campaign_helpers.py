@@ -11,8 +11,8 @@ from cutlab.preprocess.manifest import BlocksConfig, Manifest, TrialEntry
 from tests.mpc.helpers import tiny_meta, tiny_net
 
 
-def tiny_run(home: Path, run_id: str = "tiny", seen: tuple[str, ...] = ("zucchini",)) -> str:
-    pre = home / "datasets" / "x" / "v1" / "pre-abc"
+def tiny_run(home: Path, run_id: str = "tiny", seen: tuple[str, ...] = ("zucchini",), seed: int = 0) -> str:
+    pre = home / "datasets" / "x" / "v1" / f"pre-{run_id}"  # each run its own blocks (and seen classes)
     pre.mkdir(parents=True)
     trials = {f"{i:064x}": TrialEntry(object=o, split="train", fold=-1, samples=20, blocks=2, t0_ns=0,
                                       source="sim") for i, o in enumerate(seen)}
@@ -21,10 +21,10 @@ def tiny_run(home: Path, run_id: str = "tiny", seen: tuple[str, ...] = ("zucchin
              config_hash="0" * 64, dataset="x@v1", splits={"train": tuple(trials)}, trials=trials,
              shards=(), stats_sha256="0" * 64, columns={}, conventions={}, versions={}).save(pre)
     run = home / "runs" / run_id
-    net = tiny_net(m=10)
+    net = tiny_net(m=10, seed=seed)
     package = tiny_meta(m=10, horizon=2)
     RunDoc(run_id=run_id, status="done", created="2026-01-01T00:00:00Z", updated="2026-01-01T00:00:00Z",
-           dataset=RunDataset(ref="x@v1", pre="pre-abc", folder="datasets/x/v1/pre-abc",
+           dataset=RunDataset(ref="x@v1", pre=f"pre-{run_id}", folder=f"datasets/x/v1/pre-{run_id}",
                               manifest_sha256=Manifest.file_sha256(pre), block_size=10, rate_hz=100.0,
                               input="measured_force"),
            config=RunConfig(net.config, TrainConfig(horizon=2)), seed=0, stages_requested=("full",),

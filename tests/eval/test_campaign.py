@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -29,7 +30,7 @@ class Killed(Exception):
 
 
 def _cfg(run: str, **kw) -> CampaignConfig:
-    base = dict(run=run, objects=("zucchini", "carrot"), trials=2, controllers=("mpc", "baseline"),
+    base = dict(runs=(run,), objects=("zucchini", "carrot"), trials=2, controllers=("mpc", "baseline"),
                 backend=Backend(workers=1),
                 tuning=TuningConfig(candidates=2, seeds=1), mpc=MPC, rig=RIG)
     return CampaignConfig(**{**base, **kw})
@@ -80,7 +81,9 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
     assert campaign["controller_params"]["baseline"]["zucchini"] in [to_table(c) for c in
                                                                baseline_candidates(cfg.tuning)]
 
-    assert campaign["run"] == run and campaign["controllers"] == ["mpc", "baseline"]
+    assert campaign["runs"] == [run] and campaign["controllers"] == ["mpc", "baseline"]
+    assert set(results[results.controller == "mpc"]["run"]) == {run}
+    assert results[results.controller == "baseline"]["run"].isna().all()
     html = (folder / "report.html").read_text()
     assert "data:image/png;base64" in html and "carrot" in html
     assert (folder / "figures" / "cutting-rate.png").exists()
@@ -157,9 +160,44 @@ def test_equal_settings_give_equal_campaign_ids(tmp_path):
     def cid(rig_items: list[str], mpc_items: list[str]) -> str:
         cfg = _cfg(run.run_id, rig=rig_config(parse_assignments(rig_items)),
                    mpc=MpcConfig.from_dict(parse_assignments(mpc_items, "--mpc")))
-        return campaign_id(cfg, protocol(cfg, run))
+        return campaign_id(cfg, protocol(cfg, [run]))
 
     assert cid(["time_limit=30"], ["k_a=1"]) == cid(["time_limit=30.0"], ["k_a=1.0"])
     assert cid(["robot.force_limit=25"], []) == cid(["robot.force_limit=25.0"], [])
     assert cid(["time_limit=30"], []) != cid(["time_limit=31"], [])
     assert cid([], []) != cid([], ["samples=999"])
+
+
+def test_a_campaign_over_several_model_runs_pools_and_compares_them(tmp_path):
+    from cutlab.config import ConfigError
+    from cutlab.eval.stats import nested_paired_difference
+
+    home = Home(tmp_path)
+    runs = (tiny_run(tmp_path, "rep-s0", seed=0), tiny_run(tmp_path, "rep-s1", seed=1))
+    cfg = _cfg(runs[0], objects=("zucchini",), trials=2, tune_mpc=False, tune_baseline=False)
+    cfg = dataclasses.replace(cfg, runs=runs)
+    summary = run_campaign(cfg, home)
+    assert (summary.trials, summary.ran) == (6, 6)  # 2 seeds x (2 MPC models + the baseline)
+    names = sorted(p.stem for p in (summary.folder / "trials").glob("*.mcap"))
+    assert names == sorted(f"zucchini-{k}-s{s}" for k in ("mpc-r0", "mpc-r1", "baseline")
+                           for s in (10_000, 10_001))
+    results = pd.read_parquet(summary.results)
+    mpc = results[results.controller == "mpc"]
+    assert sorted(mpc["run"]) == sorted(runs * 2)
+    # The report's comparison is the hand computation over runs x seeds.
+    a = mpc.pivot(index="run", columns="seed", values="cutting_rate_mm_s")
+    b = results[results.controller == "baseline"].set_index("seed")["cutting_rate_mm_s"]
+    d = a.to_numpy() - b[a.columns].to_numpy()[None, :]
+    hand = nested_paired_difference(a, b, labels=("mpc", "baseline"))
+    assert hand.n == 4 and hand.mean_diff == pytest.approx(d.mean())
+    md = summary.report_md.read_text()
+    assert "`mpc` per model run" in md and "`rep-s0`" in md and "`rep-s1`" in md
+    assert f"{hand.mean_diff:+.2f}" in md
+    row = next(r for r in summary.summary if r.controller == "mpc")
+    assert row.trials == 4 and row.rate_mean == pytest.approx(mpc["cutting_rate_mm_s"].mean())
+
+    other = tiny_run(tmp_path, "elsewhere", seen=("cake",))
+    with pytest.raises(ConfigError, match="other classes"):
+        run_campaign(dataclasses.replace(cfg, runs=(runs[0], other)), home)
+    with pytest.raises(ConfigError, match="named twice"):
+        run_campaign(dataclasses.replace(cfg, runs=(runs[0], runs[0])), home)

@@ -94,7 +94,7 @@ def _campaign(folder: Path, plan: dict) -> tuple[pd.DataFrame, dict]:
                      "mpc_latency_p50_ms": 30.0 if ctrl != "baseline" else np.nan,
                      "mpc_latency_p99_ms": 60.0 if ctrl != "baseline" else np.nan,
                      "mpc_fallbacks": 0, "seen": obj == "cucumber", "trial_file": rel, "wall_time_s": 1.0})
-    campaign = {"id": "c-test", "name": "tiny", "run": {"id": "run-7"}, "seeds": list(SEEDS),
+    campaign = {"id": "c-test", "name": "tiny", "runs": ["run-7"], "seeds": list(SEEDS),
                 "objects": sorted({k[0] for k in plan}, key=lambda o: o != "cucumber"),
                 "controllers": ["mpc", "baseline"],
                 "tuning": {"cucumber": {"stiffness": 812.345678, "depth_rate": 0.004}, "carrot": {"k": 3}},

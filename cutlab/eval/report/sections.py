@@ -11,7 +11,7 @@ import pandas as pd
 
 from cutlab.eval.report.document import Block, Figure, compact, num, p_value, short
 from cutlab.eval.report.figures import rate_chart
-from cutlab.eval.stats import PairedComparison, paired_difference
+from cutlab.eval.stats import PairedComparison, model_spread, nested_paired_difference, paired_difference
 
 
 @dataclass(frozen=True)
@@ -34,13 +34,14 @@ class Context:
 
 
 def header(ctx: Context, campaign: dict[str, Any]) -> list[Block]:
-    run = campaign.get("run")
-    if isinstance(run, dict):
-        run = run.get("id") or run.get("run_id") or compact(run)
+    runs = campaign.get("runs")
+    if runs is None and campaign.get("run") is not None:  # a campaign.json of format 2
+        runs = [campaign["run"]]
     seeds = campaign.get("seeds")
     if seeds is None:
         seeds = sorted(ctx.results["seed"].unique().tolist())
-    items = [f"Run: `{run if run is not None else 'unknown'}`",
+    items = [("Runs: " if runs and len(runs) > 1 else "Run: ")
+             + (", ".join(f"`{r}`" for r in runs) if runs else "`unknown`"),
              "Objects: " + ", ".join(f"`{o}`" for o in ctx.objects),
              "Seeds: " + short(compact(seeds)),
              "Controllers: " + ", ".join(f"`{c}`" for c in ctx.controllers)
@@ -64,17 +65,52 @@ def label(ctx: Context, obj: str) -> str:
     return f"{obj} (unseen)" if ctx.seen is not None and not ctx.seen.get(obj, True) else obj
 
 
+def _runs_of(ctx: Context, controller: str) -> list[Any]:
+    """The model runs of a controller's trials (one, None, when the results have no runs)."""
+    res = ctx.results
+    if "run" not in res.columns:
+        return [None]
+    return list(dict.fromkeys(res.loc[res["controller"] == controller, "run"].tolist())) or [None]
+
+
 def paired_comparisons(ctx: Context) -> dict[str, PairedComparison]:
-    """Primary vs baseline cutting rate per class, paired by seed."""
+    """Primary vs baseline cutting rate per class, paired by seed; with several model runs of the
+    primary, over runs x seeds (:func:`~cutlab.eval.stats.nested_paired_difference`)."""
     out = {}
     res = ctx.results
+    nested = len(_runs_of(ctx, ctx.primary)) > 1
     for obj in ctx.objects:
         here = res[res["object"] == obj]
-        a = here[here["controller"] == ctx.primary].set_index("seed")["cutting_rate_mm_s"]
+        mine = here[here["controller"] == ctx.primary]
         b = here[here["controller"] == ctx.baseline].set_index("seed")["cutting_rate_mm_s"]
-        if len(a) and len(b):
-            out[obj] = paired_difference(a, b, labels=(ctx.primary, ctx.baseline))
+        if not (len(mine) and len(b)):
+            continue
+        labels = (ctx.primary, ctx.baseline)
+        if nested:
+            a = mine.pivot(index="run", columns="seed", values="cutting_rate_mm_s")
+            out[obj] = nested_paired_difference(a, b, labels=labels)
+        else:
+            out[obj] = paired_difference(mine.set_index("seed")["cutting_rate_mm_s"], b, labels=labels)
     return out
+
+
+def model_runs_section(ctx: Context) -> list[Block]:
+    """With several model runs of the primary: its rate per run and class, and their spread."""
+    runs = _runs_of(ctx, ctx.primary)
+    if len(runs) < 2:
+        return []
+    spread = model_spread(ctx.results, ctx.primary)
+    rows = []
+    for r in spread.itertuples():
+        rows.append([label(ctx, r.object), *[num(r.per_run.get(str(run), math.nan)) for run in runs],
+                     num(r.rate_min_mm_s), num(r.rate_max_mm_s), num(r.ratio)])
+    return [("h3", f"`{ctx.primary}` per model run"),
+            ("p", f"{len(runs)} model runs; mean cutting rate (mm/s) over the seeds per run, and the "
+                  "spread between runs (highest / lowest mean). The paired comparison above pools runs "
+                  "x seeds: its interval resamples both (a two-level bootstrap), its Wilcoxon test the "
+                  "per-seed mean differences."),
+            ("table", ["class", *[f"`{run}`" for run in runs], "lowest", "highest", "highest / lowest"],
+             rows)]
 
 
 def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tuple[list[Block], Figure]:

@@ -16,6 +16,7 @@ from cutlab.eval.report.sections import (
     Context,
     details,
     header,
+    model_runs_section,
     paired_comparisons,
     rate_section,
     seen_section,
@@ -53,11 +54,14 @@ def _check(results: pd.DataFrame) -> pd.DataFrame:
     missing = [c for c in _COLUMNS if c not in results.columns]
     if missing:
         raise InputError(f"results: missing columns {missing}")
-    dup = results.duplicated(["object", "controller", "seed"])
+    # With several model runs a controller has one trial per run and seed.
+    keys = ["object", "controller", "seed", *(["run"] if "run" in results.columns else [])]
+    dup = results.duplicated(keys)
     if dup.any():
         first = results[dup].iloc[0]
+        run = f", run {first['run']}" if "run" in keys else ""
         raise InputError(f"results: more than one trial of ({first['object']}, {first['controller']}, "
-                         f"seed {first['seed']})")
+                         f"seed {first['seed']}{run})")
     out = results.copy()
     out["object"] = out["object"].astype(str)
     out["controller"] = out["controller"].astype(str)
@@ -131,7 +135,8 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: dict[str, 
         rate_blocks, rate_fig = rate_section(ctx, comparisons)
         critical_blocks, critical_figs = critical_section(ctx)
         potato_blocks, potato_figs = potato_section(ctx)
-        blocks += rate_blocks + details(ctx) + seen_section(ctx) + critical_blocks + potato_blocks
+        blocks += (rate_blocks + model_runs_section(ctx) + details(ctx) + seen_section(ctx) + critical_blocks
+                   + potato_blocks)
         figures = [rate_fig, *critical_figs, *potato_figs]
 
     folder = campaign_dir / "figures"
