@@ -50,8 +50,8 @@ CAMPAIGN_FORMAT = 3
 RESULT_COLUMNS = ("object", "controller", "seed", "completed", "outcome", "cutting_rate_mm_s", "cut_time_s",
                   "cut_depth_mm", "object_height_mm", "peak_force_n", "critical_time_s", "protective_stops",
                   "contact_time_s", "mpc_latency_p50_ms", "mpc_latency_p99_ms", "mpc_steps", "mpc_fallbacks",
-                  "mpc_stalls", "seen", "trial_file", "sim_time_s", "wall_time_s", "stopped_early_s",
-                  "depth_fraction", "time_to_90_s", "reference_force_p95_n", "run")
+                  "mpc_stalls", "mpc_escapes", "seen", "trial_file", "sim_time_s", "wall_time_s",
+                  "stopped_early_s", "depth_fraction", "time_to_90_s", "reference_force_p95_n", "run")
 RESULTS = "results.parquet"
 RECORDING = "campaign.rrd"
 TRIALS = "trials"

@@ -49,13 +49,14 @@ def _latency_stats(ctrl: Any) -> dict[str, Any]:
     steps = getattr(ctrl, "steps", None)
     if steps is None:
         return {"mpc_latency_p50_ms": math.nan, "mpc_latency_p99_ms": math.nan, "mpc_steps": 0,
-                "mpc_fallbacks": 0, "mpc_stalls": 0}
+                "mpc_fallbacks": 0, "mpc_stalls": 0, "mpc_escapes": 0}
     lat = np.array([s.latency_s for s in steps], dtype=float) * 1e3
     return {"mpc_latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else math.nan,
             "mpc_latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else math.nan,
             "mpc_steps": len(steps),
             "mpc_fallbacks": int(sum(s.fallback for s in steps)),
-            "mpc_stalls": int(sum(s.stall for s in steps))}
+            "mpc_stalls": int(sum(s.stall for s in steps)),
+            "mpc_escapes": int(sum(s.escape for s in steps))}
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,13 @@ class MpcConfig:
     contact_force: float = 0.5  # N, |F_s| that counts as contact for the start-up
     stall_window: float = 5.0  # s
     stall_distance: float = 0.0005  # m of Z progress below which a window is a stall
+    # Shooting: the share of the K candidates that are sawing-shaped (0: the paper's constant forces).
+    saw_candidates: float = 0.0
+    # On a detected stall, saw for escape_duration s: F_r,y a square wave of ±force_bound with
+    # escape_period s, F_r,z the plan's (off: a stalled blade stays where the model leaves it).
+    stall_escape: bool = False
+    escape_duration: float = 2.0  # s
+    escape_period: float = 0.4  # s
     apply_latency: bool = False  # apply each plan only once its compute time has passed
     carry_hidden: bool = True  # carry the RNN state over measured blocks (False: zeros each step)
     seed: int = 0  # the optimizers' sampling
@@ -84,6 +91,12 @@ class MpcConfig:
                 raise InputError(f"mpc.{key} = {v!r}: must be a positive number")
         if not 0 < self.cem_elite_fraction <= 1:
             raise InputError("mpc.cem_elite_fraction: must lie in (0, 1]")
+        if not 0.0 <= self.saw_candidates < 1.0:
+            raise InputError(f"mpc.saw_candidates = {self.saw_candidates!r}: must lie in [0, 1)")
+        for key in ("escape_duration", "escape_period"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"mpc.{key} = {v!r}: must be a positive number")
         self.weights.validate()
         return self
 
@@ -115,6 +128,7 @@ class MpcStep:
     fallback: bool
     stall: bool
     predicted: np.ndarray  # (H_b * M, 3) m, the chosen candidate's predicted positions
+    escape: bool = False  # the plan was overridden by the stall escape
 
 
 class MpcController:
@@ -156,7 +170,7 @@ class MpcController:
         self.startup.reset(obs, context)
         self.predictor.reset()
         gen = torch.Generator().manual_seed(c.seed)
-        opts = {"shooting": {},
+        opts = {"shooting": {"saw_fraction": c.saw_candidates},
                 "cem": {"iterations": c.cem_iterations, "elite_fraction": c.cem_elite_fraction,
                         "init_std": c.cem_init_std},
                 "mppi": {"sigma": c.mppi_sigma, "lam": c.mppi_lambda, "iterations": c.mppi_iterations},
@@ -171,6 +185,7 @@ class MpcController:
         self.pending: tuple[float, np.ndarray] | None = None  # (effective time, F_r) under latency
         self.steps = []
         self._stall_from: tuple[float, float] | None = None
+        self.escape_until = -math.inf  # s: sawing out of a stall until then
 
     def act(self, obs: Observation) -> Action:
         c = self.config
@@ -254,6 +269,14 @@ class MpcController:
             self.optimizer.reset()
         else:
             f_r[1:] = u[0]
+        stalled = self._stalled(obs)
+        if c.stall_escape and not fallback:
+            if stalled and obs.t >= self.escape_until:
+                self.escape_until = obs.t + c.escape_duration
+                self.escape_start = obs.t
+            if obs.t < self.escape_until:
+                phase = int((obs.t - self.escape_start) / (0.5 * c.escape_period) + 1e-9)
+                f_r[1] = c.force_bound if phase % 2 == 0 else -c.force_bound
         f_r[1:] = np.clip(np.nan_to_num(f_r[1:]), -c.force_bound, c.force_bound)
         latency = time.perf_counter() - t0
         if c.apply_latency:
@@ -263,8 +286,8 @@ class MpcController:
         pred = (predicted.reshape(-1, 3).numpy().astype(float) if predicted is not None
                 else np.full((self.horizon * self.m, 3), np.nan))
         self.steps.append(MpcStep(t=obs.t, reference=f_r, cost=float(sol.cost) if not fallback else math.nan,
-                                  latency_s=latency, fallback=fallback, stall=self._stalled(obs),
-                                  predicted=pred))
+                                  latency_s=latency, fallback=fallback, stall=stalled,
+                                  predicted=pred, escape=obs.t < self.escape_until))
 
     def _stalled(self, obs: Observation) -> bool:
         """True when Z advanced less than ``stall_distance`` over the last ``stall_window`` (s)."""
@@ -287,7 +310,8 @@ class MpcController:
         return {"mpc_latency_s": col([s.latency_s for s in self.steps]),
                 "mpc_cost": col([s.cost for s in self.steps]),
                 "mpc_fallback": col([float(s.fallback) for s in self.steps]),
-                "mpc_stall": col([float(s.stall) for s in self.steps])}
+                "mpc_stall": col([float(s.stall) for s in self.steps]),
+                "mpc_escape": col([float(s.escape) for s in self.steps])}
 
     def sidecar(self) -> dict[str, np.ndarray]:
         """Arrays of the ``.mpc.npz`` sidecar (see the evaluation contract): per MPC step."""

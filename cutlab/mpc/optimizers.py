@@ -5,7 +5,10 @@ Every optimizer draws at most ``samples`` candidates per solve, all scored in ba
 cost the same model evaluations:
 
 - :class:`Shooting` — the paper's method: ``samples`` forces uniform in the box, each held
-  constant over the horizon; the best is applied.
+  constant over the horizon; the best is applied. With ``saw_fraction`` > 0 that share of the
+  candidates are sawing-shaped instead (a square wave on Y about zero: amplitude uniform in
+  ``(0, bound]``, a half-period of 1 to ``H_b - 1`` blocks, either sign first; Z held), at the same
+  budget: constant forces cannot express a stroke that frees a resting blade.
 - :class:`CEM` — cross-entropy method over per-block sequences: ``iterations`` rounds of
   ``samples / iterations`` Gaussian candidates clipped to the box, refit to the elite.
 - :class:`MPPI` — model-predictive path integral: one batch of Gaussian perturbations of the
@@ -48,18 +51,37 @@ def _finite_costs(c: torch.Tensor) -> torch.Tensor:
     return torch.where(torch.isfinite(c), c, torch.full_like(c, float("inf")))
 
 
-class Shooting:
-    """Uniform constant-force candidates (the paper's shooting method)."""
+def sawing_candidates(n: int, horizon: int, bound: float, generator: torch.Generator) -> torch.Tensor:
+    """``n`` sawing-shaped sequences (n, H_b, 2) within ``±bound``: Y a square wave about zero
+    (amplitude uniform in (0, bound], half-period 1..H_b - 1 blocks so that it turns within the
+    horizon, sign of the first half random), Z uniform in the box and held."""
+    amp = (1.0 - torch.rand(n, generator=generator)) * bound
+    half = torch.randint(1, max(2, horizon), (n,), generator=generator)
+    sign = torch.where(torch.rand(n, generator=generator) < 0.5, -1.0, 1.0)
+    blocks = torch.arange(horizon)
+    wave = torch.where((blocks[None, :] // half[:, None]) % 2 == 0, 1.0, -1.0)
+    z = (torch.rand(n, 1, generator=generator) * 2.0 - 1.0) * bound
+    return torch.stack([(sign * amp)[:, None] * wave, z.expand(n, horizon)], dim=2)
 
-    def __init__(self, samples: int, horizon: int, bound: float, generator: torch.Generator):
+
+class Shooting:
+    """Uniform constant-force candidates (the paper's shooting method), a ``saw_fraction`` of them
+    sawing-shaped instead."""
+
+    def __init__(self, samples: int, horizon: int, bound: float, generator: torch.Generator,
+                 saw_fraction: float = 0.0):
         self.samples, self.horizon, self.bound, self.gen = samples, horizon, bound, generator
+        self.n_saw = min(samples - 1, round(saw_fraction * samples)) if saw_fraction > 0 else 0
 
     def reset(self) -> None:
         pass
 
     def solve(self, evaluate: Evaluate) -> Solution:
-        f = (torch.rand(self.samples, 1, 2, generator=self.gen) * 2.0 - 1.0) * self.bound
-        u = f.expand(self.samples, self.horizon, 2)
+        n_const = self.samples - self.n_saw
+        f = (torch.rand(n_const, 1, 2, generator=self.gen) * 2.0 - 1.0) * self.bound
+        u = f.expand(n_const, self.horizon, 2)
+        if self.n_saw:
+            u = torch.cat([u, sawing_candidates(self.n_saw, self.horizon, self.bound, self.gen)])
         c = _finite_costs(evaluate(u))
         i = int(torch.argmin(c))
         return Solution(u[i].clone(), float(c[i]), i, bool(torch.isfinite(c[i])))

@@ -184,3 +184,48 @@ def test_a_position_constant_in_the_data_is_predicted_as_that_constant():
     pos = pred.rollout(torch.zeros(10, 6), v, torch.zeros(10, 3), anchor)
     assert torch.all(pos[..., 0] == 0.02)
     assert pos[..., 1].std() > 0  # the varying channels are still predicted
+
+
+def _drive_stuck(ctrl: MpcController, steps: int) -> list:
+    """A scripted stall: in contact, pressed (F_s,z = 3 N), the edge never moves."""
+    actions = []
+    for k in range(steps):
+        obs = Observation(t=k * 0.01, position=np.array([0.0, 0.0, 0.02]),
+                          force=np.array([0.0, 0.5, 3.0]), torque=np.zeros(3))
+        if k == 0:
+            ctrl.reset(obs, CTX)
+        actions.append(ctrl.act(obs))
+    return actions
+
+
+def test_a_scripted_stall_triggers_the_escape_and_only_with_it_on():
+    base = dict(samples=16, stall_window=1.0, escape_duration=0.8, escape_period=0.4)
+    on = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(stall_escape=True, **base))
+    off = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(**base))
+    a_on, a_off = _drive_stuck(on, 300), _drive_stuck(off, 300)
+    first = next(i for i, s in enumerate(on.steps) if s.stall)
+    assert on.steps[first].t >= 1.0 - 1e-9  # not before a window of no progress
+    escaping = [s for s in on.steps if s.escape]
+    assert escaping and escaping[0].t == on.steps[first].t
+    # ±bound on Y, switching every half period (0.2 s: two plans of 0.1 s), for escape_duration.
+    ys = [s.reference[1] for s in escaping[:8]]
+    assert ys == [8.0, 8.0, -8.0, -8.0, 8.0, 8.0, -8.0, -8.0]
+    assert all(abs(a.reference_force[1]) <= 8.0 for a in a_on)
+    assert any(s.stall for s in off.steps) and not any(s.escape for s in off.steps)
+    assert len(a_off) == len(a_on)
+
+
+def test_sawing_candidates_are_square_waves_within_the_bound():
+    from cutlab.mpc.optimizers import Shooting, sawing_candidates
+
+    u = sawing_candidates(500, 5, 8.0, torch.Generator().manual_seed(0))
+    assert u.shape == (500, 5, 2) and float(u.abs().max()) <= 8.0
+    y = u[:, :, 0]
+    assert torch.all(y.abs() == y[:, :1].abs())  # one amplitude per candidate, sign flips only
+    assert torch.all(u[:, :, 1] == u[:, :1, 1])  # Z held
+    assert bool((torch.sign(y[:, 1:]) != torch.sign(y[:, :-1])).any(dim=1).all())  # each turns within H_b
+    seen = []
+    opt = Shooting(100, 5, 8.0, torch.Generator().manual_seed(0), saw_fraction=0.3)
+    opt.solve(lambda cand: (seen.append(cand), torch.zeros(len(cand)))[1])
+    constant = (seen[0] == seen[0][:, :1]).all(dim=(1, 2))
+    assert int(constant.sum()) == 70 and len(seen[0]) == 100  # the same budget K
