@@ -32,6 +32,8 @@ def train_command(
     threads: Annotated[int | None, typer.Option(
         "--threads", help="Torch threads while training (default 1: fastest for this network; "
         "0: torch's default).", min=0)] = None,
+    warm_start: Annotated[str | None, typer.Option(
+        "--warm-start", help="Start from this finished run's model weights (same model table).")] = None,
     seeds: Annotated[str | None, typer.Option(
         "--seeds", help="Train one replica run per seed (e.g. 0,1,2; overrides train.seed); finished "
         "replicas are found, an interrupted one resumed.")] = None,
@@ -72,7 +74,12 @@ def train_command(
                         f"{s} best val {r.best_val:.4g}" for s, r in d.stages.items()) for d in docs))
                 return
             create = create_cv if cv else create_run
-            run_dir = create(home, folder, RunConfig(mcfg, tcfg), order, name)
+            if warm_start is not None:
+                if cv:
+                    raise InputError("--warm-start and --cv: warm-start a single run")
+                run_dir = create_run(home, folder, RunConfig(mcfg, tcfg), order, name, parent=warm_start)
+            else:
+                run_dir = create(home, folder, RunConfig(mcfg, tcfg), order, name)
         with _progress(ctx) as bar:
             tick = phase_ticker(bar, "stage ")
             if RunDoc.load(run_dir).kind == "cv":

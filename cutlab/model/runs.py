@@ -100,6 +100,7 @@ class RunDoc(Document):
     cv_parent: str | None = None
     cv: CvRef | None = None
     evaluation: EvaluationRef | None = None
+    parent: str | None = None  # the run whose model the weights start from (a warm start)
     format: int = FORMAT
 
     def with_status(self, status: str, **changes: object) -> RunDoc:
@@ -166,8 +167,10 @@ def new_run_doc(home: Home, run_id: str, folder: Path, manifest: Manifest, confi
 
 
 def create_run(home: Home, folder: Path, config: RunConfig, stages: tuple[str, ...],
-               name: str | None = None) -> Path:
-    """A new ``runs/<run-id>/`` on the blocks in ``folder``, with its run.json (nothing trained yet)."""
+               name: str | None = None, parent: str | None = None) -> Path:
+    """A new ``runs/<run-id>/`` on the blocks in ``folder``, with its run.json (nothing trained yet);
+    with ``parent`` (a finished run of the same architecture) training starts from its model's
+    weights instead of the seed's initialisation."""
     manifest = Manifest.load(folder)
     if manifest.k_folds is not None:
         raise InputError(f"{manifest.dataset} {folder.name}: a k-fold preprocessing; train it with --cv "
@@ -176,20 +179,31 @@ def create_run(home: Home, folder: Path, config: RunConfig, stages: tuple[str, .
         if split not in manifest.splits:
             raise InputError(f"{manifest.dataset} {folder.name}: no {split!r} split (preprocess with a "
                              "split that gives one)")
+    if parent is not None:
+        from cutlab.model.package import ModelPackage
+
+        parent_doc = RunDoc.load(run_dir_of(home, parent))
+        if parent_doc.config.model != config.model:
+            raise InputError(f"run {parent}: another architecture; a warm start needs the same model table")
+        package_dir = run_dir_of(home, parent) / "model"
+        if not ModelPackage.exists_in(package_dir):
+            raise InputError(f"run {parent}: no model package to start from (is it finished?)")
     run_dir = new_run_dir(home, name or manifest.dataset.split("@")[0])
-    new_run_doc(home, run_dir.name, folder, manifest, config, stages).save(run_dir)
+    new_run_doc(home, run_dir.name, folder, manifest, config, stages).replace(parent=parent).save(run_dir)
     return run_dir
 
 
-def find_run(home: Home, manifest_sha256: str, config: RunConfig) -> Path | None:
-    """A run on these blocks with this configuration: a finished one first, else an interrupted one."""
+def find_run(home: Home, manifest_sha256: str, config: RunConfig, parent: str | None = None) -> Path | None:
+    """A run on these blocks with this configuration (and warm start): a finished one first, else an
+    interrupted one."""
     found = []
     for d in run_dirs(home):
         try:
             doc = RunDoc.load(d)
         except InputError:
             continue
-        if doc.kind is None and doc.dataset.manifest_sha256 == manifest_sha256 and doc.config == config:
+        if (doc.kind is None and doc.dataset.manifest_sha256 == manifest_sha256 and doc.config == config
+                and doc.parent == parent):
             found.append((doc.status != DONE, d))
     return min(found)[1] if found else None
 

@@ -16,7 +16,7 @@ from cutlab.atomic import write_bytes_atomic
 from cutlab.errors import InputError
 from cutlab.model.evaluate import write_run_evaluation
 from cutlab.model.package import ModelPackage, TrainedOn, write_model
-from cutlab.model.runs import DONE, INTERRUPTED, RUNNING, RunDoc, StageRecord
+from cutlab.model.runs import DONE, INTERRUPTED, RUNNING, RunDoc, StageRecord, run_dir_of
 from cutlab.model.stages import (
     EpochHook,
     build_net,
@@ -67,6 +67,11 @@ def _train_run(home: Home, run_dir: Path, hook: EpochHook | None, progress: Prog
     stages = doc.stages_requested
     fold = doc.dataset.fold
     net = build_net(config.model, config.train.seed)
+    if doc.parent is not None:  # a warm start: the parent's weights (a stage checkpoint overrides)
+        from cutlab.model.package import load_model
+
+        parent, _ = load_model(run_dir_of(home, doc.parent) / "model")
+        net.load_state_dict(parent.state_dict())
     data: dict[int, dict[str, tuple[torch.Tensor, torch.Tensor]]] = {}
     doc = doc.with_status(RUNNING)
     current = None

@@ -398,3 +398,25 @@ def test_replicas_train_one_run_per_seed_and_are_found_again(home: Home):
     for bad in ("", "a", "-1"):
         with pytest.raises(InputError, match="--seeds"):
             parse_seeds(bad)
+
+
+def test_a_warm_started_run_begins_from_its_parents_weights(home: Home):
+    parent = _new(home, name="parent", ae_epochs=1, single_epochs=1, full_epochs=1)
+    train_run(home, parent)
+    folder = home.root / "datasets" / "syn" / "v1" / "pre-000000000000"
+    mcfg, tcfg = load_config(None, 4, {**FAST, "ae_epochs": 1, "single_epochs": 1, "full_epochs": 1})
+    child = runs_mod.create_run(home, folder, RunConfig(mcfg, tcfg), STAGES, "child", parent=parent.name)
+    doc = train_run(home, child)
+    assert doc["parent"] == parent.name
+    start = _ck(child, "ae")["init_model"]
+    weights = load_torch(parent / "model" / "weights.pt", "weights")
+    assert all(torch.equal(start[k], weights[k]) for k in weights)
+    cold = _ck(parent, "ae")["init_model"]
+    assert any(not torch.equal(start[k], cold[k]) for k in weights)
+    from cutlab.model.runs import find_run
+
+    sha = doc["dataset"]["manifest_sha256"]
+    assert find_run(home, sha, RunConfig(mcfg, tcfg), parent=parent.name) == child
+    assert find_run(home, sha, RunConfig(mcfg, tcfg)) != child
+    with pytest.raises(InputError, match="no such run"):
+        runs_mod.create_run(home, folder, RunConfig(mcfg, tcfg), STAGES, "x", parent="nope")
