@@ -231,6 +231,9 @@ def dataset_create(
     trials: Annotated[str | None, typer.Option("--trials", help="Comma-separated trial ids.")] = None,
     base: Annotated[str | None, typer.Option("--from", help="Start from this version's trials.")] = None,
     exclude: Annotated[str | None, typer.Option("--exclude", help="Trial ids to leave out.")] = None,
+    add: Annotated[str | None, typer.Option(
+        "--add", help="Trial ids to add to what the other options select (e.g. --from NAME@vK --add IDS).")
+    ] = None,
 ) -> None:
     """Make an immutable version of the matching trials (all of them without filters)."""
     from cutlab.store.datasets import Selection, create_version
@@ -238,7 +241,7 @@ def dataset_create(
 
     try:
         sel = Selection(objects=_csv(object_name), source=source, trial_refs=_csv(trials), base=base,
-                        exclude=_csv(exclude))
+                        exclude=_csv(exclude), add=_csv(add))
         with TrialStore(_home(ctx)) as store:
             doc = create_version(store, name, sel)
     except CutlabError as exc:

@@ -48,17 +48,20 @@ def parse_ref(text: str) -> DatasetRef:
 
 @dataclass(frozen=True)
 class Selection:
-    """Which trials a new version takes (all filters combine with AND)."""
+    """Which trials a new version takes: the filters combine with AND; ``add`` joins trials to what
+    they select (a version derived from another, plus new trials)."""
 
     objects: tuple[str, ...] = ()
     source: str | None = None
     trial_refs: tuple[str, ...] = ()  # ids or unique prefixes
     base: str | None = None  # start from this version's trials
     exclude: tuple[str, ...] = ()  # ids or prefixes to leave out
+    add: tuple[str, ...] = ()  # ids or prefixes to add to the selection
 
     def to_dict(self) -> dict[str, Any]:
         return {"objects": list(self.objects), "source": self.source,
-                "trials": list(self.trial_refs), "from": self.base, "exclude": list(self.exclude)}
+                "trials": list(self.trial_refs), "from": self.base, "exclude": list(self.exclude),
+                "add": list(self.add)}
 
 
 def resolve_version(store: TrialStore, ref: DatasetRef | str) -> tuple[str, int]:
@@ -88,6 +91,7 @@ def _select(store: TrialStore, sel: Selection) -> list[str]:
     if sel.objects or sel.source:
         pool &= {r.id for r in store.catalog.trials(list(sel.objects) or None, sel.source)}
     pool -= {store.resolve(t).id for t in sel.exclude}
+    pool |= {store.resolve(t).id for t in sel.add}
     return sorted(pool)
 
 

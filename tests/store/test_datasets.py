@@ -33,15 +33,19 @@ def test_versions_increment_filter_and_never_change(tmp_path):
     v4 = json.loads(_cli(home, "dataset", "create", "cut", "--from", "cut@v1", "--exclude",
                          carrot_id[:8]).stdout)
     assert v4["ref"] == "cut@v4" and carrot_id not in v4["trial_ids"] and v4["n_trials"] == 2
+    # Derived and grown: v3 (the carrot) plus the cake trial.
+    cake_id = next(t for t in v2["trial_ids"] if t != carrot_id)
+    v5 = json.loads(_cli(home, "dataset", "create", "cut", "--from", "cut@v3", "--add", cake_id[:8]).stdout)
+    assert sorted(v5["trial_ids"]) == sorted([carrot_id, cake_id]) and v5["filters"]["add"] == [cake_id[:8]]
 
     shown = json.loads(_cli(home, "dataset", "show", "cut@v1").stdout)
     assert shown["trial_ids"] == v1["trial_ids"]  # v1 unchanged by later versions
     version_json = json.loads((home / "datasets" / "cut" / "v1" / "version.json").read_text())
     assert version_json["trial_ids"] == v1["trial_ids"]
     latest = json.loads(_cli(home, "dataset", "show", "cut").stdout)
-    assert latest["ref"] == "cut@v4"
+    assert latest["ref"] == "cut@v5"
     listed = json.loads(_cli(home, "dataset", "list").stdout)["versions"]
-    assert [v["ref"] for v in listed] == ["cut@v1", "cut@v2", "cut@v3", "cut@v4"]
+    assert [v["ref"] for v in listed] == ["cut@v1", "cut@v2", "cut@v3", "cut@v4", "cut@v5"]
 
 
 def test_bad_dataset_requests_exit_2(tmp_path):
