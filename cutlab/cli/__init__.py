@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from cutlab import __version__
-from cutlab.cli import blocks, calibrate, demo, doctor, evaluate, objects, rig, store, train, view
+from cutlab.cli import blocks, calibrate, demo, doctor, evaluate, improve, objects, rig, store, train, view
 from cutlab.cli._state import CliState
 
 app = typer.Typer(
@@ -34,6 +34,7 @@ app.add_typer(blocks.blocks_app, name="blocks", help="Preprocessed blocks: show.
 app.command("train")(train.train_command)
 app.add_typer(train.runs_app, name="runs", help="Training runs: list, show, evaluate.")
 app.command("eval")(evaluate.eval_command)
+app.command("improve")(improve.improve_command)
 app.command("demo")(demo.demo_command)
 app.command("doctor")(doctor.doctor_command)
 app.command("view")(view.view_command)
