@@ -58,7 +58,8 @@ def improve_command(
             doc, folder = improve(cfg, Home(state(ctx).home), phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"flywheel {doc.id}: {len(doc.rounds) - 1} rounds after round 0 in {folder}"]
+    n = len(doc.rounds) - 1
+    lines = [f"flywheel {doc.id}: {n} round{'s' if n != 1 else ''} after round 0 in {folder}"]
     for rec in doc.rounds:
         mpc_rates = ", ".join(f"{c.object} {c.rate_mean_mm_s:.2f} ({c.completed}/{c.trials})"
                               for c in rec.rates if c.controller == "mpc")

@@ -57,6 +57,10 @@ class MpcConfig:
     kp_x: float = 2.0  # 1/s, set-point stiffness on X
     weights: CostWeights = field(default_factory=CostWeights)
     contact_force: float = 0.5  # N, |F_s| that counts as contact for the start-up
+    # m below the task's nominal object top at which the edge also counts as in contact (0: force
+    # alone). Soft classes press less than contact_force for seconds after touching, so with force
+    # alone the start-up controller cuts most of them before the MPC takes over.
+    takeover_depth: float = 0.0
     stall_window: float = 5.0  # s
     stall_distance: float = 0.0005  # m of Z progress below which a window is a stall
     # Shooting: the share of the K candidates that are sawing-shaped (0: the paper's constant forces).
@@ -91,6 +95,8 @@ class MpcConfig:
                 raise InputError(f"mpc.{key} = {v!r}: must be a positive number")
         if not 0 < self.cem_elite_fraction <= 1:
             raise InputError("mpc.cem_elite_fraction: must lie in (0, 1]")
+        if not (math.isfinite(self.takeover_depth) and self.takeover_depth >= 0):
+            raise InputError(f"mpc.takeover_depth = {self.takeover_depth!r}: must be >= 0 (m)")
         if not 0.0 <= self.saw_candidates < 1.0:
             raise InputError(f"mpc.saw_candidates = {self.saw_candidates!r}: must lie in [0, 1)")
         for key in ("escape_duration", "escape_period"):
@@ -193,7 +199,9 @@ class MpcController:
         self.pos.append(np.asarray(obs.position, dtype=float))
         self.force.append(np.asarray(obs.force, dtype=float))
         if self.takeover_index is None:
-            if self.contact_index is None and float(np.linalg.norm(obs.force)) > c.contact_force:
+            pressed = float(np.linalg.norm(obs.force)) > c.contact_force
+            inside = c.takeover_depth > 0 and obs.position[2] <= self.context.object_top - c.takeover_depth
+            if self.contact_index is None and (pressed or inside):
                 self.contact_index = k
             # Take over once a full block has been measured since contact (and the RNN can be fed
             # whole blocks aligned with the takeover).

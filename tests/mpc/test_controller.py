@@ -229,3 +229,18 @@ def test_sawing_candidates_are_square_waves_within_the_bound():
     opt.solve(lambda cand: (seen.append(cand), torch.zeros(len(cand)))[1])
     constant = (seen[0] == seen[0][:, :1]).all(dim=(1, 2))
     assert int(constant.sum()) == 70 and len(seen[0]) == 100  # the same budget K
+
+
+def test_a_soft_contact_is_taken_over_by_depth_below_the_nominal_top():
+    """Pressing less than contact_force (a soft class), the edge descending into the object: with
+    takeover_depth the MPC takes over 2 mm below the nominal top; with force alone it never does."""
+    soft = (0.0, 0.1, 0.2)
+    by_depth = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8, takeover_depth=0.002))
+    by_force = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8))
+    _drive(by_depth, 400, force=soft)  # z = 0.03 - 1e-5 k: 2 mm below the top at k = 200
+    _drive(by_force, 400, force=soft)
+    assert by_force.takeover_index is None and not by_force.steps
+    # Contact at k = 200; the MPC plans once the block after it is measured (its first block).
+    assert by_depth.contact_index == 200 and by_depth.takeover_index == 200 and by_depth.steps
+    with pytest.raises(Exception, match="takeover_depth"):
+        MpcConfig(takeover_depth=-0.001).validate()
