@@ -28,7 +28,8 @@ def preprocess_command(
         "--folds", help="Grouped k-fold by trial instead of splits (stats from all trials).")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the split assignment.")] = 0,
     input_kind: Annotated[str, typer.Option(
-        "--input", help="measured_force (the paper) or reference_force (logged F_r).")] = "measured_force",
+        "--input", help="reference_force (the logged F_r, the MPC's action; default) or measured_force "
+        "(the paper's; on the rig its MPC does not cut, docs/mpc.md).")] = "reference_force",
 ) -> None:
     """Resample, cut into blocks, split by trial, normalise, write parquet shards (pre-<hash>/)."""
     from cutlab.cli.evaluate import phase_ticker

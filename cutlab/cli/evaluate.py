@@ -10,7 +10,7 @@ import typer
 from rich.progress import Progress, TaskID
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
-from cutlab.cli._state import emit, fail, parse_params, state
+from cutlab.cli._state import emit, fail, parse_params, state, stderr
 from cutlab.cli.store import _csv, _progress
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
@@ -88,6 +88,8 @@ def eval_command(
             summary = run_campaign(cfg, home, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
+    for warning in summary.warnings:
+        stderr.print(f"[yellow]warning:[/yellow] {warning}")
     head = f"campaign {summary.campaign}: {summary.ran} trials run, {summary.skipped} already there"
     emit(ctx, summary, "\n".join([head, *result_lines(summary)]))
 

@@ -182,6 +182,7 @@ class CampaignResult:
     recording: Path
     faster: dict[str, str]
     summary: tuple[SummaryRow, ...]
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -367,7 +368,18 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
     return CampaignResult(campaign=cid, folder=out, trials=total, ran=ran, skipped=total - ran,
                           results=out / RESULTS, report_md=Path(report["markdown"]),
                           report_html=Path(report["html"]), recording=rrd, faster=report["faster"],
-                          summary=summary_table(results))
+                          summary=summary_table(results), warnings=input_warnings(cfg, runs))
+
+
+def input_warnings(cfg: CampaignConfig, runs: list[RunDoc]) -> tuple[str, ...]:
+    """Runs whose input the MPC cannot use well: a model of measured forces, which the MPC feeds
+    with reference forces (docs/mpc.md, "Which input the model is trained on")."""
+    if not any(c in MPC_VARIANTS for c in cfg.controllers):
+        return ()
+    return tuple(f"run {r.run_id} was trained on the measured-force input; the MPC feeds it reference "
+                 "forces, and on the rig such a model's MPC pushes without cutting (docs/mpc.md); "
+                 "preprocess with the default --input reference_force"
+                 for r in runs if r.dataset.input == "measured_force")
 
 
 def write_campaign_recording(out: Path, results: pd.DataFrame) -> Path:

@@ -57,7 +57,9 @@ class PreprocessConfig:
     split_file: Path | None = None
     folds: int | None = None
     seed: int = 0
-    input_kind: str = "measured_force"
+    # The model's input: the logged reference force (the MPC's action). The paper's measured force
+    # makes the MPC push without cutting on the rig (docs/mpc.md, "Which input").
+    input_kind: str = "reference_force"
     shard_rows: int = 50_000
 
 

@@ -178,6 +178,7 @@ def test_a_campaign_over_several_model_runs_pools_and_compares_them(tmp_path):
     cfg = dataclasses.replace(cfg, runs=runs)
     summary = run_campaign(cfg, home)
     assert (summary.trials, summary.ran) == (6, 6)  # 2 seeds x (2 MPC models + the baseline)
+    assert len(summary.warnings) == 2 and all("measured-force input" in w for w in summary.warnings)
     names = sorted(p.stem for p in (summary.folder / "trials").glob("*.mcap"))
     assert names == sorted(f"zucchini-{k}-s{s}" for k in ("mpc-r0", "mpc-r1", "baseline")
                            for s in (10_000, 10_001))

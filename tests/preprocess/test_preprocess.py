@@ -31,7 +31,7 @@ def sim_logs(tmp_path_factory) -> list[Path]:
 @pytest.fixture(scope="module")
 def done(sim_logs, tmp_path_factory) -> tuple[Path, dict]:
     home = home_with(tmp_path_factory.mktemp("home"), sim_logs)
-    return home, preprocess(home)
+    return home, preprocess(home, "--input", "measured_force")
 
 
 def _rows(folder: Path, split: str | None = None) -> dict[str, np.ndarray]:
@@ -133,12 +133,12 @@ def test_second_run_is_a_noop_and_other_config_separate(done):
     home, summary = done
     folder = Path(summary["folder"])
     before = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
-    again = preprocess(home)
+    again = preprocess(home, "--input", "measured_force")
     assert again["status"] == "exists" and again["folder"] == summary["folder"]
     assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == before
-    res = runner.invoke(app, ["--home", str(home), "preprocess", "d@v1"])
+    res = runner.invoke(app, ["--home", str(home), "preprocess", "d@v1", "--input", "measured_force"])
     assert "already preprocessed" in res.output
-    other = preprocess(home, "--block-size", "5", "--seed", "3")
+    other = preprocess(home, "--input", "measured_force", "--block-size", "5", "--seed", "3")
     assert other["folder"] != summary["folder"] and other["status"] == "created"
     assert len(pre_folders(home)) == 2
 
@@ -201,10 +201,11 @@ def test_split_file_and_folds(done, tmp_path):
     assert set(te.trial_ids) == set(m3["folds"][0]) and set(va.trial_ids) == set(m3["folds"][1])
 
 
-def test_reference_force_input(done):
+def test_reference_force_input_is_the_default(done):
     home, _ = done
-    out = preprocess(home, "--input", "reference_force")
+    out = preprocess(home)
     folder = Path(out["folder"])
+    assert json.loads((folder / "manifest.json").read_text())["config"]["input"] == "reference_force"
     rows = _rows(folder, "train")
     store = Home(home)
     t = rows["trial_id"][0]
@@ -329,7 +330,7 @@ def test_killed_preprocess_leaves_no_half_folder(tmp_path):
     home = home_with(tmp_path / "home", files, "--object", "potato")
     vdir = home / "datasets" / "d" / "v1"
     cmd = [sys.executable, "-m", "cutlab.cli", "--home", str(home), "preprocess", "d@v1",
-           "--rate", "100"]
+           "--rate", "100", "--input", "measured_force"]  # a foreign log without F_r
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.monotonic()
@@ -343,7 +344,7 @@ def test_killed_preprocess_leaves_no_half_folder(tmp_path):
     p.wait()
     assert killed, "the run finished before its temporary folder was seen"
     assert not [q for q in vdir.iterdir() if q.name.startswith("pre-")]
-    preprocess(home, "--rate", "100")
+    preprocess(home, "--rate", "100", "--input", "measured_force")
     (done,) = [q for q in vdir.iterdir() if q.name.startswith("pre-")]
     assert (done / "manifest.json").exists() and list(done.glob("*.parquet"))
     assert not list(vdir.glob(".pre-*.part"))

@@ -20,7 +20,7 @@ RUNS = ("06_05/06", "12_05/05", "06_05/12")
 def test_real_runs_block_counts(tmp_path):
     home = home_with(tmp_path / "h", [REAL / r for r in RUNS],
                      "--descriptions", str(REAL / "descriptions.csv"))
-    out = preprocess(home, "--rate", "100", "--block-size", "10")
+    out = preprocess(home, "--rate", "100", "--block-size", "10", "--input", "measured_force")
     folder = Path(out["folder"])
     man = json.loads((folder / "manifest.json").read_text())
     assert len(man["trials"]) == 3
@@ -36,4 +36,4 @@ def test_real_runs_block_counts(tmp_path):
     shown = json.loads(cli(home, "blocks", "show", "d@v1").stdout)
     assert sum(sum(v.values()) for v in shown["blocks"].values()) == sum(s["rows"] for s in man["shards"])
     # logged reference force (f_ref.txt) is available on every real run
-    assert preprocess(home, "--input", "reference_force")["status"] == "created"
+    assert preprocess(home)["status"] == "created"  # the default input, reference_force
