@@ -9,10 +9,10 @@ version is reused when it holds exactly the collected trials, preprocessing by i
 training run when one on the same blocks manifest and config has finished (an interrupted one is
 resumed), tuning by its cache, and the campaign by its protocol hash.
 
-The demo's model takes the logged reference force as its input (``--input reference_force``), not
-the measured force the paper trains on: on the rig, a model trained on measured forces predicts
-that pulling up on Z cuts down (the data-collection controller descends at the trajectory's rate
-whatever the force), and its MPC lifts the knife off the object; see docs/mpc.md.
+The demo's model takes the logged reference force as its input (the default of ``cutlab
+preprocess``), not the measured force the paper trains on, and its collection runs at one
+admittance gain, the MPC's ``K_a`` (``cutlab collect --range k_a=0.005``), not a gain drawn per
+trial that the model cannot see: both are measured in docs/mpc.md.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ def _dataset(store: TrialStore, name: str, trial_ids: list[str]) -> str:
 
 def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> DemoResult:
     """Run (or finish) the demo under ``home``; returns what it made."""
-    from cutlab.collect import CollectConfig, collect
+    from cutlab.collect import CollectConfig, ParameterRanges, collect
     from cutlab.eval.campaign import CampaignConfig, run_campaign
     from cutlab.model.network import DynamicsConfig
     from cutlab.model.runs import DONE, RunDoc, create_run, find_run
@@ -123,10 +123,14 @@ def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> D
     from cutlab.store.ingest import IngestOptions, ingest
     from cutlab.store.trials import TrialStore
 
-    # The raw collection stays under datasets/ (user data, git-ignored) for a later run to resume.
-    out = home.datasets / "demo-collect" / f"{cfg.name}-trials"
+    # The raw collection stays under datasets/ (user data, git-ignored) for a later run to resume;
+    # its folder names the gain (a collection folder holds one collection: gains drawn per trial
+    # were an earlier demo's).
+    ranges = ParameterRanges().with_overrides({"k_a": cfg.mpc.k_a})
+    out = home.datasets / "demo-collect" / f"{cfg.name}-ka{cfg.mpc.k_a:g}-trials"
     col = collect(CollectConfig(objects=TRAINING_CLASSES, trials_per_object=cfg.trials_per_class,
-                                seed=cfg.seed, out=out, backend=cfg.backend, rig=cfg.rig), progress)
+                                seed=cfg.seed, out=out, backend=cfg.backend, rig=cfg.rig, ranges=ranges),
+                  progress)
     with TrialStore(home) as store:
         files = sorted(out.glob("*.mcap"))
         summary = ingest(store, files, IngestOptions(), progress)
