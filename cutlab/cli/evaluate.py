@@ -52,6 +52,9 @@ def eval_command(
         "--tuning-eta", help="Halving: the best 1/ETA go on to ETA times the seeds.")] = 3,
     no_tune_mpc: Annotated[bool, typer.Option(
         "--no-tune-mpc", help="Use the MPC table as given (no K_a / weight search).")] = False,
+    baseline_force_bound: Annotated[float, typer.Option(
+        "--baseline-force-bound", help="Hold the baseline's |F_r| on Y and Z to this bound (N), as the "
+        "MPC's (e.g. 8; 0: unbounded).", min=0)] = 0.0,
     no_tune_baseline: Annotated[bool, typer.Option(
         "--no-tune-baseline", help="Evaluate the data-collection default instead of a tuned baseline.")
     ] = False,
@@ -83,7 +86,8 @@ def eval_command(
             tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds, method=tuning_method,
                                 eta=tuning_eta),
             mpc=_mpc_config(mpc_config, parse_params(mpc, "--mpc")), tune_mpc=not no_tune_mpc,
-            tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(param)), objects_files=files)
+            tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(param)), objects_files=files,
+            baseline_force_bound=baseline_force_bound)
         with _progress(ctx) as bar:
             summary = run_campaign(cfg, home, phase_ticker(bar))
     except CutlabError as exc:

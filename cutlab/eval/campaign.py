@@ -41,6 +41,7 @@ from cutlab.paths import Home, check_name, sidecar_path
 from cutlab.preprocess.manifest import Manifest
 from cutlab.progress import Progress, tell
 from cutlab.rig.config import RigConfig
+from cutlab.rig.controllers import FixedTrajectoryConfig
 from cutlab.versions import library_versions
 
 #: Evaluation instance seeds: 10 000, 10 001, ... (tuning seeds start at 20 000).
@@ -74,6 +75,8 @@ class CampaignConfig:
         mpc: the MPC's configuration before tuning (its optimizer is each variant's).
         tune_mpc: tune ``K_a`` and the cost weights (else use ``mpc`` as given).
         tune_baseline: tune the baseline per class (else the data-collection default).
+        baseline_force_bound: N, hold the baseline's |F_r| on Y and Z to this bound, as the MPC's
+            (0: unbounded, the default; the MPC's is ``mpc.force_bound``).
         rig: the rig every trial runs on.
         objects_files: extra object classes (TOML files).
     """
@@ -90,6 +93,7 @@ class CampaignConfig:
     tune_baseline: bool = True
     rig: RigConfig = field(default_factory=RigConfig)
     objects_files: tuple[str, ...] = ()
+    baseline_force_bound: float = 0.0
 
     def seeds(self) -> list[int]:
         return [EVAL_SEED_BASE + i for i in range(self.trials)]
@@ -133,6 +137,7 @@ class Protocol:
     mpc: MpcConfig
     rig: RigConfig
     objects_files: tuple[str, ...]
+    baseline_force_bound: float = 0.0
     format: int = CAMPAIGN_FORMAT
 
 
@@ -226,7 +231,7 @@ def protocol(cfg: CampaignConfig, runs: list[RunDoc]) -> Protocol:
                     objects=cfg.objects,
                     seeds=tuple(cfg.seeds()), controllers=cfg.controllers, tuning=cfg.tuning,
                     tune_baseline=cfg.tune_baseline, tune_mpc=cfg.tune_mpc, mpc=cfg.mpc, rig=cfg.rig,
-                    objects_files=cfg.objects_files)
+                    objects_files=cfg.objects_files, baseline_force_bound=cfg.baseline_force_bound)
 
 
 def campaign_id(cfg: CampaignConfig, proto: Protocol) -> str:
@@ -261,11 +266,12 @@ def _tune(cfg: CampaignConfig, home: Home, run_dirs: list[Path], runs: list[RunD
     tuned_baseline: dict[str, TuningSummary] = {}
     tuned_mpc: dict[str, TuningSummary] = {}
     if BASELINE in cfg.controllers:
+        base = FixedTrajectoryConfig(force_bound=cfg.baseline_force_bound)
         if cfg.tune_baseline:
-            docs = tune_baseline(list(cfg.objects), cfg.tuning, trun, progress)
+            docs = tune_baseline(list(cfg.objects), cfg.tuning, trun, progress, base)
             tuned_baseline = {o: d.summary() for o, d in docs.items()}
         for o in cfg.objects:
-            best = tuned_baseline[o].params if o in tuned_baseline else None
+            best = tuned_baseline[o].params if o in tuned_baseline else base
             specs[o][BASELINE] = ControllerSpec.baseline(best)  # type: ignore[arg-type]
     for unit in cfg.units():
         if unit.run is None:

@@ -24,6 +24,7 @@ so a killed tuning resumes.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -119,15 +120,19 @@ def _draw(space: dict[str, tuple[float, float, bool]], rng: np.random.Generator)
     return out
 
 
-def baseline_candidates(cfg: TuningConfig) -> list[FixedTrajectoryConfig]:
-    """Candidate parameter sets of the fixed-trajectory controller; candidate 0 is the default."""
+def baseline_candidates(cfg: TuningConfig, base: FixedTrajectoryConfig | None = None
+                        ) -> list[FixedTrajectoryConfig]:
+    """Candidate parameter sets of the fixed-trajectory controller; candidate 0 is the default
+    (``base``: the data-collection default, or with a force bound), the others ``base`` with drawn
+    gains and trajectory."""
+    base = base or FixedTrajectoryConfig()
     rng = np.random.default_rng([cfg.seed, 1])
-    out = [FixedTrajectoryConfig()]
+    out = [base]
     for _ in range(cfg.candidates - 1):
         d: dict[str, Any] = _draw(BASELINE_SPACE, rng)
         kp = d.pop("kp")
         d.update(kp_y=kp, kp_z=kp, descent="stepped" if rng.random() < 0.5 else "steady")
-        out.append(FixedTrajectoryConfig(**d))
+        out.append(dataclasses.replace(base, **d))
     return out
 
 
@@ -395,9 +400,10 @@ def _search(kind: str, groups: dict[str, _Group], cfg: TuningConfig, run: Tuning
 
 
 def tune_baseline(objects: list[str], cfg: TuningConfig, run: TuningRun,
-                  progress: Progress | None = None) -> dict[str, TuningDoc]:
+                  progress: Progress | None = None, base: FixedTrajectoryConfig | None = None
+                  ) -> dict[str, TuningDoc]:
     """Per class: the tuning search and its best fixed-trajectory parameters (``.best.params``)."""
-    cands = tuple(ControllerSpec.baseline(p) for p in baseline_candidates(cfg))
+    cands = tuple(ControllerSpec.baseline(p) for p in baseline_candidates(cfg, base))
     groups = {o: _Group(cands, (o,), tuple(cfg.seed_list()), {"object": o}) for o in objects}
     return _search("baseline", groups, cfg, run, progress)
 

@@ -110,6 +110,9 @@ class FixedTrajectoryConfig:
     # m, how far below the table the final desired Z lies: the press left at the end,
     # K_p * overshoot / K_a (4 N at the defaults), finishes a cut against face friction.
     overshoot: float = 0.02
+    # N, |F_r| limit on Y and Z, applied as the MPC applies its own (u = K_a (F_s - clip(F_r)));
+    # 0: none. A campaign sets it to hold the baseline to the MPC's bound (a like-for-like test).
+    force_bound: float = 0.0
 
     def validate(self) -> FixedTrajectoryConfig:
         if self.descent not in ("steady", "stepped"):
@@ -117,7 +120,7 @@ class FixedTrajectoryConfig:
         for key in ("k_a", "sawing_range", "stroke_duration", "z_decrement"):
             if not getattr(self, key) > 0:
                 raise InputError(f"controller.{key}: must be positive")
-        for key in ("kp_x", "kp_y", "kp_z", "overshoot"):
+        for key in ("kp_x", "kp_y", "kp_z", "overshoot", "force_bound"):
             if getattr(self, key) < 0:
                 raise InputError(f"controller.{key}: must not be negative")
         if self.repetitions < 0:
@@ -210,6 +213,11 @@ class FixedTrajectoryController:
         u[1:] += self._k_a * (obs.force[1:] - self._fd[1:])
         f_r = self._fd.copy()
         f_r[1:] -= track[1:] / self._k_a
+        b = self.config.force_bound
+        if b > 0 and (abs(f_r[1]) > b or abs(f_r[2]) > b):
+            # The same law with the reference force clipped: u = K_a (F_s - clip(F_r)) on Y and Z.
+            f_r[1:] = np.clip(f_r[1:], -b, b)
+            u[1:] = self._k_a * (obs.force[1:] - f_r[1:])
         return Action(cmd_vel=u, reference_force=f_r, desired_position=pd)
 
 
