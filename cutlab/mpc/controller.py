@@ -58,16 +58,18 @@ class MpcConfig:
     weights: CostWeights = field(default_factory=CostWeights)
     contact_force: float = 0.5  # N, |F_s| that counts as contact for the start-up
     # m below the task's nominal object top at which the edge also counts as in contact (0: force
-    # alone). Soft classes press less than contact_force for seconds after touching, so with force
-    # alone the start-up controller cuts most of them before the MPC takes over.
-    takeover_depth: float = 0.0
+    # alone, the paper's start-up). Soft classes press less than contact_force for seconds after
+    # touching, so with force alone the start-up controller cuts most of them before the MPC takes
+    # over (docs/mpc.md, measured).
+    takeover_depth: float = 0.002
     stall_window: float = 5.0  # s
     stall_distance: float = 0.0005  # m of Z progress below which a window is a stall
     # Shooting: the share of the K candidates that are sawing-shaped (0: the paper's constant forces).
     saw_candidates: float = 0.0
     # On a detected stall, saw for escape_duration s: F_r,y a square wave of ±force_bound with
-    # escape_period s, F_r,z the plan's (off: a stalled blade stays where the model leaves it).
-    stall_escape: bool = False
+    # escape_period s, F_r,z the plan's (off, the paper's MPC: a stalled blade stays where the model
+    # leaves it; docs/mpc.md, measured).
+    stall_escape: bool = True
     escape_duration: float = 2.0  # s
     escape_period: float = 0.4  # s
     apply_latency: bool = False  # apply each plan only once its compute time has passed

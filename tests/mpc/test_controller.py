@@ -200,8 +200,8 @@ def _drive_stuck(ctrl: MpcController, steps: int) -> list:
 
 def test_a_scripted_stall_triggers_the_escape_and_only_with_it_on():
     base = dict(samples=16, stall_window=1.0, escape_duration=0.8, escape_period=0.4)
-    on = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(stall_escape=True, **base))
-    off = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(**base))
+    on = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(**base))  # the default
+    off = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(stall_escape=False, **base))
     a_on, a_off = _drive_stuck(on, 300), _drive_stuck(off, 300)
     first = next(i for i, s in enumerate(on.steps) if s.stall)
     assert on.steps[first].t >= 1.0 - 1e-9  # not before a window of no progress
@@ -236,7 +236,7 @@ def test_a_soft_contact_is_taken_over_by_depth_below_the_nominal_top():
     takeover_depth the MPC takes over 2 mm below the nominal top; with force alone it never does."""
     soft = (0.0, 0.1, 0.2)
     by_depth = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8, takeover_depth=0.002))
-    by_force = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8))
+    by_force = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8, takeover_depth=0.0))
     _drive(by_depth, 400, force=soft)  # z = 0.03 - 1e-5 k: 2 mm below the top at k = 200
     _drive(by_force, 400, force=soft)
     assert by_force.takeover_index is None and not by_force.steps
