@@ -12,8 +12,9 @@ from pathlib import Path
 
 from cutlab.errors import InputError
 
-_NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]{0,63}$")
-_TRIAL_ID_RE = re.compile(r"^[0-9a-f]{64}$")
+# \Z, not $: "$" also matches before a trailing newline ("nl\n" would pass).
+_NAME_RE = re.compile(r"[a-z0-9][a-z0-9_\-]{0,63}\Z")
+_TRIAL_ID_RE = re.compile(r"[0-9a-f]{64}\Z")
 
 
 def check_name(name: str, what: str = "dataset name") -> str:

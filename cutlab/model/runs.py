@@ -139,9 +139,13 @@ def run_dirs(home: Home) -> list[Path]:
 
 
 def new_run_dir(home: Home, base: str) -> Path:
-    """A new, empty ``runs/<base>-<UTC stamp>[-k]/``."""
+    """A new, empty ``runs/<base>-<UTC stamp>[-k]/``; the id must itself be a valid name (at most 64
+    characters), so a name too long for its stamp is refused here, not by every later command."""
     base = check_name(base, "run name")
     stamp = id_stamp()
+    room = 64 - len(stamp) - 1 - 3  # "-<stamp>", and "-k" for a second run in the same second
+    if len(base) > room:
+        raise InputError(f"run name {base!r}: at most {room} characters (the run id adds '-{stamp}')")
     run_id = f"{base}-{stamp}"
     k = 1
     while (home.runs / run_id).exists():
