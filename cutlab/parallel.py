@@ -10,7 +10,9 @@ with its worker or node is retried (``max_retries``).
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -77,7 +79,8 @@ def run_unordered(fn: Callable[..., R], items: Sequence[T], backend: Backend, sh
     if workers == 1:
         yield from _in_process(fn, items, args, one_thread)
         return
-    with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread if one_thread else None) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                             initargs=(os.getpid(), one_thread)) as pool:
         futures = {pool.submit(fn, item, *args): i for i, item in enumerate(items)}
         try:
             for fut in as_completed(futures):
@@ -92,6 +95,37 @@ def _one_thread() -> None:
     import torch
 
     torch.set_num_threads(1)
+
+
+#: Seconds between a pool worker's checks that the process that started it is still alive.
+PARENT_POLL_S = 1.0
+
+
+def _worker_init(parent: int, one_thread: bool) -> None:
+    """A pool worker ends when the process that started it dies (a killed ``cutlab eval`` must not
+    leave workers blocked on its pipes forever): the kernel signals it where it can (Linux's
+    ``PR_SET_PDEATHSIG``), and a daemon thread watches the parent everywhere."""
+    import signal
+    import threading
+    import time
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG = 1
+    if os.getppid() != parent:  # it died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="cutlab-parent-watch", daemon=True).start()
+    if one_thread:
+        _one_thread()
 
 
 def _in_process(fn: Callable[..., R], items: Sequence[T], args: tuple[Any, ...],
