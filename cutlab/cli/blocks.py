@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from cutlab.cli._state import emit, fail, state
+from cutlab.cli._state import emit, fail, state, stderr
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
@@ -45,6 +45,9 @@ def preprocess_command(
     except CutlabError as exc:
         fail(ctx, exc)
     parts = ", ".join(f"{s} {d['blocks']} blocks ({d['trials']} trials)" for s, d in summary.splits.items())
+    if summary.stale is not None:
+        stderr.print(f"[yellow]warning:[/yellow] {summary.folder} held blocks of other trials (the version "
+                     f"was re-created); moved aside to {summary.stale} and rebuilt")
     head = "already preprocessed" if summary.status == "exists" else "preprocessed"
     emit(ctx, summary, f"{head} {summary.dataset} -> {summary.folder}: {parts}")
 

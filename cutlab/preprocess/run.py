@@ -42,6 +42,7 @@ from cutlab.preprocess.shards import block_table, channel_stats, write_shards
 from cutlab.progress import Progress, tell
 from cutlab.store.datasets import resolve_version
 from cutlab.store.trials import TrialStore
+from cutlab.timestamps import id_stamp
 from cutlab.versions import library_versions
 
 DEFAULT_SPLIT = "train=0.8,val=0.1,test=0.1"
@@ -65,13 +66,30 @@ class PreprocessConfig:
 
 @dataclass(frozen=True)
 class PreprocessResult:
-    """What ``preprocess`` made (``status`` created) or found (``exists``)."""
+    """What ``preprocess`` made (``status`` created) or found (``exists``); ``stale``: where a
+    folder of the same name but of other trials (a version re-created after its catalog was
+    rebuilt) was moved aside before this one was made."""
 
     dataset: str
     folder: Path
     config_hash: str  # first 12 hex digits
     status: str
     splits: dict[str, dict[str, int]] = field(default_factory=dict)  # split -> trials, blocks
+    stale: Path | None = None
+
+
+def _set_aside_if_stale(final: Path, ids: list[str]) -> tuple[bool, Path | None]:
+    """(reusable, where a stale folder went). A folder is named by its config, which names the
+    version but not its trials: a version re-created with other trials (after the catalog was
+    rebuilt) would find the old blocks. Those are moved aside (kept: never deleted), not served."""
+    if not Manifest.exists_in(final):
+        return False, None
+    if sorted(Manifest.load(final).trials) == ids:
+        return True, None
+    # Hidden, so that nothing that lists pre-* folders sees it.
+    stale = final.with_name(f".stale-{final.name}-{id_stamp()}")
+    final.rename(stale)
+    return False, stale
 
 
 def clean_stale(version_dir: Path) -> None:
@@ -143,7 +161,8 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
     digest = config.digest()
     vdir = store.home.version_dir(name, version)
     final = folder_of(vdir, digest)
-    if Manifest.exists_in(final):
+    reusable, stale = _set_aside_if_stale(final, ids)
+    if reusable:
         return PreprocessResult(dataset, final, digest[:12], "exists", Manifest.load(final).counts())
 
     m, rate = cfg.block_size, cfg.rate_hz
@@ -226,11 +245,11 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
         except OSError:
             if not Manifest.exists_in(final):
                 raise
-            return PreprocessResult(dataset, final, digest[:12], "exists", manifest.counts())
+            return PreprocessResult(dataset, final, digest[:12], "exists", manifest.counts(), stale)
     finally:
         with contextlib.suppress(OSError):
             shutil.rmtree(tmp, ignore_errors=True)
-    return PreprocessResult(dataset, final, digest[:12], "created", manifest.counts())
+    return PreprocessResult(dataset, final, digest[:12], "created", manifest.counts(), stale)
 
 
 def _columns(sids: list[str], blocks: dict[str, TrialBlocks], objects: dict[str, str], split: str,

@@ -348,3 +348,24 @@ def test_killed_preprocess_leaves_no_half_folder(tmp_path):
     (done,) = [q for q in vdir.iterdir() if q.name.startswith("pre-")]
     assert (done / "manifest.json").exists() and list(done.glob("*.parquet"))
     assert not list(vdir.glob(".pre-*.part"))
+
+
+def test_a_version_re_created_with_other_trials_is_not_served_stale_blocks(sim_logs, tmp_path):
+    """Doctor's recovery (catalog moved aside, trials re-ingested, the version made again with
+    fewer trials) must not find the old blocks under the same config (issue 16, defect 1)."""
+    home = home_with(tmp_path / "h", sim_logs)
+    first = preprocess(home)
+    old = json.loads((Path(first["folder"]) / "manifest.json").read_text())
+    (home / "datasets" / "catalog.sqlite").rename(tmp_path / "catalog.aside")
+    res = runner.invoke(app, ["--home", str(home), "ingest", *map(str, sim_logs[:-1])])
+    assert res.exit_code == 0, res.output
+    assert runner.invoke(app, ["--home", str(home), "dataset", "create", "d"]).exit_code == 0
+    res = runner.invoke(app, ["--home", str(home), "--json", "preprocess", "d@v1"])
+    assert res.exit_code == 0, res.output
+    again = json.loads(res.stdout)
+    assert again["status"] == "created" and again["folder"] == first["folder"]
+    new = json.loads((Path(again["folder"]) / "manifest.json").read_text())
+    assert len(new["trials"]) == len(old["trials"]) - 1
+    assert again["stale"] and Path(again["stale"]).name.startswith(".stale-pre-")
+    assert json.loads((Path(again["stale"]) / "manifest.json").read_text()) == old  # kept, not deleted
+    assert "moved aside" in res.stderr
