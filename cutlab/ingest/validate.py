@@ -73,6 +73,49 @@ def check_metadata(metadata: Any, origin: str) -> None:
             json.dumps(value, allow_nan=False)
         except (TypeError, ValueError) as exc:
             raise InputError(f"{origin}: metadata '{key}' is not JSON-serialisable: {exc}") from None
+    _check_known_keys(metadata, origin)
+
+
+#: Metadata keys the store and its commands read, and the JSON kind each must have.
+_KINDS: dict[str, tuple[type, ...]] = {
+    "object": (str,), "source": (str,), "provenance": (dict,), "controller": (dict,),
+    "outcome": (dict,), "object_instance": (dict,), "rig": (dict,), "rates": (dict,),
+}
+_KIND_NAMES = {str: "a string", dict: "a table", bool: "true or false", int: "an integer"}
+
+
+def _kind_error(origin: str, where: str, value: Any, want: str) -> InputError:
+    shown = repr(value)[:60]
+    return InputError(f"{origin}: metadata '{where}' is {type(value).__name__} {shown}, expected {want}")
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_known_keys(metadata: dict[str, Any], origin: str) -> None:
+    """The keys cutlab reads have the kinds it reads them as (a crafted log whose ``controller``
+    is a string is refused here, before anything is stored, not a crash later)."""
+    for key, kinds in _KINDS.items():
+        if key in metadata and not isinstance(metadata[key], kinds):
+            raise _kind_error(origin, key, metadata[key], _KIND_NAMES[kinds[0]])
+    seed = metadata.get("seed")
+    if seed is not None and not (isinstance(seed, int) and not isinstance(seed, bool)):
+        raise _kind_error(origin, "seed", seed, "an integer")
+    controller = metadata.get("controller") or {}
+    if "name" in controller and not isinstance(controller["name"], str):
+        raise _kind_error(origin, "controller.name", controller["name"], "a string")
+    if "params" in controller and not isinstance(controller["params"], dict):
+        raise _kind_error(origin, "controller.params", controller["params"], "a table")
+    for key, value in (metadata.get("outcome") or {}).items():
+        where = f"outcome.{key}"
+        if key == "completed" and not isinstance(value, bool):
+            raise _kind_error(origin, where, value, "true or false")
+        if key in ("outcome", "object") and not isinstance(value, str):
+            raise _kind_error(origin, where, value, "a string")
+        numeric = key.endswith(("_s", "_mm", "_n", "_mm_s", "_ms", "_fraction"))
+        if numeric and value is not None and not _number(value):
+            raise _kind_error(origin, where, value, "a number")
 
 
 def _check_attachments(attachments: Any, origin: str) -> None:

@@ -1,0 +1,61 @@
+"""Crafted trial metadata is refused before anything is stored, and the good trials of the same call
+are still ingested (issue 16, defect 3)."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from cutlab.cli import app
+from cutlab.logs.trial_mcap import read_log, write_log
+from tests.store.fixtures import sim_trial
+
+runner = CliRunner()
+
+# (where, value): each replaces one metadata field of a good trial (dotted: inside a table).
+CASES = [
+    ("controller", "fixed"), ("controller", ["fixed"]), ("controller.params", [1, 2]),
+    ("controller.name", 7), ("provenance", ["x"]), ("provenance", "x"), ("object", 3),
+    ("object", {"name": "cake"}), ("source", 1), ("seed", "0"), ("seed", 1.5), ("seed", True),
+    ("outcome", "cut"), ("outcome.cutting_rate_mm_s", "fast"), ("outcome.completed", "yes"),
+    ("outcome.outcome", 1), ("outcome.peak_force_n", [1.0]), ("rig", "default"), ("rates", 100),
+]
+
+
+def _crafted(good, where: str, value, path):
+    log = read_log(good)
+    meta = copy.deepcopy(log.metadata)
+    head, _, tail = where.partition(".")
+    if tail:
+        meta[head] = dict(meta.get(head) or {})
+        meta[head][tail] = value
+    else:
+        meta[head] = value
+    log.metadata = meta
+    write_log(path, log)
+    return path
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    return sim_trial(tmp_path_factory.mktemp("good") / "good.mcap", "cake", 0, time_limit=1.0)
+
+
+@pytest.mark.parametrize(("where", "value"), CASES, ids=[f"{w}={v!r}"[:40] for w, v in CASES])
+def test_a_crafted_field_is_rejected_naming_it_and_the_rest_is_ingested(good, tmp_path, where, value):
+    bad = _crafted(good, where, value, tmp_path / "bad.mcap")
+    home = tmp_path / "home"
+    res = runner.invoke(app, ["--home", str(home), "--json", "ingest", str(bad), str(good)])
+    assert res.exception is None or isinstance(res.exception, SystemExit), res.output
+    doc = json.loads(res.stdout)
+    assert (doc["added"], doc["rejected"]) == (1, 1), res.output
+    assert res.exit_code == 2  # something was rejected
+    reason = next(r["reason"] for r in doc["files"] if r["status"] == "rejected")
+    assert f"metadata '{where}'" in reason
+    verify = runner.invoke(app, ["--home", str(home), "trials", "verify"])
+    assert verify.exit_code == 0, verify.output  # nothing stored outside the catalog
+    listed = runner.invoke(app, ["--home", str(home), "--json", "trials", "list"])
+    assert listed.exit_code == 0 and len(json.loads(listed.stdout)["trials"]) == 1
