@@ -74,6 +74,12 @@ def load_model(folder: Path | str) -> tuple[DynamicsNet, ModelPackage]:
     net = DynamicsNet(package.architecture)
     load_weights(net, load_torch(folder / WEIGHTS, "model weights"), folder / WEIGHTS,
                  "model.json's architecture")
+    import torch
+
+    bad = [name for name, t in net.state_dict().items() if not bool(torch.isfinite(t).all())]
+    if bad:  # a NaN weight makes every prediction NaN: refuse it here, not as a table of nan
+        raise InputError(f"{folder / WEIGHTS}: non-finite weights in {', '.join(bad[:3])}"
+                         + (f" and {len(bad) - 3} more" if len(bad) > 3 else ""))
     net.eval()
     return net, package
 
