@@ -71,7 +71,7 @@ def flag_of(key: str) -> str | None:
     section, _, rest = key.partition(".")
     if section in _ASSIGNED:
         return _ASSIGNED[section]
-    if section in ("preprocess", "campaign", "collect") and rest:
+    if section in ("preprocess", "campaign", "collect", "flywheel") and rest:
         return "--" + rest.split(".")[0].replace("_", "-")
     return None
 

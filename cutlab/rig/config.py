@@ -156,13 +156,73 @@ class RigConfig:
         return n
 
 
+#: The range of every numeric rig field (dotted name -> (low, high), both inclusive; a low of 0
+#: excludes 0 where the name is in _POSITIVE): physical plausibility with margin, and sizes that
+#: keep a trial's memory and time bounded (a 1e12 s time limit would allocate its logs up front).
+RIG_RANGES: dict[str, tuple[float, float]] = {
+    "physics_rate": (100.0, 20_000.0), "control_rate": (1.0, 1000.0), "time_limit": (0.0, 3600.0),
+    "table_height": (-1.0, 1.0), "start_clearance": (0.0, 0.1), "stop_force": (0.0, 1000.0),
+    "stop_duration": (0.0, 60.0), "stall_window": (0.0, 3600.0), "stall_progress": (0.0, 0.1),
+    "critical_force": (0.0, 1000.0), "contact_force": (0.0, 100.0), "cut_through_margin": (0.0, 0.05),
+    "support_stiffness": (0.0, 1e9), "contact_relaxation_time": (0.0, 10.0),
+    "toughness_scale": (0.0, 1000.0), "face_pressure_scale": (0.0, 1000.0), "friction_scale": (0.0, 1000.0),
+    "grid_cells": (4, 4096), "depth_cells": (4, 8192),
+    "robot.force_limit": (0.0, 1000.0), "robot.servo_kp": (0.0, 1e9), "robot.servo_kv": (0.0, 1e7),
+    "robot.max_speed": (0.0, 10.0), "robot.wrist_mass": (0.0, 1000.0), "robot.knife_mass": (0.0, 100.0),
+    "robot.holder_stiffness": (0.0, 1e8), "robot.holder_damping": (0.0, 1e6),
+    "knife.blade_length": (0.0, 2.0), "knife.blade_height": (0.0, 0.5), "knife.blade_thickness": (0.0, 0.05),
+    "knife.xi_velocity": (0.0, 1.0), "knife.bristle_stiffness": (0.0, 1e6),
+    "knife.bristle_damping": (0.0, 1e6),
+    "knife.stribeck_velocity": (0.0, 1.0), "knife.dwell_slip_distance": (0.0, 1.0),
+    "sensor.force_noise": (0.0, 100.0), "sensor.torque_noise": (0.0, 10.0), "sensor.force_drift": (0.0, 10.0),
+    "sensor.tare_samples": (1, 10_000),
+}
+#: Fields whose low bound itself is excluded (a rate, a limit, a mass, a stiffness of 0 is no rig).
+_POSITIVE = {"time_limit", "stop_force", "stop_duration", "critical_force", "contact_force",
+             "support_stiffness", "toughness_scale", "face_pressure_scale", "friction_scale",
+             "robot.force_limit", "robot.servo_kp", "robot.max_speed", "robot.wrist_mass", "robot.knife_mass",
+             "robot.holder_stiffness", "knife.blade_length", "knife.blade_height", "knife.blade_thickness",
+             "knife.xi_velocity", "knife.bristle_stiffness", "knife.stribeck_velocity",
+             "knife.dwell_slip_distance"}
+
+
+def numeric_fields(cfg: Any, prefix: str = "") -> dict[str, float]:
+    """Every numeric field of a rig config (nested groups dotted), with its value."""
+    import dataclasses
+
+    out: dict[str, float] = {}
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            out.update(numeric_fields(value, f"{prefix}{f.name}."))
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            out[f"{prefix}{f.name}"] = value
+    return out
+
+
+def check_ranges(cfg: RigConfig) -> RigConfig:
+    """Raise a ConfigError naming ``rig.<field>`` for a value that is not finite or outside
+    :data:`RIG_RANGES`."""
+    import math
+
+    from cutlab.config import ConfigError
+
+    for key, value in numeric_fields(cfg).items():
+        lo, hi = RIG_RANGES[key]
+        low_ok = value > lo if key in _POSITIVE else value >= lo
+        if not (math.isfinite(value) and low_ok and value <= hi):
+            bound = f"({lo:g}, {hi:g}]" if key in _POSITIVE else f"[{lo:g}, {hi:g}]"
+            raise ConfigError(f"rig.{key}", f" = {value!r}: must lie in {bound}")
+    return cfg
+
+
 def rig_config(overrides: dict[str, Any] | None = None) -> RigConfig:
     """The default rig with dotted-key overrides (``{"robot.force_limit": 25}``), typed and checked:
     a bad key or value is a :class:`cutlab.config.ConfigError` naming ``rig.<key>``."""
     from cutlab.config import ConfigError, with_overrides
     from cutlab.rig.objects import INSTANCE_DRAWS
 
-    cfg = with_overrides(RigConfig(), overrides or {}, "rig")
+    cfg = check_ranges(with_overrides(RigConfig(), overrides or {}, "rig"))
     _ = cfg.substeps  # the rates must fit before any trial runs
     if cfg.instance_draw not in INSTANCE_DRAWS:
         raise ConfigError("rig.instance_draw",

@@ -1,0 +1,88 @@
+"""Bad values over every command and option family, generated from the typed configs: each exits 2
+with a message naming the field (or flag) and never a traceback (issue 16)."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+from typer.testing import CliRunner
+
+from cutlab.cli import app
+from cutlab.rig.config import _POSITIVE, RIG_RANGES
+
+runner = CliRunner()
+
+
+def _bad_values(key: str) -> list[str]:
+    lo, hi = RIG_RANGES[key]
+    below = "0" if key in _POSITIVE and lo == 0 else repr(lo - abs(lo) - 1)
+    return ["nan", "inf", "-inf", below, repr(hi * 10 + 1), '"text"']
+
+
+RIG_CASES = [(key, value) for key in RIG_RANGES for value in _bad_values(key)]
+MPC_CASES = [("samples", "1"), ("samples", '"abc"'), ("force_bound", "-1"), ("k_a", "nan"),
+             ("saw_candidates", "1.5"), ("takeover_depth", "-0.001"), ("escape_period", "0"),
+             ("horizon_blocks", "-2"), ("optimizer", '"magic"'), ("stall_window", "inf"), ("bogus", "1")]
+RANGE_CASES = [("k_a", "0"), ("k_a", '"0.01:0.001"'), ("kp", "[1]"), ("stepped_fraction", "2"),
+               ("stroke", "1"), ("sawing_range", "-1"), ("fd_z", "nan")]
+COLLECT = ["collect", "--objects", "cake", "--trials-per-object", "1", "--out", "o"]
+OPTION_CASES = [  # (command args, text the message must hold)
+    (["collect", "--objects", "cake", "--trials-per-object", "0", "--out", "o"], "trials_per_object"),
+    (["collect", "--objects", "durian", "--trials-per-object", "1", "--out", "o"], "durian"),
+    ([*COLLECT, "--backend", "dask"], "--backend"),
+    ([*COLLECT, "--address", "auto"], "--address"),
+    ([*COLLECT, "--workers", "-1"], "--workers"),
+    ([*COLLECT, "--policy", "x"], "--policy"),
+    (["eval", "--run", "nope", "--tuning-candidates", "0"], "--tuning-candidates"),
+    (["eval", "--run", "nope", "--tuning-seeds", "0"], "--tuning-seeds"),
+    (["eval", "--run", "nope", "--tuning-method", "grid"], "--tuning-method"),
+    (["eval", "--run", "nope", "--tuning-eta", "1"], "--tuning-eta"),
+    (["eval", "--run", "nope", "--controllers", "pid"], "pid"),
+    (["eval", "--run", "nope"], "no such run"),
+    (["dataset", "create", "nl\n"], "lowercase"),
+    (["train", "--dataset", "nope@v1"], "does not exist"),
+    (["improve", "--run", "nope", "--rounds", "0"], "--rounds"),
+    (["improve", "--run", "nope"], "no such run"),
+]
+
+
+def _check(args: list[str], needle: str, home) -> None:
+    res = runner.invoke(app, ["--home", str(home), *args])
+    shown = " ".join(repr(a) for a in args)
+    assert res.exit_code == 2, f"{shown}: exit {res.exit_code}\n{res.output[-800:]}"
+    assert "Traceback" not in res.output, f"{shown}: a traceback\n{res.output[-800:]}"
+    assert "error:" in res.output and needle in res.output, f"{shown}: {res.output[-400:]}"
+
+
+@pytest.mark.parametrize(("key", "value"), RIG_CASES, ids=[f"{k}={v}" for k, v in RIG_CASES])
+def test_rig_values_out_of_range(key, value, tmp_path):
+    _check(["rig", "run", "--object", "cake", "--param", f"{key}={value}"], f"rig.{key}", tmp_path)
+
+
+@pytest.mark.parametrize(("command", "key", "value"),
+                         [(c, k, v) for c, (k, v) in itertools.product(("collect", "eval"), RIG_CASES[::5])])
+def test_rig_values_reach_every_command_that_takes_them(command, key, value, tmp_path):
+    head = COLLECT if command == "collect" else ["eval", "--run", "nope"]
+    _check([*head, "--param", f"{key}={value}"], f"rig.{key}", tmp_path)
+
+
+@pytest.mark.parametrize(("key", "value"), MPC_CASES, ids=[f"{k}={v}" for k, v in MPC_CASES])
+def test_mpc_values(key, value, tmp_path):
+    _check(["eval", "--run", "nope", "--mpc", f"{key}={value}"], "mpc", tmp_path)
+
+
+@pytest.mark.parametrize(("key", "value"), RANGE_CASES, ids=[f"{k}={v}" for k, v in RANGE_CASES])
+def test_collect_ranges(key, value, tmp_path):
+    _check([*COLLECT, "--range", f"{key}={value}"], f"collect.range.{key}", tmp_path)
+
+
+@pytest.mark.parametrize(("args", "needle"), OPTION_CASES, ids=[" ".join(a)[:50] for a, _ in OPTION_CASES])
+def test_options(args, needle, tmp_path):
+    _check(args, needle, tmp_path)
+
+
+def test_the_matrix_is_large():
+    """The note reports this count (issue 16: at least the cases it lists)."""
+    n = len(RIG_CASES) + 2 * len(RIG_CASES[::5]) + len(MPC_CASES) + len(RANGE_CASES) + len(OPTION_CASES)
+    assert n >= 250
