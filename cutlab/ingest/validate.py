@@ -21,6 +21,27 @@ MIN_RATE_HZ = 1.0
 MAX_RATE_HZ = 20_000.0
 #: Latest time a canonical log can hold: header stamps have int32 seconds.
 _MAX_T_NS = (2**31 - 1) * 1_000_000_000
+#: Physical bounds of each role's values (|value| at most), generous for any tabletop arm: finite
+#: but absurd numbers (forces of 1e308 N) are refused at ingest, not met later by preprocessing.
+#: Positions in m, quaternion components (recorders do not always normalise them), forces in N,
+#: torques in N m, velocities in m/s and rad/s.
+VALUE_BOUNDS: dict[str, tuple[float, ...]] = {
+    "ee_pose": (100.0,) * 3 + (1e3,) * 4,
+    "wrench": (1e5,) * 3 + (1e4,) * 3,
+    "reference_force": (1e5,) * 3,
+    "cmd_vel": (100.0,) * 3 + (1e3,) * 3,
+    "desired_pose": (100.0,) * 3 + (1e3,) * 4,
+}
+
+
+def _check_bounds(origin: str, role: str, values: np.ndarray) -> None:
+    """Values within :data:`VALUE_BOUNDS` (first offending sample and column named)."""
+    bounds = np.asarray(VALUE_BOUNDS[role])
+    over = np.abs(values) > bounds
+    if over.any():
+        i, j = np.argwhere(over)[0]
+        raise InputError(f"{origin}: '{role}' column {j} is {values[i, j]:.6g} at sample {i}, beyond the "
+                         f"physical bound ±{bounds[j]:g} (cutlab.ingest.validate.VALUE_BOUNDS)")
 
 
 def _check_series(origin: str, label: str, series: Any, widths: tuple[int, ...]) -> None:
@@ -156,6 +177,7 @@ def validate_log(log: TrialLog, origin: str) -> None:
     for role in ROLE_WIDTHS:
         if role in log.series:
             _check_series(origin, role, log.series[role], (ROLE_WIDTHS[role],))
+            _check_bounds(origin, role, np.asarray(log.series[role].values))
     for kind, named in (("sim", log.sim), ("aux", log.aux)):
         for name in sorted(named, key=str):
             if not isinstance(name, str) or not topics.SIM_NAME_RE.fullmatch(name):

@@ -59,3 +59,22 @@ def test_a_crafted_field_is_rejected_naming_it_and_the_rest_is_ingested(good, tm
     assert verify.exit_code == 0, verify.output  # nothing stored outside the catalog
     listed = runner.invoke(app, ["--home", str(home), "--json", "trials", "list"])
     assert listed.exit_code == 0 and len(json.loads(listed.stdout)["trials"]) == 1
+
+
+@pytest.mark.parametrize(("role", "column", "value"),
+                         [("wrench", 2, 1e308), ("wrench", 4, -1e9), ("ee_pose", 0, 1e6),
+                          ("reference_force", 1, 2e5)])
+def test_absurd_but_finite_values_are_refused_at_ingest(good, tmp_path, role, column, value):
+    import numpy as np
+
+    log = read_log(good)
+    series = log.series[role]
+    values = np.array(series.values, dtype=float)
+    values[3, column] = value
+    series.values = values
+    bad = tmp_path / "absurd.mcap"
+    write_log(bad, log)
+    res = runner.invoke(app, ["--home", str(tmp_path / "home"), "--json", "ingest", str(bad)])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    reason = json.loads(res.stdout)["files"][0]["reason"]
+    assert f"'{role}' column {column}" in reason and "physical bound" in reason and "sample 3" in reason
