@@ -43,6 +43,11 @@ OPTION_CASES = [  # (command args, text the message must hold)
     (["dataset", "create", "nl\n"], "lowercase"),
     (["train", "--dataset", "nope@v1"], "does not exist"),
     (["improve", "--run", "nope", "--rounds", "0"], "--rounds"),
+    (["preprocess", "d@v1", "--seed", "-1"], "--seed"),
+    (["preprocess", "d@v1", "--block-size", "0"], "--block-size"),
+    (["preprocess", "d@v1", "--rate", "nan"], "--rate"),
+    (["eval", "--run", "nope", "--mpc", "samples=100000000000"], "mpc.samples"),
+    (["eval", "--run", "nope", "--mpc", "horizon_blocks=100000000"], "mpc.horizon_blocks"),
     (["improve", "--run", "nope"], "no such run"),
 ]
 
@@ -82,7 +87,37 @@ def test_options(args, needle, tmp_path):
     _check(args, needle, tmp_path)
 
 
+TRAIN_CASES = [("train", "lr", "1e308"), ("train", "lr", "inf"), ("train", "lr", "0"),
+               ("train", "seed", "1e20"), ("train", "seed", "-1"), ("train", "horizon", "100000"),
+               ("train", "ae_epochs", "0"),
+               ("model", "encoder_hidden", "1000000000"), ("model", "rnn_layers", "100000"),
+               ("model", "latent_dim", "0"), ("model", "rnn_cell", '"tcn"')]
+
+
+@pytest.fixture(scope="module")
+def blocks_home(tmp_path_factory):
+    """A home with a small preprocessed dataset d@v1 (three short cake trials)."""
+    from tests.store.fixtures import sim_trial
+
+    tmp = tmp_path_factory.mktemp("blocks")
+    logs = [sim_trial(tmp / f"c{s}.mcap", "cake", s, time_limit=2.0) for s in range(3)]
+    home = tmp / "home"
+    for args in (["ingest", *map(str, logs)], ["dataset", "create", "d"], ["preprocess", "d@v1"]):
+        assert runner.invoke(app, ["--home", str(home), *args]).exit_code == 0
+    return home
+
+
+@pytest.mark.parametrize(("table", "key", "value"), TRAIN_CASES,
+                         ids=[f"{t}.{k}={v}" for t, k, v in TRAIN_CASES])
+def test_train_config_values(table, key, value, blocks_home, tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(f"[{table}]\n{key} = {value}\n")
+    _check(["train", "--dataset", "d@v1", "--config", str(cfg)], f"{table}.{key}", blocks_home)
+    assert not (blocks_home / "runs").exists() or not list((blocks_home / "runs").iterdir())
+
+
 def test_the_matrix_is_large():
     """The note reports this count (issue 16: at least the cases it lists)."""
-    n = len(RIG_CASES) + 2 * len(RIG_CASES[::5]) + len(MPC_CASES) + len(RANGE_CASES) + len(OPTION_CASES)
+    n = (len(RIG_CASES) + 2 * len(RIG_CASES[::5]) + len(MPC_CASES) + len(RANGE_CASES) + len(OPTION_CASES)
+         + len(TRAIN_CASES))
     assert n >= 250

@@ -49,11 +49,13 @@ class DynamicsConfig:
     use_input: bool = True  # ablation: False drops FC_input (the prediction ignores v_{b+1})
 
     def __post_init__(self) -> None:
-        for f in ("block_size", "latent_dim", "encoder_hidden", "rnn_layers", "rnn_units", "state_branch",
-                  "input_branch"):
+        # Upper bounds keep a network buildable on a workstation (1e9 hidden units would not be).
+        limits = {"block_size": 10_000, "latent_dim": 4096, "encoder_hidden": 4096, "rnn_layers": 16,
+                  "rnn_units": 4096, "state_branch": 4096, "input_branch": 4096}
+        for f, hi in limits.items():
             v = getattr(self, f)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise InputError(f"model.{f} = {v!r}: must be a positive integer")
+            if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= hi:
+                raise InputError(f"model.{f} = {v!r}: must be an integer from 1 to {hi}")
         if self.rnn_cell not in CELLS:
             raise InputError(f"model.rnn_cell = {self.rnn_cell!r}: expected one of {', '.join(CELLS)}")
         if self.state_branch_from not in STATE_BRANCH_FROM:

@@ -49,14 +49,17 @@ class TrainConfig:
     patience: int = 10  # epochs without a better val loss before stopping
 
     def __post_init__(self) -> None:
-        for f in ("batch_size", "horizon", "ae_epochs", "single_epochs", "full_epochs", "patience"):
+        # Upper bounds keep a run's memory and time sane (a horizon of 1e6 blocks, 1e9 epochs).
+        limits = {"batch_size": 1 << 20, "horizon": 1000, "ae_epochs": 100_000, "single_epochs": 100_000,
+                  "full_epochs": 100_000, "patience": 100_000}
+        for f, hi in limits.items():
             v = getattr(self, f)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise InputError(f"train.{f} = {v!r}: must be a positive integer")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise InputError(f"train.seed = {self.seed!r}: must be a non-negative integer")
-        if not isinstance(self.lr, int | float) or not self.lr > 0:
-            raise InputError(f"train.lr = {self.lr!r}: must be a positive number")
+            if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= hi:
+                raise InputError(f"train.{f} = {v!r}: must be an integer from 1 to {hi}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed < 2**31:
+            raise InputError(f"train.seed = {self.seed!r}: must be an integer from 0 to 2**31 - 1")
+        if not isinstance(self.lr, int | float) or isinstance(self.lr, bool) or not 0 < self.lr <= 10:
+            raise InputError(f"train.lr = {self.lr!r}: must be a number in (0, 10]")
 
     def epochs(self, stage: str) -> int:
         return int(getattr(self, f"{stage}_epochs"))

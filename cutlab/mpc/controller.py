@@ -86,10 +86,11 @@ class MpcConfig:
     def validate(self) -> MpcConfig:
         if self.optimizer not in OPTIMIZERS:
             raise InputError(f"mpc.optimizer = {self.optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
-        if self.samples < 2:
-            raise InputError("mpc.samples: must be at least 2")
-        if self.horizon_blocks < 0:
-            raise InputError("mpc.horizon_blocks: must not be negative")
+        # Upper bounds keep a plan's batch in memory (K x H_b x M x 3 floats).
+        if not 2 <= self.samples <= 1_000_000:
+            raise InputError(f"mpc.samples = {self.samples!r}: must be from 2 to 1000000")
+        if not 0 <= self.horizon_blocks <= 1000:
+            raise InputError(f"mpc.horizon_blocks = {self.horizon_blocks!r}: must be from 0 to 1000")
         for key in ("force_bound", "k_a", "contact_force", "stall_window", "stall_distance",
                     "cem_init_std", "mppi_sigma", "mppi_lambda"):
             v = getattr(self, key)

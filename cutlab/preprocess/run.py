@@ -104,10 +104,12 @@ def clean_stale(version_dir: Path) -> None:
 
 
 def _check_config(cfg: PreprocessConfig) -> None:
-    if cfg.block_size < 1:
-        raise ConfigError("preprocess.block_size", f" = {cfg.block_size}: must be at least 1")
-    if not (np.isfinite(cfg.rate_hz) and cfg.rate_hz > 0):
-        raise ConfigError("preprocess.rate_hz", f" = {cfg.rate_hz}: must be a positive number of Hz")
+    if not 1 <= cfg.block_size <= 10_000:
+        raise ConfigError("preprocess.block_size", f" = {cfg.block_size}: must be from 1 to 10000")
+    if not (np.isfinite(cfg.rate_hz) and 0 < cfg.rate_hz <= 100_000):
+        raise ConfigError("preprocess.rate_hz", f" = {cfg.rate_hz}: must be a number of Hz in (0, 100000]")
+    if not 0 <= cfg.seed < 2**32:  # numpy's seeds
+        raise ConfigError("preprocess.seed", f" = {cfg.seed}: must be from 0 to 2**32 - 1")
     if cfg.input_kind not in INPUT_KINDS:
         raise ConfigError("preprocess.input_kind", f" = {cfg.input_kind!r}: expected one of "
                           f"{', '.join(INPUT_KINDS)}")
