@@ -117,7 +117,8 @@ def result_lines(summary: Any) -> list[str]:
     for r in summary.summary:
         lines.append(f"{r.object:<12} {r.controller:<10} {r.completed:>2}/{r.trials:<2} "
                      f"{r.rate_mean:>7.3f} ± {r.rate_std or 0:.3f}")
-    lines.append("faster: " + ", ".join(f"{o} {c}" for o, c in summary.faster.items()))
+    lines.append("faster: " + ", ".join(f"{o} {c if c is not None else 'neither (a tie)'}"
+                                        for o, c in summary.faster.items()))
     lines += [f"report: {summary.report_html}", f"        {summary.report_md}",
               f"rerun:  {summary.recording}  (cutlab view {summary.recording})"]
     return lines

@@ -202,3 +202,13 @@ def test_a_campaign_over_several_model_runs_pools_and_compares_them(tmp_path):
         run_campaign(dataclasses.replace(cfg, runs=(runs[0], other)), home)
     with pytest.raises(ConfigError, match="named twice"):
         run_campaign(dataclasses.replace(cfg, runs=(runs[0], runs[0])), home)
+
+
+def test_a_tie_is_printed_as_a_tie():
+    from types import SimpleNamespace
+
+    from cutlab.cli.evaluate import result_lines
+
+    s = SimpleNamespace(summary=(), faster={"plum": None, "cake": "mpc"}, report_html="r.html",
+                        report_md="r.md", recording="c.rrd")
+    assert "faster: plum neither (a tie), cake mpc" in result_lines(s)
