@@ -19,7 +19,7 @@ from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend, run_ordered, run_unordered
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig
-from tests.eval.campaign_helpers import tiny_run
+from tests.eval.campaign_helpers import Killed, kill_after_trials, tiny_run
 
 ray = pytest.importorskip("ray")
 
@@ -118,10 +118,6 @@ def test_a_shipped_model_needs_no_folder(tmp_path):
         ship_models({folder})
 
 
-class Killed(Exception):
-    pass
-
-
 def test_a_campaign_on_ray_killed_and_resumed_writes_the_process_pools_rows(local_ray, tmp_path):
     def cfg(run: str, backend: Backend) -> CampaignConfig:
         return CampaignConfig(runs=(run,), objects=("zucchini", "carrot"), trials=2,
@@ -132,17 +128,9 @@ def test_a_campaign_on_ray_killed_and_resumed_writes_the_process_pools_rows(loca
     local, distributed = Home(tmp_path / "local"), Home(tmp_path / "ray")
     reference = run_campaign(cfg(tiny_run(local.root), Backend(workers=1)), local)
 
-    finished = []
-
-    def kill_after_two(phase: str, done: int, total: int) -> None:
-        if phase == "trials":
-            finished.append(done)
-            if len(finished) == 3:  # the start report, then two finished trials
-                raise Killed
-
     run = tiny_run(distributed.root)
     with pytest.raises(Killed):
-        run_campaign(cfg(run, local_ray), distributed, kill_after_two)
+        run_campaign(cfg(run, local_ray), distributed, kill_after_trials(2))
     resumed = run_campaign(cfg(run, local_ray), distributed)
     assert (resumed.campaign, resumed.ran, resumed.skipped) == (reference.campaign, 6, 2)
 

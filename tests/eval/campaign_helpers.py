@@ -31,3 +31,20 @@ def tiny_run(home: Path, run_id: str = "tiny", seen: tuple[str, ...] = ("zucchin
            stages={}, code_version="test", versions={}, host="test").save(run)
     write_model(run / "model", net, package)
     return run_id
+
+
+class Killed(Exception):
+    """Stands for a kill of the process mid-campaign."""
+
+
+def kill_after_trials(n: int):
+    """A ``progress`` callback that raises :class:`Killed` once ``n`` evaluation trials finished."""
+    reports: list[int] = []
+
+    def tick(phase: str, done: int, total: int) -> None:
+        if phase == "trials":
+            reports.append(done)
+            if len(reports) == n + 1:  # the start report, then n finished trials
+                raise Killed
+
+    return tick

@@ -19,14 +19,10 @@ from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig, rig_config
 from cutlab.viz.recording import verify_recording
-from tests.eval.campaign_helpers import tiny_run
+from tests.eval.campaign_helpers import Killed, kill_after_trials, tiny_run
 
 RIG = RigConfig(time_limit=10.0)
 MPC = MpcConfig(samples=32)
-
-
-class Killed(Exception):
-    pass
 
 
 def _cfg(run: str, **kw) -> CampaignConfig:
@@ -40,16 +36,8 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
     home = Home(tmp_path)
     run = tiny_run(tmp_path)
     cfg = _cfg(run)
-    finished = []
-
-    def kill_after_two(phase: str, done: int, total: int) -> None:
-        if phase == "trials":
-            finished.append(done)
-            if len(finished) == 3:  # the start report, then two finished trials
-                raise Killed
-
     with pytest.raises(Killed):
-        run_campaign(cfg, home, kill_after_two)
+        run_campaign(cfg, home, kill_after_trials(2))
     folder = next(home.reports.glob("eval-*"))
     rows_before = {p.name: p.stat().st_mtime_ns for p in (folder / "trials").glob("*.json")}
     assert len(rows_before) == 2
