@@ -46,8 +46,10 @@ def preprocess_command(
         fail(ctx, exc)
     parts = ", ".join(f"{s} {d['blocks']} blocks ({d['trials']} trials)" for s, d in summary.splits.items())
     if summary.stale is not None:
-        stderr.print(f"[yellow]warning:[/yellow] {summary.folder} held blocks of other trials (the version "
-                     f"was re-created); moved aside to {summary.stale} and rebuilt")
+        why = ("was damaged" if summary.stale.name.startswith(".damaged-")
+               else "held blocks of other trials (the version was re-created)")
+        stderr.print(f"[yellow]warning:[/yellow] {summary.folder} {why}; moved aside to {summary.stale} "
+                     "and rebuilt")
     head = "already preprocessed" if summary.status == "exists" else "preprocessed"
     emit(ctx, summary, f"{head} {summary.dataset} -> {summary.folder}: {parts}")
 

@@ -18,7 +18,7 @@ import torch
 from torch.utils.data import Dataset
 
 from cutlab.errors import InputError
-from cutlab.preprocess.manifest import Manifest, Stats
+from cutlab.preprocess.manifest import Stats, verify_preprocessing
 
 
 def window_starts(trial_codes: np.ndarray, block_index: np.ndarray, horizon: int) -> np.ndarray:
@@ -57,7 +57,7 @@ class BlockDataset(Dataset):
         if horizon < 0:
             raise InputError(f"horizon {horizon}: must be >= 0")
         self.folder = Path(folder)
-        self.manifest = Manifest.load(self.folder)
+        self.manifest = verify_preprocessing(self.folder)
         self.stats = Stats.load(self.folder)
         self.horizon = horizon
         m = self.manifest.block_size

@@ -167,6 +167,40 @@ class Stats(Document):
         return self
 
 
+_VERIFIED: dict[Path, tuple[int, int]] = {}  # folder -> (manifest mtime_ns, size) verified
+
+
+def verify_preprocessing(folder: Path) -> Manifest:
+    """The folder's manifest, after checking every shard and stats.json against the hashes it
+    records (once per process and manifest: a folder in use is not re-hashed per window); a
+    missing, changed or swapped file is an InputError naming it."""
+    import hashlib
+
+    manifest = Manifest.load(folder)
+    path = Manifest.path_in(folder)
+    stat = path.stat()
+    key = (stat.st_mtime_ns, stat.st_size)
+    if _VERIFIED.get(folder.resolve()) == key:
+        return manifest
+    fix = "run `cutlab preprocess` on its version again to rebuild it"
+    files = [(s.file, s.sha256) for s in manifest.shards] + [(Stats.FILE, manifest.stats_sha256)]
+    for name, want in files:
+        file = folder / name
+        h = hashlib.sha256()
+        try:
+            with open(file, "rb") as f:
+                while block := f.read(1 << 20):
+                    h.update(block)
+        except OSError as exc:
+            raise InputError(f"{file}: cannot read a file of this preprocessing ({exc.strerror}); "
+                             f"{fix}") from None
+        if h.hexdigest() != want:
+            raise InputError(f"{file}: differs from the hash its manifest records (damaged or "
+                             f"replaced); {fix}")
+    _VERIFIED[folder.resolve()] = key
+    return manifest
+
+
 def folder_of(version_dir: Path, digest: str) -> Path:
     return version_dir / f"{PREFIX}{digest[:12]}"
 

@@ -36,6 +36,7 @@ from cutlab.preprocess.manifest import (
     TrialEntry,
     folder_of,
     split_order,
+    verify_preprocessing,
 )
 from cutlab.preprocess.resample import grid_samples, overlap, resample
 from cutlab.preprocess.shards import block_table, channel_stats, write_shards
@@ -79,17 +80,23 @@ class PreprocessResult:
 
 
 def _set_aside_if_stale(final: Path, ids: list[str]) -> tuple[bool, Path | None]:
-    """(reusable, where a stale folder went). A folder is named by its config, which names the
-    version but not its trials: a version re-created with other trials (after the catalog was
-    rebuilt) would find the old blocks. Those are moved aside (kept: never deleted), not served."""
+    """(reusable, where a folder that cannot be reused went). A folder is named by its config,
+    which names the version but not its trials: a version re-created with other trials (after
+    the catalog was rebuilt) would find the old blocks; and a damaged folder (a shard or stats.json
+    that no longer matches its manifest's hash) would serve wrong blocks. Either is moved aside
+    (kept: never deleted) and rebuilt."""
     if not Manifest.exists_in(final):
         return False, None
-    if sorted(Manifest.load(final).trials) == ids:
-        return True, None
+    kind = "stale"
+    try:
+        if sorted(verify_preprocessing(final).trials) == ids:
+            return True, None
+    except InputError:
+        kind = "damaged"  # a shard, stats.json or the manifest itself changed: rebuild it
     # Hidden, so that nothing that lists pre-* folders sees it.
-    stale = final.with_name(f".stale-{final.name}-{id_stamp()}")
-    final.rename(stale)
-    return False, stale
+    aside = final.with_name(f".{kind}-{final.name}-{id_stamp()}")
+    final.rename(aside)
+    return False, aside
 
 
 def clean_stale(version_dir: Path) -> None:

@@ -369,3 +369,44 @@ def test_a_version_re_created_with_other_trials_is_not_served_stale_blocks(sim_l
     assert again["stale"] and Path(again["stale"]).name.startswith(".stale-pre-")
     assert json.loads((Path(again["stale"]) / "manifest.json").read_text()) == old  # kept, not deleted
     assert "moved aside" in res.stderr
+
+
+@pytest.mark.parametrize("damage", ["bit flip", "swapped shard", "missing shard", "edited stats",
+                                    "broken manifest"])
+def test_a_damaged_preprocessing_is_refused_by_its_users_and_rebuilt(sim_logs, tmp_path, damage):
+    """Shards and stats.json are checked against the manifest's hashes where blocks are read; a
+    damaged folder is moved aside and rebuilt (issue 16, defect 2)."""
+    from cutlab.data.blocks import BlockDataset
+
+    home = home_with(tmp_path / "h", sim_logs)
+    first = preprocess(home)
+    folder = Path(first["folder"])
+    man = json.loads((folder / "manifest.json").read_text())
+    shards = [s["file"] for s in man["shards"]]
+    target = folder / shards[0]
+    if damage == "bit flip":
+        data = bytearray(target.read_bytes())
+        data[len(data) // 2] ^= 0x01
+        target.write_bytes(bytes(data))
+    elif damage == "swapped shard":
+        target.write_bytes((folder / shards[-1]).read_bytes())
+    elif damage == "missing shard":
+        target.unlink()
+    elif damage == "edited stats":
+        stats = json.loads((folder / "stats.json").read_text())
+        stats["channels"][stats["order"][3]]["mean"] += 1.0
+        (folder / "stats.json").write_text(json.dumps(stats))
+    else:
+        (folder / "manifest.json").write_text("{not json")
+    if damage != "broken manifest":
+        with pytest.raises(InputError, match=r"differs from the hash|cannot read"):
+            BlockDataset(folder, "train", 1)
+        res = runner.invoke(app, ["--home", str(home), "train", "--dataset", "d@v1"])
+        assert res.exit_code == 2 and "Traceback" not in res.output and folder.name in res.output
+    res = runner.invoke(app, ["--home", str(home), "--json", "preprocess", "d@v1"])
+    assert res.exit_code == 0, res.output
+    again = json.loads(res.stdout)
+    assert again["status"] == "created" and Path(again["stale"]).name.startswith(".damaged-pre-")
+    assert "was damaged; moved aside" in res.stderr
+    assert len(BlockDataset(folder, "train", 1)) > 0  # rebuilt, and whole
+    assert (folder / shards[0]).read_bytes() != b""
