@@ -181,7 +181,7 @@ def test_a_campaign_over_several_model_runs_pools_and_compares_them(tmp_path):
     assert hand.n == 4 and hand.mean_diff == pytest.approx(d.mean())
     md = summary.report_md.read_text()
     assert "`mpc` per model run" in md and "`rep-s0`" in md and "`rep-s1`" in md
-    assert f"{hand.mean_diff:+.2f}" in md
+    assert f"{hand.mean_diff:+.2f}" in md and "4 pairs (2 model runs x 2 seeds)" in md
     row = next(r for r in summary.summary if r.controller == "mpc")
     assert row.trials == 4 and row.rate_mean == pytest.approx(mpc["cutting_rate_mm_s"].mean())
 

@@ -150,6 +150,14 @@ def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tupl
                         "Wilcoxon signed-rank p (exact for small samples; – for fewer than two pairs or "
                         "no non-zero difference). With n pairs the smallest two-sided p is 2/2^n "
                         "(0.25 for 3 seeds, 0.0625 for 5)."))
+    runs = len(_runs_of(ctx, ctx.primary))
+
+    def over(n: int) -> str:
+        """What the n pairs are: seeds, or runs x seeds with several model runs."""
+        if runs < 2:
+            return f"{n} seed{'s' if n != 1 else ''}"
+        return f"{n} pairs ({runs} model runs x {n // runs} seeds)"
+
     table, statements = [], []
     for obj, c in comparisons.items():
         clear = "–" if c.n < 2 else ("yes" if c.ci_excludes_zero else "no")
@@ -157,7 +165,7 @@ def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tupl
                       f"[{num(c.ci_low, '+.2f')}, {num(c.ci_high, '+.2f')}]", p_value(c.wilcoxon_p),
                       c.better or "tie", clear])
         if c.better is None:
-            statements.append(f"**{obj}**: no difference in mean cutting rate over {c.n} seed(s).")
+            statements.append(f"**{obj}**: no difference in mean cutting rate over {over(c.n)}.")
             continue
         other = ctx.baseline if c.better == ctx.primary else ctx.primary
         head = f"**{obj}**: `{c.better}` cut faster than `{other}` by {abs(c.mean_diff):.2f} mm/s"
@@ -166,7 +174,7 @@ def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tupl
             continue
         verdict = ("the interval excludes zero" if c.ci_excludes_zero else
                    "the interval includes zero, so the difference is not clear at this sample size")
-        statements.append(f"{head} on average over {c.n} seeds (95% CI [{num(c.ci_low, '+.2f')}, "
+        statements.append(f"{head} on average over {over(c.n)} (95% CI [{num(c.ci_low, '+.2f')}, "
                           f"{num(c.ci_high, '+.2f')}]; {verdict}; Wilcoxon p = {p_value(c.wilcoxon_p)}).")
     blocks += [("table", ["class", "pairs", "mean diff (mm/s)", "95% CI", "Wilcoxon p", "faster",
                           "CI excludes 0"], table),
