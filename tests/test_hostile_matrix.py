@@ -4,6 +4,7 @@ with a message naming the field (or flag) and never a traceback (issue 16)."""
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -44,6 +45,7 @@ OPTION_CASES = [  # (command args, text the message must hold)
     (["train", "--dataset", "nope@v1"], "does not exist"),
     (["improve", "--run", "nope", "--rounds", "0"], "--rounds"),
     (["preprocess", "d@v1", "--seed", "-1"], "--seed"),
+    (["view", str(Path(__file__)), "--save", "no/such/dir/x.rrd"], "no folder"),
     (["preprocess", "d@v1", "--block-size", "0"], "--block-size"),
     (["preprocess", "d@v1", "--rate", "nan"], "--rate"),
     (["eval", "--run", "nope", "--mpc", "samples=100000000000"], "mpc.samples"),

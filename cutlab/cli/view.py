@@ -57,6 +57,8 @@ def view_command(
                              "the viewer on; use --save OUT.rrd and open that file elsewhere")
         if save is not None and save.suffix != ".rrd":
             raise InputError(f"--save {save}: expected an .rrd path")
+        if save is not None and not save.parent.is_dir():  # a typo must not create folders
+            raise InputError(f"--save {save}: no folder {save.parent}")
         suffix = path.suffix.lower()
         if suffix == ".rrd":
             if sidecar is not None:
