@@ -181,10 +181,24 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
         if reason.startswith(shown + ": "):
             reason = reason[len(shown) + 2:]
         return IngestResult(shown, kind, "rejected", reason=reason)
+    warning = _gain_warning(log, stored.row.source_name)
+    if not stored.added:
+        warning = _relabel_warning(store, stored.trial_id, log) or warning
     return IngestResult(shown, kind, "added" if stored.added else "duplicate",
                         trial_id=stored.trial_id, object=stored.row.object,
                         samples=stored.row.samples, duration_s=round(stored.row.duration_s, 3),
-                        warning=_gain_warning(log, stored.row.source_name))
+                        warning=warning)
+
+
+def _relabel_warning(store: TrialStore, trial_id: str, log: TrialLog) -> str | None:
+    """A trial stored before under another object class: the new label is not applied (a stored
+    trial's catalog row, which dataset versions select by, does not change on a re-ingest)."""
+    stored = store.catalog.trial(trial_id)
+    wanted = log.metadata.get("object")
+    if stored is None or wanted is None or stored.object == wanted:
+        return None
+    return (f"already stored as '{stored.object}' (trial {trial_id[:12]}); the label '{wanted}' of this "
+            "ingest was not applied")
 
 
 def _gain_warning(log: TrialLog, name: str) -> str | None:

@@ -203,3 +203,19 @@ def test_rosbags_bag_ingests_with_a_topic_map_file_and_without(tmp_path):
     bad_map.write_text('force = "/x"\n')
     res = _ingest(tmp_path / "d", str(bag), "--topic-map", str(bad_map))
     assert res.exit_code == 2 and "unknown role 'force'" in res.stderr
+
+
+def test_re_ingesting_with_another_label_warns_and_changes_nothing(tmp_path):
+    """A stored bag ingested again with another --object keeps its label, and says so (issue 16,
+    defect 12)."""
+    f = foreign_mcap(tmp_path / "robot.mcap")
+    home = tmp_path / "home"
+    assert _ingest(home, str(f), "--object", "potato").exit_code == 0
+    res = _ingest(home, str(f), "--object", "carrot")
+    assert res.exit_code == 0, res.output
+    (row,) = json.loads(res.stdout)["files"]
+    assert row["status"] == "duplicate" and row["object"] == "potato"
+    assert "already stored as 'potato'" in row["warning"] and "'carrot'" in row["warning"]
+    assert "already stored as 'potato'" in res.stderr
+    same = _ingest(home, str(f), "--object", "potato")
+    assert json.loads(same.stdout)["files"][0].get("warning") is None  # the same label: no warning
