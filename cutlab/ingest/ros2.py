@@ -142,6 +142,9 @@ def _bag_source(path: Path, name: str) -> _Source:
             raise InputError(f"{name}: storage file {rel!r} in {METADATA_YAML} is outside the bag")
         if not (path / rel).is_file():
             raise InputError(f"{name}: storage file {rel!r} listed in {METADATA_YAML} is missing")
+        if not (path / rel).resolve().is_relative_to(Path(path).resolve()):  # a link out of the bag
+            raise InputError(f"{name}: storage file {rel!r} is a link to {(path / rel).resolve()}, "
+                             "outside the bag")
         files.append((path / rel, f"{name}: {rel}"))
     return _Source(name, FORMAT_ROSBAG2, files, raw)
 

@@ -424,7 +424,12 @@ def read_run(
     except OSError as exc:
         raise InputError(f"{folder}: cannot list the folder: {exc.strerror or exc}") from exc
     raw: dict[str, bytes] = {}
+    root = folder.resolve()
     for name in names:
+        target = (folder / name).resolve()
+        if not target.is_relative_to(root):  # a link out of the run: never store another file
+            raise InputError(f"{folder / name}: a link to {target}, outside the run folder; copy the file "
+                             "in or remove the link")
         try:
             raw[name] = (folder / name).read_bytes()
         except OSError as exc:
