@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cutlab.errors import CutlabError
+
 SCHEMA_VERSION = 1
 
 _SCHEMA = """
@@ -105,18 +107,24 @@ class Catalog:
     """Connection to the catalog; use as a context manager or call :meth:`close`."""
 
     def __init__(self, path: Path):
-        path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self.db = sqlite3.connect(str(path), timeout=60.0, isolation_level=None)
-        self.db.execute("PRAGMA busy_timeout = 60000")
-        self.db.execute("PRAGMA journal_mode = WAL")
-        self.db.execute("PRAGMA synchronous = FULL")  # a committed row survives a power cut
-        self.db.execute("PRAGMA foreign_keys = ON")
-        with self.transaction():
-            for stmt in filter(str.strip, _SCHEMA.split(";")):
-                self.db.execute(stmt)
-            self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
-                            (str(SCHEMA_VERSION),))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.db = sqlite3.connect(str(path), timeout=60.0, isolation_level=None)
+            self.db.execute("PRAGMA busy_timeout = 60000")
+            self.db.execute("PRAGMA journal_mode = WAL")
+            self.db.execute("PRAGMA synchronous = FULL")  # a committed row survives a power cut
+            self.db.execute("PRAGMA foreign_keys = ON")
+            with self.transaction():
+                for stmt in filter(str.strip, _SCHEMA.split(";")):
+                    self.db.execute(stmt)
+                self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
+                                (str(SCHEMA_VERSION),))
+        except sqlite3.DatabaseError as exc:  # not a database, corrupt, read-only, locked
+            raise CutlabError(f"{path}: cannot use the trial catalog ({exc}); the stored trials are "
+                              "untouched; `cutlab doctor` checks the home") from None
+        except OSError as exc:
+            raise CutlabError(f"{path.parent}: cannot create the store's folder ({exc.strerror})") from None
 
     def close(self) -> None:
         self.db.close()

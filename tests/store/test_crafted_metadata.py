@@ -78,3 +78,18 @@ def test_absurd_but_finite_values_are_refused_at_ingest(good, tmp_path, role, co
     assert res.exit_code == 2 and "Traceback" not in res.output
     reason = json.loads(res.stdout)["files"][0]["reason"]
     assert f"'{role}' column {column}" in reason and "physical bound" in reason and "sample 3" in reason
+
+
+@pytest.mark.parametrize("args", [["trials", "list"], ["trials", "verify"], ["dataset", "list"],
+                                  ["dataset", "show", "d"], ["dataset", "create", "d"], ["ingest", "GOOD"],
+                                  ["preprocess", "d@v1"]])
+def test_a_corrupt_catalog_is_a_clear_failure_not_a_traceback(good, tmp_path, args):
+    """(issue 16, defect 7 in part)"""
+    catalog = tmp_path / "home" / "datasets" / "catalog.sqlite"
+    catalog.parent.mkdir(parents=True)
+    catalog.write_bytes(b"SQLite format 2\x00" + bytes(range(256)) * 20)
+    args = [str(good) if a == "GOOD" else a for a in args]
+    res = runner.invoke(app, ["--home", str(tmp_path / "home"), *args])
+    assert res.exit_code == 1, res.output
+    assert "Traceback" not in res.output and "cannot use the trial catalog" in res.output
+    assert catalog.read_bytes().startswith(b"SQLite format 2")  # left as it was
