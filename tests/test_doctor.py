@@ -98,7 +98,7 @@ def test_stored_trial_passes_then_corruption_fails_naming_the_trial(tmp_path):
     checks = _by_name(doc)
     assert code == 0, doc
     assert [n for n in checks if n.startswith("store")] == ["store-catalog", "store-trials", "store-orphans",
-                                                            "store-scratch"]
+                                                            "store-blocks", "store-scratch"]
     assert all(checks[n]["status"] == "ok" for n in checks if n.startswith("store")), doc
     assert "1 of 1 trials verified" in checks["store-trials"]["detail"]
 
@@ -212,3 +212,24 @@ def test_home_where_no_file_can_be_made_fails(tmp_path, monkeypatch):
     code, doc = _doctor(tmp_path)
     writable = _by_name(doc)["home-writable"]
     assert code == 1 and writable["status"] == "fail" and "Permission denied" in writable["detail"]
+
+
+def test_a_damaged_preprocessing_fails_naming_the_file(tmp_path):
+    """(issue 16, defect 2)"""
+    from tests.store.fixtures import sim_trial
+
+    home = tmp_path / "home"
+    logs = [sim_trial(tmp_path / f"c{i}.mcap", "cake", i, time_limit=2.0) for i in range(3)]
+    for args in (["ingest", *map(str, logs)], ["dataset", "create", "d"], ["preprocess", "d@v1"]):
+        assert CliRunner().invoke(cutlab_app, ["--home", str(home), *args]).exit_code == 0
+    code, doc = _doctor(home)
+    blocks = _by_name(doc)["store-blocks"]
+    assert code == 0 and blocks["status"] == "ok" and "1 preprocessing" in blocks["detail"]
+    shard = next((home / "datasets" / "d" / "v1").glob("pre-*/*.parquet"))
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    shard.write_bytes(bytes(data))
+    code, doc = _doctor(home)
+    blocks = _by_name(doc)["store-blocks"]
+    assert code == 1 and blocks["status"] == "fail" and str(shard) in blocks["detail"]
+    assert "cutlab preprocess" in blocks["fix"]

@@ -42,8 +42,27 @@ def check_store(home: Home) -> list[Check]:
         return [Check("store", OK, f"no store yet ({home.catalog} does not exist)")]
     catalog = check_catalog(home)
     if catalog.status == FAIL:
-        return [catalog, check_scratch(home)]
-    return [catalog, *check_trials(home), check_scratch(home)]
+        return [catalog, check_preprocessings(home), check_scratch(home)]
+    return [catalog, *check_trials(home), check_preprocessings(home), check_scratch(home)]
+
+
+def check_preprocessings(home: Home) -> Check:
+    """Every preprocessing folder's shards and stats.json against its manifest's hashes."""
+    from cutlab.preprocess.manifest import Manifest, verify_preprocessing
+
+    folders = sorted(p for p in home.datasets.glob("*/v*/pre-*") if Manifest.exists_in(p))
+    damaged = []
+    for folder in folders:
+        try:
+            verify_preprocessing(folder, cached=False)
+        except InputError as exc:
+            damaged.append(str(exc).split(";")[0])
+    n = _n(len(folders), "preprocessing")
+    if not damaged:
+        return Check("store-blocks", OK, f"{n}: every shard matches its manifest")
+    return Check("store-blocks", FAIL, f"{len(damaged)} of {n} damaged: " + _some(damaged),
+                 "run `cutlab preprocess NAME@vK` with the same options: it moves a damaged folder aside "
+                 "(kept) and rebuilds it")
 
 
 def check_catalog(home: Home) -> Check:

@@ -170,17 +170,17 @@ class Stats(Document):
 _VERIFIED: dict[Path, tuple[int, int]] = {}  # folder -> (manifest mtime_ns, size) verified
 
 
-def verify_preprocessing(folder: Path) -> Manifest:
+def verify_preprocessing(folder: Path, cached: bool = True) -> Manifest:
     """The folder's manifest, after checking every shard and stats.json against the hashes it
-    records (once per process and manifest: a folder in use is not re-hashed per window); a
-    missing, changed or swapped file is an InputError naming it."""
+    records (with ``cached``, once per process and manifest: a folder in use is not re-hashed per
+    window); a missing, changed or swapped file is an InputError naming it."""
     import hashlib
 
     manifest = Manifest.load(folder)
     path = Manifest.path_in(folder)
     stat = path.stat()
     key = (stat.st_mtime_ns, stat.st_size)
-    if _VERIFIED.get(folder.resolve()) == key:
+    if cached and _VERIFIED.get(folder.resolve()) == key:
         return manifest
     fix = "run `cutlab preprocess` on its version again to rebuild it"
     files = [(s.file, s.sha256) for s in manifest.shards] + [(Stats.FILE, manifest.stats_sha256)]
