@@ -71,7 +71,7 @@ def train_command(
                                           parse_seeds(seeds), threads, phase_ticker(bar, "replica "))
                 emit(ctx, {"runs": docs}, "\n".join(
                     f"{d.run_id} (seed {d.seed}): " + ", ".join(
-                        f"{s} best val {r.best_val:.4g}" for s, r in d.stages.items()) for d in docs))
+                        f"{s} best val {r.best_val:.4g}" for s, r in d.ordered_stages()) for d in docs))
                 return
             create = create_cv if cv else create_run
             if warm_start is not None:
@@ -99,7 +99,7 @@ def train_command(
         emit(ctx, {"run_id": doc.run_id, "folder": str(run_dir), "run": doc, "cv": cvd}, "\n".join(lines))
         return
     parts = ", ".join(f"{s} best val {d.best_val:.4g} (epoch {d.best_epoch}/{d.epochs})"
-                      for s, d in doc.stages.items())
+                      for s, d in doc.ordered_stages())
     text = f"trained {doc.run_id} on {doc.dataset.ref}: {parts}"
     if ev:
         text += "\n" + "\n".join(_eval_lines(ev))
@@ -155,7 +155,7 @@ def runs_show(ctx: typer.Context, run: Annotated[str, typer.Argument(help="Run i
     d0 = doc.dataset
     lines = [f"{doc.run_id}: {doc.status}, dataset {d0.ref} {d0.pre} "
              f"(M={d0.block_size} at {d0.rate_hz:g} Hz), seed {doc.seed}"]
-    for s, d in doc.stages.items():
+    for s, d in doc.ordered_stages():
         if d.best_val is not None:
             lines.append(f"  {s:<7} {d.status:<12} best val {d.best_val:.4g} "
                          f"at epoch {d.best_epoch} of {d.epochs} ({d.seconds or 0.0:.1f} s)")

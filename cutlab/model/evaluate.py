@@ -164,10 +164,15 @@ def mean_table(tables: list[RmseTable]) -> RmseTable:
     return {k: tuple(float(v) for v in np.mean([t[k] for t in tables], axis=0)) for k in tables[0]}
 
 
+#: The table's rows in reading order (documents store them with sorted keys).
+METHODS = ("model", "zero", "constant_velocity", "linear")
+
+
 def format_table(table: RmseTable, indent: str = "  ") -> list[str]:
     h = len(next(iter(table.values())))
     head = f"{indent}{'block':<18} " + " ".join(f"{b:>8d}" for b in range(1, h + 1))
-    return [head] + [f"{indent}{k:<18} " + " ".join(f"{v:8.3f}" for v in vals) for k, vals in table.items()]
+    rows = sorted(table.items(), key=lambda kv: METHODS.index(kv[0]) if kv[0] in METHODS else len(METHODS))
+    return [head] + [f"{indent}{k:<18} " + " ".join(f"{v:8.3f}" for v in vals) for k, vals in rows]
 
 
 def plot_png(table: RmseTable, title: str) -> bytes:

@@ -109,8 +109,13 @@ class RunDoc(Document):
     def with_stage(self, stage: str, record: StageRecord) -> RunDoc:
         return self.replace(stages={**self.stages, stage: record}, updated=utc_now())
 
+    def ordered_stages(self) -> list[tuple[str, StageRecord]]:
+        """The stages in training order (ae, single, full): run.json's keys are sorted."""
+        order = ("ae", "single", "full")
+        return sorted(self.stages.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 99)
+
     def best_val(self) -> dict[str, float | None]:
-        return {s: d.best_val for s, d in self.stages.items()}
+        return {s: d.best_val for s, d in self.ordered_stages()}
 
     def blocks_folder(self, home: Home) -> Path:
         return home.root / self.dataset.folder
