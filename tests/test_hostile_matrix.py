@@ -41,13 +41,13 @@ OPTION_CASES = [  # (command args, text the message must hold)
     (["eval", "--run", "nope", "--tuning-eta", "1"], "--tuning-eta"),
     (["eval", "--run", "nope", "--controllers", "pid"], "pid"),
     (["eval", "--run", "nope"], "no such run"),
-    (["dataset", "create", "nl\n"], "lowercase"),
-    (["train", "--dataset", "nope@v1"], "does not exist"),
     (["improve", "--run", "nope", "--rounds", "0"], "--rounds"),
-    (["preprocess", "d@v1", "--seed", "-1"], "--seed"),
     (["view", str(Path(__file__)), "--save", "no/such/dir/x.rrd"], "no folder"),
-    (["preprocess", "d@v1", "--block-size", "0"], "--block-size"),
-    (["preprocess", "d@v1", "--rate", "nan"], "--rate"),
+    (["trials", "list"], "no trial store here"),
+    (["trials", "show", "abcdef"], "no trial store here"),
+    (["trials", "verify"], "no trial store here"),
+    (["dataset", "list"], "no trial store here"),
+    (["dataset", "show", "d"], "no trial store here"),
     (["eval", "--run", "nope", "--mpc", "samples=100000000000"], "mpc.samples"),
     (["eval", "--run", "nope", "--mpc", "horizon_blocks=100000000"], "mpc.horizon_blocks"),
     (["improve", "--run", "nope"], "no such run"),
@@ -55,7 +55,10 @@ OPTION_CASES = [  # (command args, text the message must hold)
 
 
 def _check(args: list[str], needle: str, home) -> None:
+    fresh = not Path(home).exists() or not any(Path(home).iterdir())
     res = runner.invoke(app, ["--home", str(home), *args])
+    if fresh:  # a refused command leaves an empty home empty: no store made on the way
+        assert not (Path(home) / "datasets").exists(), f"{args}: made a store"
     shown = " ".join(repr(a) for a in args)
     assert res.exit_code == 2, f"{shown}: exit {res.exit_code}\n{res.output[-800:]}"
     assert "Traceback" not in res.output, f"{shown}: a traceback\n{res.output[-800:]}"
@@ -89,6 +92,15 @@ def test_options(args, needle, tmp_path):
     _check(args, needle, tmp_path)
 
 
+#: Options of commands that need a store (run in a home that has one).
+STORE_CASES = [
+    (["dataset", "create", "nl\n"], "lowercase"),
+    (["train", "--dataset", "nope@v1"], "does not exist"),
+    (["preprocess", "d@v1", "--seed", "-1"], "--seed"),
+    (["preprocess", "d@v1", "--block-size", "0"], "--block-size"),
+    (["preprocess", "d@v1", "--rate", "nan"], "--rate"),
+]
+
 TRAIN_CASES = [("train", "lr", "1e308"), ("train", "lr", "inf"), ("train", "lr", "0"),
                ("train", "seed", "1e20"), ("train", "seed", "-1"), ("train", "horizon", "100000"),
                ("train", "ae_epochs", "0"),
@@ -118,8 +130,13 @@ def test_train_config_values(table, key, value, blocks_home, tmp_path):
     assert not (blocks_home / "runs").exists() or not list((blocks_home / "runs").iterdir())
 
 
+@pytest.mark.parametrize(("args", "needle"), STORE_CASES, ids=[" ".join(a)[:50] for a, _ in STORE_CASES])
+def test_options_of_commands_on_a_store(args, needle, blocks_home):
+    _check(args, needle, blocks_home)
+
+
 def test_the_matrix_is_large():
     """The note reports this count (issue 16: at least the cases it lists)."""
     n = (len(RIG_CASES) + 2 * len(RIG_CASES[::5]) + len(MPC_CASES) + len(RANGE_CASES) + len(OPTION_CASES)
-         + len(TRAIN_CASES))
+         + len(TRAIN_CASES) + len(STORE_CASES))
     assert n >= 250

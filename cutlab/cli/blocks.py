@@ -35,12 +35,12 @@ def preprocess_command(
     from cutlab.cli.evaluate import phase_ticker
     from cutlab.cli.store import _progress
     from cutlab.preprocess import PreprocessConfig, preprocess
-    from cutlab.store.trials import TrialStore
+    from cutlab.store.trials import TrialStore, require_store
 
     try:
         cfg = PreprocessConfig(block_size=block_size, rate_hz=rate, split=split, split_file=split_file,
                                folds=folds, seed=seed, input_kind=input_kind)
-        with TrialStore(Home(state(ctx).home)) as store, _progress(ctx) as bar:
+        with TrialStore(require_store(Home(state(ctx).home))) as store, _progress(ctx) as bar:
             summary = preprocess(store, ref, cfg, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
@@ -58,9 +58,9 @@ def pre_folder(home: Home, ref: str, pre: str | None) -> Path:
     """The preprocessing folder of a dataset version ``ref`` (``--pre``: a config-hash prefix)."""
     from cutlab.preprocess.manifest import find_preprocessing
     from cutlab.store.datasets import resolve_version
-    from cutlab.store.trials import TrialStore
+    from cutlab.store.trials import TrialStore, require_store
 
-    with TrialStore(home) as store:
+    with TrialStore(require_store(home)) as store:
         name, version = resolve_version(store, ref)
     return find_preprocessing(home, name, version, pre)
 

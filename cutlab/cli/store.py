@@ -23,6 +23,14 @@ def _home(ctx: typer.Context) -> Home:
     return Home(state(ctx).home)
 
 
+def _store_home(ctx: typer.Context) -> Home:
+    """The home of a command that only reads the store: it must have one (a mistyped --home must
+    not answer with a new, empty store)."""
+    from cutlab.store.trials import require_store
+
+    return require_store(_home(ctx))
+
+
 def _progress(ctx: typer.Context) -> Progress:
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeRemainingColumn(), console=stderr, transient=False)
@@ -159,7 +167,7 @@ def trials_list(
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_home(ctx)) as store:
+        with TrialStore(_store_home(ctx)) as store:
             rows = store.catalog.trials(list(_csv(object_name)) or None, source, controller)
     except CutlabError as exc:
         fail(ctx, exc)
@@ -175,7 +183,7 @@ def trials_show(ctx: typer.Context, trial: Annotated[str, typer.Argument(help="I
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_home(ctx)) as store:
+        with TrialStore(_store_home(ctx)) as store:
             row = store.resolve(trial)
             log = read_log(store.path_of(row.id))
     except CutlabError as exc:
@@ -206,7 +214,7 @@ def trials_verify(ctx: typer.Context) -> None:
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_home(ctx)) as store:
+        with TrialStore(_store_home(ctx)) as store:
             report = store.verify()
     except CutlabError as exc:
         fail(ctx, exc)
@@ -242,7 +250,7 @@ def dataset_create(
     try:
         sel = Selection(objects=_csv(object_name), source=source, trial_refs=_csv(trials), base=base,
                         exclude=_csv(exclude), add=_csv(add))
-        with TrialStore(_home(ctx)) as store:
+        with TrialStore(_store_home(ctx)) as store:
             doc = create_version(store, name, sel)
     except CutlabError as exc:
         fail(ctx, exc)
@@ -256,7 +264,7 @@ def dataset_list(ctx: typer.Context) -> None:
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_home(ctx)) as store:
+        with TrialStore(_store_home(ctx)) as store:
             versions = store.catalog.versions()
     except CutlabError as exc:
         fail(ctx, exc)
@@ -271,7 +279,7 @@ def dataset_show(ctx: typer.Context, ref: Annotated[str, typer.Argument(help="NA
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_home(ctx)) as store:
+        with TrialStore(_store_home(ctx)) as store:
             doc = describe_version(store, ref)
     except CutlabError as exc:
         fail(ctx, exc)

@@ -35,6 +35,15 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def require_store(home: Home) -> Home:
+    """``home``, which must hold a trial store: a command that only reads one (or builds on its
+    datasets) must not answer a mistyped ``--home`` with a new, empty store."""
+    if not home.catalog.exists():
+        raise InputError(f"{home.root}: no trial store here (no {home.catalog.relative_to(home.root)}); "
+                         "check --home (`cutlab ingest` makes one)")
+    return home
+
+
 @dataclass(frozen=True)
 class StoredTrial:
     """Outcome of putting one trial into the store."""
