@@ -33,7 +33,9 @@ def test_the_cli_refuses_a_dataset_name_with_a_newline(tmp_path):
     from typer.testing import CliRunner
 
     from cutlab.cli import app
+    from cutlab.store.trials import TrialStore
 
+    TrialStore(Home(tmp_path)).close()  # an (empty) store, so that the name is what is refused
     res = CliRunner().invoke(app, ["--home", str(tmp_path), "dataset", "create", "nl\n"])
     assert res.exit_code == 2 and "lowercase" in res.output
     assert not (tmp_path / "datasets" / "nl\n").exists()
