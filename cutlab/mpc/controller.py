@@ -195,6 +195,7 @@ class MpcController:
         self.steps = []
         self._stall_from: tuple[float, float] | None = None
         self.escape_until = -math.inf  # s: sawing out of a stall until then
+        self.escape_start = -math.inf  # s: when the current escape began
 
     def act(self, obs: Observation) -> Action:
         c = self.config

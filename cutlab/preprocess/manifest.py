@@ -174,8 +174,6 @@ def verify_preprocessing(folder: Path, cached: bool = True) -> Manifest:
     """The folder's manifest, after checking every shard and stats.json against the hashes it
     records (with ``cached``, once per process and manifest: a folder in use is not re-hashed per
     window); a missing, changed or swapped file is an InputError naming it."""
-    import hashlib
-
     manifest = Manifest.load(folder)
     path = Manifest.path_in(folder)
     stat = path.stat()
@@ -186,15 +184,13 @@ def verify_preprocessing(folder: Path, cached: bool = True) -> Manifest:
     files = [(s.file, s.sha256) for s in manifest.shards] + [(Stats.FILE, manifest.stats_sha256)]
     for name, want in files:
         file = folder / name
-        h = hashlib.sha256()
         try:
             with open(file, "rb") as f:
-                while block := f.read(1 << 20):
-                    h.update(block)
+                got = hashlib.file_digest(f, "sha256").hexdigest()
         except OSError as exc:
             raise InputError(f"{file}: cannot read a file of this preprocessing ({exc.strerror}); "
                              f"{fix}") from None
-        if h.hexdigest() != want:
+        if got != want:
             raise InputError(f"{file}: differs from the hash its manifest records (damaged or "
                              f"replaced); {fix}")
     _VERIFIED[folder.resolve()] = key
