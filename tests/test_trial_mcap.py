@@ -717,3 +717,87 @@ def test_write_log_rejects_invalid_logs(tmp_path, change, match):
     with pytest.raises(ValueError, match=match):
         write_log(tmp_path / "x.mcap", log)
     assert os.listdir(tmp_path) == []
+
+
+def test_writer_encodes_payloads_a_chunk_at_a_time(tmp_path, trial_log, monkeypatch):
+    """A long log is never encoded whole: the writer asks each series for the rows of one chunk at
+    a time (so peak memory is bounded), and the bytes are those of the eager layout: the same
+    file whatever the chunk boundaries cut through."""
+    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 4096)
+    asked: list[int] = []
+    real = mcap_io._records
+
+    def spy(streams, order, a, b, done):
+        asked.append(b - a)
+        return real(streams, order, a, b, done)
+
+    monkeypatch.setattr(mcap_io, "_records", spy)
+    path = tmp_path / "lazy.mcap"
+    write_log(path, trial_log)
+    total = sum(len(s) for _, s in log_topics(trial_log).values())
+    assert len(asked) > 20 and sum(asked) == total
+    # 4096 bytes of records of at least 31 + 12 bytes each: never more than ~96 messages.
+    assert max(asked) <= 4096 // 43 + 1
+    assert_logs_equal(read_log(path), trial_log)
+    # The eager reference: every payload encoded up front, one chunk (same file with CHUNK_SIZE big).
+    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 1 << 30)
+    one = tmp_path / "one.mcap"
+    write_log(one, trial_log)
+    with open(one, "rb") as f:
+        assert make_reader(f).get_summary().statistics.chunk_count == 1
+    assert_logs_equal(read_log(one), trial_log)
+
+
+def test_reader_transform_sees_bounded_batches(tmp_path, trial_log, monkeypatch):
+    """With a transform, read_mcap hands over one chunk's messages at a time (indexed files) or
+    _LINEAR_BATCH messages at a time (files without indexes), and keeps no payloads."""
+    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 4096)
+    path = tmp_path / "chunky.mcap"
+    write_log(path, trial_log)
+    sizes: list[int] = []
+
+    def count(channel, schema, log_time, payloads):
+        sizes.append(len(log_time))
+        return len(payloads)
+
+    contents = mcap_io.read_mcap(path, transform=count)
+    assert max(sizes) <= 4096 // 43 + 1
+    for data in contents.channels.values():
+        assert len(data.payloads) == 0 and sum(data.parts) == len(data.log_time)
+    # An unindexed file (mcap's writer without indexes) is read linearly, in batches.
+    monkeypatch.setattr(mcap_io, "_LINEAR_BATCH", 7)
+    bare = tmp_path / "bare.mcap"
+    with open(bare, "wb") as f:
+        w = Writer(f, index_types=IndexType.NONE, use_summary_offsets=False, use_chunking=False)
+        w.start("ros2", "test")
+        sid = w.register_schema(topics.WRENCH_STAMPED, "ros2msg", msgdefs.schema_data(topics.WRENCH_STAMPED))
+        cid = w.register_channel("/w", "cdr", sid)
+        rows = cdr.encode(topics.WRENCH_STAMPED, np.ones((30, 6)), np.arange(30) + 10**9)
+        for i, row in enumerate(rows):
+            w.add_message(cid, 10**9 + i, row.tobytes(), 10**9 + i)
+        w.finish()
+    sizes.clear()
+    contents = mcap_io.read_mcap(bare, transform=count)
+    assert sizes == [7, 7, 7, 7, 2] and contents.channels[cid].parts == sizes
+
+
+def test_batch_errors_number_messages_over_the_topic(tmp_path, trial_log, monkeypatch):
+    """A bad payload deep in a long topic is named by its place in the topic, not in its batch."""
+    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 4096)
+    bad = TrialLog(series={"ee_pose": trial_log.series["ee_pose"], "wrench": trial_log.series["wrench"]},
+                   metadata=trial_log.metadata)
+    path = tmp_path / "bad.mcap"
+    write_log(path, bad)
+    n = len(bad.series["wrench"])
+    # The check fails for the topic's last message only when it is given the topic's numbering.
+    monkeypatch.setattr(cdr, "_check_encapsulation", _fail_at(n - 1))
+    with pytest.raises(InputError, match=rf"/cutlab/wrench: .*message {n - 1}\b"):
+        read_log(path)
+
+
+def _fail_at(index: int):
+    def check(rows, idx, schema_name):
+        hit = np.flatnonzero(idx == index)
+        if hit.size:
+            raise ValueError(f"{schema_name}: message {idx[hit[0]]}: encapsulation header is bad")
+    return check

@@ -2,8 +2,9 @@
 folder (``metadata.yaml`` plus ``.mcap`` storage files).
 
 Messages must be CDR with ``ros2msg`` (or ``ros2idl``) schemas; schema names may be ``pkg/msg/Type``
-or ``pkg/Type``. Only the topics that become roles are decoded, in bulk with
-:mod:`cutlab.logs.cdr` (frame_ids may differ in length between messages).
+or ``pkg/Type``. The topics of the types roles take are decoded in bulk with :mod:`cutlab.logs.cdr`
+(frame_ids may differ in length between messages) a chunk at a time as they are read, so that a
+long recording's payloads are never all in memory: what is held is the decoded arrays.
 
 Which topic is which role:
 
@@ -39,7 +40,7 @@ import yaml
 
 from cutlab.errors import InputError
 from cutlab.logs import cdr, topics
-from cutlab.logs.mcap_io import McapContents, input_errors, join_payloads, read_mcap, take_payloads
+from cutlab.logs.mcap_io import McapContents, input_errors, read_mcap
 from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Series, TrialLog
 
 PathLike = str | os.PathLike
@@ -79,6 +80,21 @@ def _supported(channel: Any, schema: Any) -> bool:
     return schema is not None and _type_name(schema.name) in cdr.MESSAGE_TYPES
 
 
+def _decoder(numbered: dict[str, int]) -> Any:
+    """The read transform: each batch of a supported channel decoded into a
+    :class:`~cutlab.logs.cdr.Batch`; ``numbered`` (topic -> messages so far) numbers messages in
+    errors over batches and files."""
+
+    def transform(channel: Any, schema: Any, log_time: np.ndarray, payloads: Any) -> cdr.Batch:
+        first = numbered.get(channel.topic, 0)
+        numbered[channel.topic] = first + len(log_time)
+        if channel.message_encoding != topics.MESSAGE_ENCODING:
+            return cdr.Batch(None)  # refused if it becomes a role (_decode_role)
+        return cdr.decode_batch(_type_name(schema.name), payloads, first)
+
+    return transform
+
+
 @dataclass
 class _Topic:
     """One topic of the recording, over all its channels and storage files."""
@@ -89,7 +105,7 @@ class _Topic:
     mixed: bool = False  # channels of several types or encodings: never a role
     count: int = 0
     log_time: list[np.ndarray] = field(default_factory=list)
-    payloads: list[Any] = field(default_factory=list)
+    parts: list[cdr.Batch] = field(default_factory=list)
 
 
 @dataclass
@@ -174,15 +190,30 @@ def _add_file(found: dict[str, _Topic], contents: McapContents, name: str) -> No
             continue
         topic = found[topic_name]
         topic.count += sum(len(d.log_time) for d in parts)
-        t = np.concatenate([d.log_time for d in parts])
-        payloads = join_payloads([d.payloads for d in parts])
-        if len(parts) > 1:
+        if topic.mixed:  # never a role: its messages are not kept
+            topic.log_time, topic.parts = [], []
+        elif len(parts) == 1:
+            topic.log_time.append(parts[0].log_time)
+            topic.parts += parts[0].parts
+        else:
             # One topic on several channels of one file: their interleaving is lost, log time
             # is the best order there is.
+            t = np.concatenate([d.log_time for d in parts])
             order = np.argsort(t, kind="stable")
-            t, payloads = t[order], take_payloads(payloads, order)
-        topic.log_time.append(t)
-        topic.payloads.append(payloads)
+            topic.log_time.append(t[order])
+            topic.parts.append(_reordered([p for d in parts for p in d.parts], order))
+        for d in parts:  # the topic holds the batches now (each is freed once copied)
+            d.parts = []
+
+
+def _reordered(parts: list[cdr.Batch], order: np.ndarray) -> cdr.Batch:
+    """The parts as one, its messages in ``order``."""
+    bad = [p for p in parts if p.values is None]
+    if bad:
+        return bad[0]
+    stamps = None if any(p.stamp_ns is None for p in parts) else np.concatenate([p.stamp_ns for p in parts])
+    return cdr.Batch(np.concatenate([p.values for p in parts])[order],
+                 None if stamps is None else stamps[order], frozenset().union(*(p.frames for p in parts)))
 
 
 def _listing(found: dict[str, _Topic]) -> str:
@@ -272,26 +303,27 @@ class _Decoded:
 
 
 def _decode_role(name: str, role: str, topic: _Topic) -> _Decoded:
-    """One role's series from its topic's messages."""
+    """One role's series from its topic's decoded batches (each batch freed once copied: peak
+    memory is the series plus one batch)."""
     if topic.message_encoding != topics.MESSAGE_ENCODING:
         raise InputError(
             f"{name}: topic {topic.name}: message encoding {topic.message_encoding!r} is not "
             f"supported (expected {topics.MESSAGE_ENCODING!r})"
         )
-    log_time = np.concatenate(topic.log_time) if topic.log_time else np.empty(0, np.int64)
-    try:
-        decoded = cdr.decode(topic.type, join_payloads(topic.payloads))
-    except ValueError as exc:
-        raise InputError(f"{name}: topic {topic.name}: undecodable {topic.type} message: {exc}") from None
-    stamps = decoded.stamp_ns
-    use_header = stamps is not None and len(stamps) > 0 and bool(np.all(stamps > 0))
-    values = decoded.values
-    position_only = topic.type in _POSITION_TYPES and ROLE_WIDTHS[role] == 7
+    for part in topic.parts:
+        if part.values is None:
+            raise InputError(f"{name}: topic {topic.name}: undecodable {topic.type} message: "
+                             f"{part.error or 'not CDR'}")
+    width = ROLE_WIDTHS[role]
+    position_only = topic.type in _POSITION_TYPES and width == 7
+    values, stamps, frames = cdr.join_batches(topic.parts, width)
     if position_only:
-        values = np.hstack([values, np.broadcast_to(_IDENTITY, (len(values), 4))])
-    frames = sorted(set(decoded.frame_id.tolist())) if decoded.frame_id is not None else []
+        values[:, 3:] = _IDENTITY
+    log_time = np.concatenate(topic.log_time) if topic.log_time else np.empty(0, np.int64)
+    topic.log_time = []
+    use_header = stamps is not None and len(stamps) > 0 and bool(np.all(stamps > 0))
     return _Decoded(
-        Series(stamps if use_header else log_time, np.ascontiguousarray(values)),
+        Series(stamps if use_header else log_time, values),
         "header" if use_header else "log",
         frames,
         position_only,
@@ -337,10 +369,13 @@ def read_ros2(
         topic_map = _check_map(name, topic_map)
         found: dict[str, _Topic] = {}
         digests = []
+        decode = _decoder({})
         for file, file_name in source.files:
-            contents = read_mcap(file, want=_supported, side_records=False, digest=True, name=file_name)
+            contents = read_mcap(file, want=_supported, side_records=False, digest=True, name=file_name,
+                                 transform=decode)
             digests.append(contents.sha256)
             _add_file(found, contents, file_name)
+            del contents
         roles = _assign_roles(name, found, topic_map)
         decoded = {role: _decode_role(name, role, found[topic]) for role, topic in roles.items()}
         metadata: dict[str, Any] = {

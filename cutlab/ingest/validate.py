@@ -34,12 +34,26 @@ VALUE_BOUNDS: dict[str, tuple[float, ...]] = {
 }
 
 
+#: Samples checked at a time: a long log's temporaries (|values|, masks) stay a few MB.
+_BLOCK = 1 << 16
+
+
+def _first(rows: int, bad_in: Any) -> int | None:
+    """The first sample ``i`` for which ``bad_in(slice)`` (a bool mask of the slice's samples) is
+    true, checking ``_BLOCK`` samples at a time; None when there is none."""
+    for a in range(0, rows, _BLOCK):
+        bad = np.flatnonzero(bad_in(slice(a, min(a + _BLOCK, rows))))
+        if bad.size:
+            return a + int(bad[0])
+    return None
+
+
 def _check_bounds(origin: str, role: str, values: np.ndarray) -> None:
     """Values within :data:`VALUE_BOUNDS` (first offending sample and column named)."""
     bounds = np.asarray(VALUE_BOUNDS[role])
-    over = np.abs(values) > bounds
-    if over.any():
-        i, j = np.argwhere(over)[0]
+    i = _first(len(values), lambda s: (np.abs(values[s]) > bounds).any(axis=1))
+    if i is not None:
+        j = int(np.flatnonzero(np.abs(values[i]) > bounds)[0])
         raise InputError(f"{origin}: '{role}' column {j} is {values[i, j]:.6g} at sample {i}, beyond the "
                          f"physical bound ±{bounds[j]:g} (cutlab.ingest.validate.VALUE_BOUNDS)")
 
@@ -63,16 +77,17 @@ def _check_series(origin: str, label: str, series: Any, widths: tuple[int, ...])
         raise InputError(f"{origin}: '{label}' has width {values.shape[1]}, expected {expected}")
     if len(t) < 2:
         raise InputError(f"{origin}: '{label}' has {len(t)} sample(s), at least 2 are needed")
-    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
-    if bad.size:
-        raise InputError(f"{origin}: NaN or infinite value in '{label}' at sample {bad[0]}")
-    t = t.astype(np.int64)
-    bad = np.flatnonzero((t < 0) | (t > _MAX_T_NS))
-    if bad.size:
-        raise InputError(f"{origin}: timestamp out of range in '{label}' at sample {bad[0]}")
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        raise InputError(f"{origin}: timestamps not monotonic in '{label}' at sample {bad[0] + 1}")
+    bad = _first(len(values), lambda s: ~np.isfinite(values[s]).all(axis=1))
+    if bad is not None:
+        raise InputError(f"{origin}: NaN or infinite value in '{label}' at sample {bad}")
+    t = t.astype(np.int64, copy=False)
+    bad = _first(len(t), lambda s: (t[s] < 0) | (t[s] > _MAX_T_NS))
+    if bad is not None:
+        raise InputError(f"{origin}: timestamp out of range in '{label}' at sample {bad}")
+    # Sample i + 1 against sample i: blocks overlap by one sample.
+    bad = _first(len(t) - 1, lambda s: t[s.start + 1 : s.stop + 1] <= t[s])
+    if bad is not None:
+        raise InputError(f"{origin}: timestamps not monotonic in '{label}' at sample {bad + 1}")
     rate = (len(t) - 1) / ((t[-1] - t[0]) * 1e-9)
     if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
         raise InputError(

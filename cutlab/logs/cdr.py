@@ -295,13 +295,15 @@ def _rows_by_length(payloads: Sequence[bytes]) -> list[tuple[np.ndarray, np.ndar
     return groups
 
 
-def decode(schema_name: str, payloads: Sequence[bytes] | np.ndarray) -> Decoded:
+def decode(schema_name: str, payloads: Sequence[bytes] | np.ndarray, first_index: int = 0) -> Decoded:
     """Decode N payloads of one type at once.
 
     Args:
         schema_name: one of :data:`MESSAGE_TYPES` (``pkg/Type`` accepted).
         payloads: a sequence of N raw payloads (bytes-like), or an ``N x length`` uint8 array.
             Lengths (that is, frame_id lengths) may differ between messages.
+        first_index: the number errors give the first payload ("message {i}"), for a caller
+            decoding a long topic a batch at a time.
 
     Returns:
         The decoded arrays, in the order of ``payloads``.
@@ -321,8 +323,9 @@ def decode(schema_name: str, payloads: Sequence[bytes] | np.ndarray) -> Decoded:
     if n == 0:
         return _empty(mtype)
     if len(groups) == 1:
-        return _decode_rows(groups[0][1], mtype, groups[0][0])
-    return _merge(mtype, n, [(index, _decode_rows(rows, mtype, index)) for index, rows in groups])
+        return _decode_rows(groups[0][1], mtype, groups[0][0] + first_index)
+    return _merge(mtype, n, [(index, _decode_rows(rows, mtype, index + first_index))
+                             for index, rows in groups])
 
 
 def _empty(mtype: MessageType) -> Decoded:
@@ -345,3 +348,79 @@ def _merge(mtype: MessageType, n: int, parts: list[tuple[np.ndarray, Decoded]]) 
             out.sec[index], out.nanosec[index] = part.sec, part.nanosec
             out.frame_id[index] = part.frame_id
     return out
+
+
+@dataclass
+class Batch:
+    """One batch of a channel's messages, decoded as it was read (its payloads are not kept), for
+    readers that bound memory by decoding a chunk at a time (:func:`cutlab.logs.mcap_io.read_mcap`
+    with a ``transform``).
+
+    Attributes:
+        values: ``n x k`` float64, or None when the batch did not decode (see ``error``).
+        stamp_ns: ``n`` int64 header stamps, for stamped types (else None).
+        frames: the distinct frame_ids of the batch.
+        error: why it did not decode.
+    """
+
+    values: np.ndarray | None
+    stamp_ns: np.ndarray | None = None
+    frames: frozenset[str] = frozenset()
+    error: str | None = None
+
+
+def decode_batch(schema_name: str, payloads: Sequence[bytes] | np.ndarray, first_index: int = 0) -> Batch:
+    """:func:`decode` as a :class:`Batch`: a payload that does not decode gives a batch holding
+    the error (raised by the caller if, and when, the topic is used)."""
+    try:
+        decoded = decode(schema_name, payloads, first_index)
+    except ValueError as exc:
+        return Batch(None, error=str(exc))
+    frames = frozenset(decoded.frame_id.tolist()) if decoded.frame_id is not None else frozenset()
+    return Batch(decoded.values, decoded.stamp_ns, frames)
+
+
+#: Bytes of batches copied by :func:`join_batches` between returns of their memory to the system.
+_TRIM_BYTES = 64 * 1024 * 1024
+
+
+def join_batches(
+    batches: list[Batch], width: int | None = None
+) -> tuple[np.ndarray, np.ndarray | None, list[str]]:
+    """Concatenate decoded batches, emptying ``batches`` as it goes: each batch is freed once
+    copied, and the freed memory returned to the system (:mod:`cutlab.memory`), so that the peak is
+    the result plus one batch rather than twice the result.
+
+    Args:
+        batches: decoded batches (``values`` not None), in message order; emptied.
+        width: columns of the result (default: the batches' width); the batches fill the first
+            ones, the rest are left for the caller to fill.
+
+    Returns:
+        ``(values N x width, stamp_ns N or None when a batch has no stamps, sorted frame_ids)``.
+    """
+    from cutlab.memory import return_free_memory
+
+    n = sum(len(b.values) for b in batches)
+    k = batches[0].values.shape[1] if batches else 0
+    values = np.empty((n, k if width is None else width), np.float64)
+    stamps = np.empty(n, np.int64) if all(b.stamp_ns is not None for b in batches) else None
+    frames: set[str] = set()
+    at = freed = 0
+    batches.reverse()  # popped from the end, in message order
+    while batches:
+        batch = batches.pop()
+        m = len(batch.values)
+        values[at : at + m, : batch.values.shape[1]] = batch.values
+        if stamps is not None:
+            stamps[at : at + m] = batch.stamp_ns
+        frames |= batch.frames
+        at += m
+        freed += batch.values.nbytes
+        del batch
+        if freed > _TRIM_BYTES:
+            return_free_memory()
+            freed = 0
+    return_free_memory()
+    return values, stamps, sorted(frames)
+

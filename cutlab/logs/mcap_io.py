@@ -2,7 +2,8 @@
 
 Writing (:func:`encode_mcap`): every stream is a topic with ``n`` fixed-size encoded payloads and
 ``n`` log times, each on its own clock. The messages of all streams are merged in log-time order
-(ties: stream order) and laid out with numpy, never one Python call per message:
+(ties: stream order) and laid out with numpy a chunk at a time, never one Python call per message
+and never the whole file in memory:
 ``mcap.writer.Writer.add_message`` costs ~3.5 us per message, more than the whole budget of a
 6,000-sample trial (see ``benchmarks/bench_trial_log.py``). The file is:
 
@@ -32,7 +33,7 @@ import mmap
 import os
 import struct
 import zlib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -65,6 +66,8 @@ from cutlab.errors import InputError
 MAGIC = b"\x89MCAP0\r\n"
 #: Uncompressed bytes per chunk (as mcap's own writer): small enough for partial reads.
 CHUNK_SIZE = 1024 * 1024
+#: Bytes hashed between page releases when a file is digested (see ``_Pages``).
+_DIGEST_PIECE = 64 * 1024 * 1024
 # Level 1: on trial data it compresses as well as the default level 3 in about half the time.
 _ZSTD_LEVEL = 1
 
@@ -98,14 +101,16 @@ class Stream:
         schema_name: ``pkg/msg/Type``; the channel's schema.
         schema_data: the schema's definition text (UTF-8).
         log_time: ``n`` int64 log times (ns), non-decreasing and >= 0; also the publish times.
-        payloads: ``n x P`` uint8, row i the encoded payload of message i.
+        payloads: ``n x P`` uint8, row i the encoded payload of message i: an array, or any
+            object with ``shape`` ``(n, P)`` whose ``[a:b]`` gives rows ``a..b-1`` as such an
+            array (:class:`cutlab.logs.trial_mcap` encodes a series' rows only when asked).
     """
 
     topic: str
     schema_name: str
     schema_data: bytes
     log_time: np.ndarray
-    payloads: np.ndarray
+    payloads: Any
 
 
 @dataclass
@@ -118,7 +123,9 @@ class AttachmentData:
 
 
 class _FileBuilder:
-    """Collects the file's bytes as a list of buffers, tracking offset and data-section CRC."""
+    """Collects the file's bytes as a list of buffers, tracking offset and data-section CRC; the
+    writer takes the buffers as it goes (:meth:`take`), so that a long log is never whole in memory.
+    """
 
     def __init__(self) -> None:
         self.parts: list[Any] = []
@@ -141,65 +148,79 @@ class _FileBuilder:
         data = builder.end()
         return self.add(data), len(data)
 
+    def take(self) -> list[Any]:
+        """The buffers added since the last call."""
+        parts, self.parts = self.parts, []
+        return parts
+
 
 @dataclass
-class _Messages:
-    """All message records of a file in log-time order, as one byte string.
+class _Order:
+    """Where every message goes in the file, without its bytes (those are built a chunk at a time).
 
     Attributes:
-        data: the concatenated Message records.
-        channel: ``M`` channel id of each message.
+        channel: ``M`` uint16 channel id of each message, in file order.
         log_time: ``M`` int64 log times (non-decreasing).
-        offset: ``M + 1`` int64 offsets of the records in ``data`` (the last is its length).
+        offset: ``M + 1`` int64 offsets of the records in the concatenation of all Message
+            records (the last is its length).
+        widths: record length of each stream's messages (streams have fixed-size payloads).
     """
 
-    data: np.ndarray
     channel: np.ndarray
     log_time: np.ndarray
     offset: np.ndarray
+    widths: np.ndarray
 
 
-def _merge_messages(streams: Sequence[Stream]) -> _Messages:
-    """Merge the streams' messages by log time (ties: stream order) into Message records.
-
-    Each message is first placed in a row of a ``M x (longest record)`` array, then the rows'
-    used bytes are packed by a boolean mask: two vectorised copies in all.
-    """
+def _merge_order(streams: Sequence[Stream]) -> _Order:
+    """Merge the streams' messages by log time (ties: stream order)."""
     counts = np.array([len(s.log_time) for s in streams], dtype=np.int64)
     n = int(counts.sum())
     channel = np.repeat(np.arange(1, len(streams) + 1, dtype=np.uint16), counts)
     times = np.concatenate([s.log_time for s in streams] + [np.empty(0, np.int64)])
-    sequence = np.concatenate([np.arange(c, dtype=np.uint64) for c in counts] + [np.empty(0, np.uint64)])
     # lexsort is stable: equal (time, channel) keeps the stream's own order.
     order = np.lexsort((channel, times))
     channel, times = channel[order], times[order]
+    del order  # M int64: the largest temporary of a long log
     widths = np.array([_MESSAGE_HEAD_SIZE + s.payloads.shape[1] for s in streams], np.int64)
-    record_len = widths[channel.astype(np.intp) - 1]
     offset = np.zeros(n + 1, np.int64)
-    np.cumsum(record_len, out=offset[1:])
+    np.cumsum(widths[channel.astype(np.intp) - 1], out=offset[1:])
+    return _Order(channel, times, offset, widths)
 
+
+def _records(streams: Sequence[Stream], order: _Order, a: int, b: int, done: list[int]) -> np.ndarray:
+    """The Message records of messages ``[a, b)`` of the file, as uint8.
+
+    ``done[s]`` counts the messages of stream ``s`` before ``a`` and is advanced: a stream's
+    messages in the window are the next ones of that stream, so its payloads are asked for by one
+    slice (a lazy stream encodes only those). Each message is placed in a row of a
+    ``n x (longest record)`` array, then the rows' used bytes are packed by a boolean mask.
+    """
+    channel = order.channel[a:b]
+    n = b - a
+    record_len = order.widths[channel.astype(np.intp) - 1]
     head = np.empty(n, _MESSAGE_HEAD)
     head["opcode"] = Opcode.MESSAGE
     head["length"] = record_len - 9
     head["channel_id"] = channel
-    head["sequence"] = sequence[order].astype(np.uint32)  # the index in its stream (wraps)
-    head["log_time"] = times
-    head["publish_time"] = times
-    row_width = int(widths.max()) if len(widths) else _MESSAGE_HEAD_SIZE
+    head["log_time"] = order.log_time[a:b]
+    head["publish_time"] = head["log_time"]
+    sequence = np.empty(n, np.int64)
+    row_width = int(order.widths.max())
     rows = np.empty((n, row_width), np.uint8)
+    for s, (stream, width) in enumerate(zip(streams, order.widths.tolist(), strict=True)):
+        mine = channel == s + 1
+        k = int(np.count_nonzero(mine))
+        if k:
+            rows[mine, _MESSAGE_HEAD_SIZE:width] = stream.payloads[done[s] : done[s] + k]
+            sequence[mine] = np.arange(done[s], done[s] + k)
+            done[s] += k
+    head["sequence"] = sequence.astype(np.uint32)  # the index in its stream (wraps)
     rows[:, :_MESSAGE_HEAD_SIZE] = head.view(np.uint8).reshape(n, _MESSAGE_HEAD_SIZE)
-    position = np.empty(n, np.int64)  # row of each stream message in the merged order
-    position[order] = np.arange(n)
-    start = 0
-    for stream, width, count in zip(streams, widths, counts, strict=True):
-        rows[position[start : start + count], _MESSAGE_HEAD_SIZE:width] = stream.payloads
-        start += count
     if np.all(record_len == row_width):
-        data = rows.reshape(-1)
-    else:
-        used = np.arange(row_width) < widths[:, None]  # per channel: the bytes of its records
-        data = rows[np.take(used, channel.astype(np.intp) - 1, axis=0)]
-    return _Messages(data, channel, times, offset)
+        return rows.reshape(-1)
+    used = np.arange(row_width) < order.widths[:, None]  # per channel: the bytes of its records
+    return rows[np.take(used, channel.astype(np.intp) - 1, axis=0)]
 
 
 def _message_index(channel_id: int, times: np.ndarray, offsets: np.ndarray) -> bytes:
@@ -210,49 +231,49 @@ def _message_index(channel_id: int, times: np.ndarray, offsets: np.ndarray) -> b
     return struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + len(body), channel_id, len(body)) + body
 
 
-def _write_chunks(out: _FileBuilder, msgs: _Messages, n_channels: int) -> list[ChunkIndex]:
-    """Append the chunks (whole messages, about CHUNK_SIZE bytes each) and message indexes."""
-    n = len(msgs.channel)
-    starts = msgs.offset[:-1]
+def _write_chunks(out: _FileBuilder, streams: Sequence[Stream], order: _Order) -> Iterator[ChunkIndex]:
+    """Append the chunks (whole messages, about CHUNK_SIZE bytes each) and message indexes,
+    yielding each chunk's index once its bytes are in ``out`` (so that the caller can pass them
+    on before the next chunk is built)."""
+    n = len(order.channel)
+    starts = order.offset[:-1]
     # A chunk holds the messages that start in its CHUNK_SIZE window of the record bytes.
-    firsts = np.searchsorted(starts, np.arange(0, int(msgs.offset[-1]), CHUNK_SIZE))
+    firsts = np.searchsorted(starts, np.arange(0, int(order.offset[-1]), CHUNK_SIZE))
     bounds = np.unique(np.append(firsts, n))
     compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
-    indexes = []
+    done = [0] * len(streams)
     for a, b in itertools.pairwise(bounds.tolist()):
-        data = msgs.data[msgs.offset[a] : msgs.offset[b]]
+        data = _records(streams, order, a, b, done)
         chunk = Chunk(
             compression="zstd",
             data=compressor.compress(data),
-            message_start_time=int(msgs.log_time[a]),
-            message_end_time=int(msgs.log_time[b - 1]),
+            message_start_time=int(order.log_time[a]),
+            message_end_time=int(order.log_time[b - 1]),
             uncompressed_crc=zlib.crc32(data),
             uncompressed_size=data.nbytes,
         )
+        del data
         start, length = out.add_records(chunk)
         index_start = out.offset
-        channel = msgs.channel[a:b]
+        channel = order.channel[a:b]
         local = starts[a:b] - starts[a]
         offsets = {}
-        for channel_id in range(1, n_channels + 1):
+        for channel_id in range(1, len(streams) + 1):
             mine = channel == channel_id
             if mine.any():
-                entry = _message_index(channel_id, msgs.log_time[a:b][mine], local[mine])
+                entry = _message_index(channel_id, order.log_time[a:b][mine], local[mine])
                 offsets[channel_id] = out.add(entry)
-        indexes.append(
-            ChunkIndex(
-                message_start_time=chunk.message_start_time,
-                message_end_time=chunk.message_end_time,
-                chunk_start_offset=start,
-                chunk_length=length,
-                message_index_offsets=offsets,
-                message_index_length=out.offset - index_start,
-                compression=chunk.compression,
-                compressed_size=len(chunk.data),
-                uncompressed_size=chunk.uncompressed_size,
-            )
+        yield ChunkIndex(
+            message_start_time=chunk.message_start_time,
+            message_end_time=chunk.message_end_time,
+            chunk_start_offset=start,
+            chunk_length=length,
+            message_index_offsets=offsets,
+            message_index_length=out.offset - index_start,
+            compression=chunk.compression,
+            compressed_size=len(chunk.data),
+            uncompressed_size=chunk.uncompressed_size,
         )
-    return indexes
 
 
 def _summary(out: _FileBuilder, groups: list[tuple[int, list[McapRecord]]]) -> None:
@@ -312,8 +333,10 @@ def encode_mcap(
     library: str,
     schema_encoding: str,
     message_encoding: str,
-) -> list[Any]:
-    """The complete MCAP file as a list of buffers.
+) -> Iterator[Any]:
+    """The complete MCAP file as buffers, produced a chunk at a time (peak memory: the streams'
+    arrays, about 18 bytes per message of ordering, and one chunk; a stream's ``payloads`` may
+    be a lazy object that encodes the rows asked for, see :class:`Stream`).
 
     Args:
         streams: the topics, in channel order (also the order of messages with equal log times).
@@ -325,14 +348,17 @@ def encode_mcap(
     out.add_records(Header(profile=profile, library=library))
     schemas, channels = _schemas_and_channels(streams, schema_encoding, message_encoding)
     out.add_records(*schemas, *channels)
-    msgs = _merge_messages(streams)
-    chunk_indexes = _write_chunks(out, msgs, len(channels))
+    order = _merge_order(streams)
+    chunk_indexes = []
+    for index in _write_chunks(out, streams, order):
+        chunk_indexes.append(index)
+        yield from out.take()
     metadata_indexes = []
     for name in sorted(metadata):
         offset, length = out.add_records(Metadata(name=name, metadata=metadata[name]))
         metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
-    t0 = int(msgs.log_time[0]) if len(msgs.log_time) else 0
-    t1 = int(msgs.log_time[-1]) if len(msgs.log_time) else 0
+    t0 = int(order.log_time[0]) if len(order.log_time) else 0
+    t1 = int(order.log_time[-1]) if len(order.log_time) else 0
     attachment_indexes = []
     for a in attachments:
         record = Attachment(
@@ -351,9 +377,9 @@ def encode_mcap(
             )
         )
     out.add_records(DataEnd(data_section_crc=out.crc))
-    counts = np.bincount(msgs.channel, minlength=len(channels) + 1)
+    counts = np.bincount(order.channel, minlength=len(channels) + 1)
     stats = Statistics(
-        message_count=len(msgs.channel),
+        message_count=len(order.channel),
         schema_count=len(schemas),
         channel_count=len(channels),
         attachment_count=len(attachment_indexes),
@@ -374,11 +400,12 @@ def encode_mcap(
             (Opcode.METADATA_INDEX, metadata_indexes),
         ],
     )
-    return out.parts
+    yield from out.take()
 
 
-def write_atomic(path: PathLike, parts: Sequence[bytes]) -> str:
-    """Write ``parts`` to ``path`` atomically and durably (:mod:`cutlab.atomic`); returns sha256.
+def write_atomic(path: PathLike, parts: Iterable[bytes]) -> str:
+    """Write ``parts`` to ``path`` atomically and durably (:mod:`cutlab.atomic`), consuming them
+    one at a time; returns sha256.
 
     On any failure the temporary is removed and ``path`` is left as it was.
     """
@@ -397,13 +424,17 @@ class ChannelData:
     Attributes:
         channel, schema: the records (``schema`` None for schemaless channels).
         log_time: ``n`` int64 log times.
-        payloads: ``n x P`` uint8 when all payloads have one length, else a list of bytes.
+        payloads: ``n x P`` uint8 when all payloads have one length, else a list of bytes; empty
+            when :func:`read_mcap` was given a ``transform``.
+        parts: with a ``transform``, what it returned for each batch of messages, in order (the
+            payloads themselves are not kept).
     """
 
     channel: Channel
     schema: Schema | None
     log_time: np.ndarray
     payloads: np.ndarray | list[bytes]
+    parts: list[Any] = field(default_factory=list)
 
 
 @dataclass
@@ -517,10 +548,12 @@ def _gather(chunk: np.ndarray, channel_id: int, entries: np.ndarray) -> tuple[np
         raise _Malformed(f"message index of channel {channel_id} does not match its chunk")
     sizes = length - _MESSAGE_FIXED
     starts = offsets + _MESSAGE_HEAD_SIZE
+    # A copy: a view of the field would keep every message's 31-byte head alive.
+    log_time = head["log_time"].astype(np.int64)
     if sizes.size and np.all(sizes == sizes[0]):
-        return head["log_time"], _rows_at(chunk, starts, int(sizes[0]))
+        return log_time, _rows_at(chunk, starts, int(sizes[0]))
     raw = chunk.tobytes()
-    return head["log_time"], [raw[s : s + n] for s, n in zip(starts, sizes, strict=True)]
+    return log_time, [raw[s : s + n] for s, n in zip(starts, sizes, strict=True)]
 
 
 def join_payloads(parts: Sequence[np.ndarray | list[bytes]]) -> np.ndarray | list[bytes]:
@@ -543,15 +576,61 @@ def take_payloads(payloads: np.ndarray | list[bytes], order: np.ndarray) -> np.n
 
 
 _Want = Callable[[Channel, Schema | None], bool]
+#: ``(channel, schema, log_time n, payloads) -> part``: applied to each batch of a wanted
+#: channel's messages as they are read (a chunk's worth, or :data:`_LINEAR_BATCH` messages).
+Transform = Callable[[Channel, Schema | None, np.ndarray, Any], Any]
+#: Messages per channel gathered before a transform is applied, when a file is read linearly.
+_LINEAR_BATCH = 1 << 16
 
 
-def _indexed_channels(buf: memoryview, summary: Any, want: _Want) -> dict[int, ChannelData] | None:
+class _Gathered:
+    """One wanted channel's messages as they are read: payload batches, or their transforms."""
+
+    def __init__(self, channel: Channel, schema: Schema | None, transform: Transform | None):
+        self.channel, self.schema, self.transform = channel, schema, transform
+        self.times: list[np.ndarray] = []
+        self.parts: list[Any] = []
+
+    def add(self, log_time: np.ndarray, payloads: Any) -> None:
+        self.times.append(log_time)
+        self.parts.append(payloads if self.transform is None
+                          else self.transform(self.channel, self.schema, log_time, payloads))
+
+    def result(self) -> ChannelData:
+        t = np.concatenate(self.times).astype(np.int64, copy=False) if self.times else np.empty(0, np.int64)
+        if self.transform is not None:
+            return ChannelData(self.channel, self.schema, t, [], self.parts)
+        return ChannelData(self.channel, self.schema, t, join_payloads(self.parts))
+
+
+class _Pages:
+    """Gives the pages of a read-only file mapping back once they are read: without this a long
+    file's every page stays resident (and counted in the process's RSS) until it is closed."""
+
+    def __init__(self, mm: mmap.mmap):
+        self.mm = mm
+
+    def release(self, start: int, end: int) -> None:
+        advice = getattr(mmap, "MADV_DONTNEED", None)
+        start -= start % mmap.PAGESIZE
+        if advice is None or end <= start:
+            return
+        with contextlib.suppress(OSError, ValueError):
+            self.mm.madvise(advice, start, min(end, len(self.mm)) - start)
+
+
+def _indexed_channels(
+    buf: memoryview, summary: Any, want: _Want, transform: Transform | None, pages: _Pages
+) -> dict[int, ChannelData] | None:
     """Every wanted channel's messages via the chunk and message indexes, or None when the
-    indexes do not cover every message (then the caller reads linearly)."""
+    indexes do not cover every message (then the caller reads linearly). One chunk and its
+    message indexes are held at a time."""
     if summary.statistics is None:
         return None
     wanted = {c for c, ch in summary.channels.items() if want(ch, summary.schemas.get(ch.schema_id))}
-    per_chunk: list[tuple[ChunkIndex, dict[int, np.ndarray]]] = []
+    # First only the index sizes (to check they cover every message), then the entries chunk by
+    # chunk: a long file's entries (16 bytes a message) are never all held.
+    per_chunk: list[tuple[ChunkIndex, dict[int, tuple[int, int]]]] = []
     total = 0
     for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
         entries = {}
@@ -561,57 +640,65 @@ def _indexed_channels(buf: memoryview, summary: Any, want: _Want) -> dict[int, C
             n = _message_index_size(buf, at, channel_id)
             total += n
             if channel_id in wanted and n:
-                entries[channel_id] = _read_message_index(buf, at, n)
+                entries[channel_id] = (at, n)
         per_chunk.append((index, entries))
     if total != summary.statistics.message_count:
         return None
-    times: dict[int, list[np.ndarray]] = {c: [] for c in wanted}
-    parts: dict[int, list[Any]] = {c: [] for c in wanted}
+    gathered = {
+        c: _Gathered(summary.channels[c], summary.schemas.get(summary.channels[c].schema_id), transform)
+        for c in sorted(wanted)
+    }
     for index, entries in per_chunk:
         if not entries:
             continue
         chunk = _read_chunk(buf, index)
-        for channel_id, e in entries.items():
-            t, p = _gather(chunk, channel_id, e)
-            times[channel_id].append(t)
-            parts[channel_id].append(p)
-    out = {}
-    for channel_id in sorted(wanted):
-        channel = summary.channels[channel_id]
-        t = np.concatenate(times[channel_id]) if times[channel_id] else np.empty(0, np.uint64)
-        out[channel_id] = ChannelData(
-            channel,
-            summary.schemas.get(channel.schema_id),
-            t.astype(np.int64),
-            join_payloads(parts[channel_id]),
-        )
-    return out
+        for channel_id, (at, n) in entries.items():
+            gathered[channel_id].add(*_gather(chunk, channel_id, _read_message_index(buf, at, n)))
+        del chunk
+        pages.release(index.chunk_start_offset,
+                      index.chunk_start_offset + index.chunk_length + index.message_index_length)
+    return {c: g.result() for c, g in gathered.items()}
 
 
 def _linear_channels(
-    reader: SeekingReader, summary: Any, want: _Want, seen: dict[int, tuple[Channel, Schema | None]]
+    reader: SeekingReader,
+    summary: Any,
+    want: _Want,
+    seen: dict[int, tuple[Channel, Schema | None]],
+    transform: Transform | None,
 ) -> dict[int, ChannelData]:
     """Fallback for files without complete indexes: the wanted channels' messages by iterating
     the mcap reader, in stored order; fills ``seen`` with every channel met."""
+    gathered: dict[int, _Gathered] = {}
     times: dict[int, list[int]] = {}
     data: dict[int, list[bytes]] = {}
+
+    def start(c: int) -> None:
+        if want(*seen[c]):
+            gathered[c] = _Gathered(*seen[c], transform)
+            times[c], data[c] = [], []
+
+    def flush(c: int) -> None:
+        if times[c]:
+            gathered[c].add(np.array(times[c], dtype=np.uint64).astype(np.int64), data[c])
+            times[c], data[c] = [], []
+
     if summary is not None:
         for c, ch in summary.channels.items():
             seen[c] = (ch, summary.schemas.get(ch.schema_id))
-            if want(*seen[c]):
-                times[c], data[c] = [], []
+            start(c)
     for schema, channel, message in reader.iter_messages(log_time_order=False):
         if channel.id not in seen:
             seen[channel.id] = (channel, schema)
-            if want(channel, schema):
-                times[channel.id], data[channel.id] = [], []
+            start(channel.id)
         if channel.id in times:
             times[channel.id].append(message.log_time)
             data[channel.id].append(message.data)
-    return {
-        c: ChannelData(*seen[c], np.array(times[c], dtype=np.uint64).astype(np.int64), data[c])
-        for c in sorted(times)
-    }
+            if transform is not None and len(times[channel.id]) >= _LINEAR_BATCH:
+                flush(channel.id)
+    for c in times:
+        flush(c)
+    return {c: gathered[c].result() for c in sorted(gathered)}
 
 
 def _side_records(
@@ -669,6 +756,7 @@ def read_mcap(
     side_records: bool = True,
     digest: bool = False,
     name: str | None = None,
+    transform: Transform | None = None,
 ) -> McapContents:
     """Read an MCAP file.
 
@@ -679,6 +767,9 @@ def read_mcap(
         side_records: whether to read the Metadata and Attachment records.
         digest: whether to compute the sha256 of the file's bytes.
         name: how errors name the file (default ``str(path)``).
+        transform: applied to each batch of a wanted channel's messages as it is read (see
+            :data:`Transform`); the channels' ``parts`` then hold what it returned and no
+            payloads are kept, so that memory is bounded by the transformed data.
 
     Raises:
         InputError: ``"{name}: <problem>"`` for any unreadable, non-MCAP, truncated or corrupt file.
@@ -689,19 +780,26 @@ def read_mcap(
         size = os.fstat(f.fileno()).st_size
         if size == 0:
             raise InputError(f"{name}: not an MCAP file (empty)")
-        buf = memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
+        mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        pages = _Pages(mm)
+        buf = memoryview(mm)
         _check_magic(name, buf)
         out = McapContents()
         if digest:
-            out.sha256 = hashlib.sha256(buf).hexdigest()
+            sha = hashlib.sha256()
+            for at in range(0, size, _DIGEST_PIECE):
+                sha.update(buf[at : at + _DIGEST_PIECE])
+                pages.release(at, at + _DIGEST_PIECE)
+            out.sha256 = sha.hexdigest()
         # A record length beyond the file size can only come from corruption; the limit stops
         # the reader from trying to allocate it (foxglove/mcap#1220).
         reader = SeekingReader(f, record_size_limit=size)
         summary = reader.get_summary()
         if messages:
-            channels = _indexed_channels(buf, summary, want) if summary is not None else None
+            channels = (_indexed_channels(buf, summary, want, transform, pages)
+                        if summary is not None else None)
             if channels is None:
-                channels = _linear_channels(reader, summary, want, out.seen)
+                channels = _linear_channels(reader, summary, want, out.seen, transform)
             else:
                 out.seen = {
                     c: (ch, summary.schemas.get(ch.schema_id)) for c, ch in summary.channels.items()

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -50,7 +52,7 @@ def _times(label: str, t_ns: Any) -> np.ndarray:
     t = np.asarray(t_ns)
     if t.ndim != 1 or not np.issubdtype(t.dtype, np.integer):
         raise ValueError(f"{label}.t_ns must be a 1-D integer array, got {t.dtype} {t.shape}")
-    t = t.astype(np.int64)
+    t = t.astype(np.int64, copy=False)
     if t.size and t.min() < 0:
         raise ValueError(f"{label}.t_ns must be >= 0 (MCAP log times are unsigned)")
     if np.any(np.diff(t) < 0):
@@ -58,8 +60,25 @@ def _times(label: str, t_ns: Any) -> np.ndarray:
     return t
 
 
+@dataclass(frozen=True)
+class _Payloads:
+    """A series' CDR payloads, encoded a slice at a time as the writer asks for them (a long log's
+    payloads are never all in memory at once)."""
+
+    schema: str
+    values: np.ndarray  # n x k float64
+    t_ns: np.ndarray  # n int64, also the header stamps
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (len(self.t_ns), cdr.payload_size(self.schema))
+
+    def __getitem__(self, rows: slice) -> np.ndarray:
+        return cdr.encode(self.schema, self.values[rows], self.t_ns[rows])
+
+
 def _stream(label: str, topic: str, schema: str, series: Series) -> Stream:
-    """Check and encode one series."""
+    """Check one series; its payloads are encoded when written."""
     if not isinstance(series, Series):
         raise ValueError(f"{label} must be a Series, got {type(series).__name__}")
     t = _times(label, series.t_ns)
@@ -67,7 +86,12 @@ def _stream(label: str, topic: str, schema: str, series: Series) -> Stream:
     values = np.ascontiguousarray(series.values, dtype=np.float64)
     if values.shape != (len(t), width):
         raise ValueError(f"{label}.values must have shape {(len(t), width)}, got {values.shape}")
-    return Stream(topic, schema, msgdefs.schema_data(schema), t, cdr.encode(schema, values, t))
+    if cdr.message_type(schema).stamped:
+        try:
+            cdr.split_stamps(t[[0, -1]] if len(t) else t)  # sorted: the ends bound every stamp
+        except ValueError as exc:
+            raise ValueError(f"{label}.t_ns: {exc}") from None
+    return Stream(topic, schema, msgdefs.schema_data(schema), t, _Payloads(schema, values, t))
 
 
 def _named_streams(kind: str, prefix: str, named: dict[str, Series]) -> list[Stream]:
@@ -131,8 +155,9 @@ def _attachment_list(attachments: dict[str, tuple[str, bytes]]) -> list[Attachme
     return out
 
 
-def encode_log(log: TrialLog) -> list[Any]:
-    """The complete MCAP file of ``log`` as a list of buffers (what :func:`write_log` writes)."""
+def encode_log(log: TrialLog) -> Iterator[Any]:
+    """The complete MCAP file of ``log`` as buffers, produced as they are consumed (what
+    :func:`write_log` writes). An invalid log raises ValueError here, before the first buffer."""
     return encode_mcap(
         _log_streams(log),
         {topics.METADATA_NAME: _metadata_map(log.metadata)},
@@ -251,12 +276,31 @@ def _series(path: PathLike, data: ChannelData, expected: str) -> Series:
         actual = data.schema.name
     if actual != expected:
         raise InputError(f"{path}: {topic}: schema {data.schema.name!r}, expected {expected!r}")
-    try:
-        decoded = cdr.decode(expected, data.payloads)
-    except ValueError as exc:
-        raise InputError(f"{path}: {topic}: {exc}") from None
-    stamps = decoded.stamp_ns
-    return Series(data.log_time if stamps is None else stamps, decoded.values)
+    for batch in data.parts:
+        if batch.values is None:
+            raise InputError(f"{path}: {topic}: {batch.error}")
+    values, stamps, _ = cdr.join_batches(data.parts)
+    if not len(values):
+        values = np.empty((0, cdr.message_type(expected).n_values))
+    return Series(data.log_time if stamps is None else stamps, values)
+
+
+def _canonical_decoder() -> Any:
+    """The read transform of a canonical log: each batch of a ``/cutlab/`` topic decoded as it is
+    read (a long log's payloads are never all in memory; errors number messages over batches);
+    other topics are not decoded."""
+    numbered: dict[int, int] = {}
+
+    def transform(channel: Any, schema: Any, log_time: np.ndarray, payloads: Any) -> cdr.Batch:
+        first = numbered.get(channel.id, 0)
+        numbered[channel.id] = first + len(log_time)
+        if not channel.topic.startswith("/cutlab/"):
+            return cdr.Batch(None, error="not a cutlab topic")
+        if schema is None or channel.message_encoding != topics.MESSAGE_ENCODING:
+            return cdr.Batch(None, error="not CDR")  # _series names the encoding or schema first
+        return cdr.decode_batch(schema.name, payloads, first)
+
+    return transform
 
 
 def _named_series(path: PathLike, by_topic: dict[str, ChannelData], prefix: str) -> dict[str, Series]:
@@ -329,7 +373,7 @@ def read_log(path: PathLike) -> TrialLog:
             corrupt, lacks the ``cutlab.trial`` metadata or a required role's topic, has a wrong
             schema or encoding for a canonical topic, or an undecodable payload.
     """
-    contents = read_mcap(path)
+    contents = read_mcap(path, transform=_canonical_decoder())
     with input_errors(str(path), "cutlab trial log"):
         return _log_from(path, contents)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,17 +132,19 @@ class TrialStore:
 
     def put_canonical(self, src: Path, log: TrialLog, source_name: str) -> StoredTrial:
         """Store a canonical cutlab MCAP file byte for byte (validated by the caller)."""
-        data = src.read_bytes()
-        trial_id = hashlib.sha256(data).hexdigest()
+        # Streamed (a long log is never whole in memory); a copy is hashed again as stored, so that
+        # a file changed while it was read is not stored under the wrong id.
+        trial_id, size = sha256_file(src), src.stat().st_size
         final = self.home.trial_path(trial_id)
         if not (final.exists() and sha256_file(final) == trial_id):
             with self.scratch("copy") as tmp:
-                with open(tmp, "wb") as f:
-                    f.write(data)
-                    f.flush()
+                shutil.copyfile(src, tmp)
+                with open(tmp, "rb+") as f:
                     os.fsync(f.fileno())
+                if sha256_file(tmp) != trial_id:
+                    raise InputError(f"{src}: the file changed while it was being ingested")
                 self._place(tmp, trial_id)
-        row = row_for(log, trial_id, len(data), "cutlab", trial_id, source_name)
+        row = row_for(log, trial_id, size, "cutlab", trial_id, source_name)
         return StoredTrial(trial_id, self.catalog.add_trial(row), row)
 
     def put_log(self, log: TrialLog, fmt: str, source_sha256: str, source_name: str) -> StoredTrial:

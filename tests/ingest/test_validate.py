@@ -176,3 +176,29 @@ def test_every_role_width_is_checked():
         log.series[role] = series(10, 100.0, width + 1)
         with pytest.raises(InputError, match=f"'{role}' has width {width + 1}, expected {width}"):
             validate_log(log, "x")
+
+
+@pytest.mark.parametrize("offset", [-1, 0, 1])
+@pytest.mark.parametrize("problem", ["repeat", "nan", "bound"])
+def test_block_checks_find_a_problem_at_a_block_boundary(monkeypatch, problem, offset):
+    """Long logs are checked in blocks of samples (bounded temporaries): a problem at, just
+    before or just after a block boundary is found, at the right sample."""
+    import cutlab.ingest.validate as validate
+
+    monkeypatch.setattr(validate, "_BLOCK", 64)
+    log = good_log()
+    wrench = log.series["wrench"]
+    i = 128 + offset
+    t, values = wrench.t_ns.copy(), wrench.values.copy()
+    if problem == "repeat":
+        t[i] = t[i - 1]  # sample i does not come after sample i - 1
+        match = rf"not monotonic in 'wrench' at sample {i}$"
+    elif problem == "nan":
+        values[i, 4] = np.nan
+        match = rf"NaN or infinite value in 'wrench' at sample {i}$"
+    else:
+        values[i, 2] = -2e5
+        match = rf"'wrench' column 2 is -200000 at sample {i}, beyond"
+    log.series["wrench"] = Series(t, values)
+    with pytest.raises(InputError, match=match):
+        validate_log(log, "run.mcap")
