@@ -25,6 +25,15 @@ def check_name(name: str, what: str = "dataset name") -> str:
     return name
 
 
+def check_object_name(name: str) -> str:
+    """An object class name (``carrot``, ``my_apple``): the same rule as dataset names, so that it
+    can name a file, a table column and a plot label; a label from a log, a descriptions file or
+    ``--object`` is checked before anything is stored."""
+    if not isinstance(name, str):
+        raise InputError(f"object name {name!r} is not a string")
+    return check_name(name, "object name")
+
+
 def sidecar_path(log_path: str | Path) -> Path:
     """Where the MPC sidecar of a trial log lives: ``trials/<stem>.mcap`` -> ``trials/<stem>.mpc.npz``."""
     p = Path(log_path)
@@ -52,6 +61,11 @@ class Home:
     @property
     def trials(self) -> Path:
         return self.datasets / "trials"
+
+    @property
+    def labels(self) -> Path:
+        """Every relabelling of a stored trial, one JSON line each (``cutlab trials relabel``)."""
+        return self.datasets / "labels.jsonl"
 
     @property
     def tmp(self) -> Path:

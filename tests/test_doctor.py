@@ -151,7 +151,8 @@ def test_damaged_catalog_fails(tmp_path):
     Home(home).catalog.write_bytes(b"this is not an sqlite database" * 100)
     code, doc = _doctor(home)
     catalog = _by_name(doc)["store-catalog"]
-    assert code == 1 and catalog["status"] == "fail" and "ingest" in catalog["fix"]
+    assert code == 1 and catalog["status"] == "fail" and "trials rebuild-catalog" in catalog["fix"]
+    assert "not recovered" not in catalog["fix"]  # the advice loses no dataset version
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root ignores file permissions")

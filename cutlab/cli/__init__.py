@@ -6,16 +6,41 @@ Results go to stdout (one JSON document with ``--json``), logs and progress to s
 
 from __future__ import annotations
 
+import json
+import sqlite3
 from pathlib import Path
 from typing import Annotated
 
+import click
 import typer
+from typer.core import TyperGroup
 
 from cutlab import __version__
 from cutlab.cli import blocks, calibrate, demo, doctor, evaluate, improve, objects, rig, store, train, view
-from cutlab.cli._state import CliState
+from cutlab.cli._state import CliState, stderr
+from cutlab.errors import os_failure
+
+
+class _CutlabGroup(TyperGroup):
+    """The root command: an operating-system failure no command expected (a full disk, a folder
+    made read-only, a file vanishing under a command) is a one-line message and exit 1, never a
+    traceback. Writes are atomic, so what was there before is intact."""
+
+    def invoke(self, ctx: click.Context) -> object:
+        try:
+            return super().invoke(ctx)
+        except OSError as exc:
+            message = os_failure(exc)
+        except sqlite3.OperationalError as exc:  # "database or disk is full", "disk I/O error"
+            message = f"the trial catalog: {exc}"
+        stderr.print(f"error: {message}", markup=False)
+        if isinstance(ctx.obj, CliState) and ctx.obj.json:
+            typer.echo(json.dumps({"error": message, "exit_code": 1}))
+        raise typer.Exit(code=1)
+
 
 app = typer.Typer(
+    cls=_CutlabGroup,
     name="cutlab",
     no_args_is_help=True,
     rich_markup_mode="rich",
@@ -26,7 +51,8 @@ app.add_typer(objects.app, name="objects", help="The object classes the rig can 
 app.add_typer(rig.app, name="rig", help="Run trials on the simulated cutting rig.")
 app.command("collect")(store.collect_command)
 app.command("ingest")(store.ingest_command)
-app.add_typer(store.trials_app, name="trials", help="Stored trials: list, show, verify.")
+app.add_typer(store.trials_app, name="trials",
+              help="Stored trials: list, show, verify, relabel, rebuild-catalog.")
 app.add_typer(store.dataset_app, name="dataset", help="Immutable dataset versions NAME@vK.")
 app.command("calibrate")(calibrate.calibrate_command)
 app.command("preprocess")(blocks.preprocess_command)

@@ -60,7 +60,7 @@ def pre_folder(home: Home, ref: str, pre: str | None) -> Path:
     from cutlab.store.datasets import resolve_version
     from cutlab.store.trials import TrialStore, require_store
 
-    with TrialStore(require_store(home)) as store:
+    with TrialStore(require_store(home), read_only=True) as store:
         name, version = resolve_version(store, ref)
     return find_preprocessing(home, name, version, pre)
 

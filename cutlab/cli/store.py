@@ -167,7 +167,7 @@ def trials_list(
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_store_home(ctx)) as store:
+        with TrialStore(_store_home(ctx), read_only=True) as store:
             rows = store.catalog.trials(list(_csv(object_name)) or None, source, controller)
     except CutlabError as exc:
         fail(ctx, exc)
@@ -183,7 +183,7 @@ def trials_show(ctx: typer.Context, trial: Annotated[str, typer.Argument(help="I
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_store_home(ctx)) as store:
+        with TrialStore(_store_home(ctx), read_only=True) as store:
             row = store.resolve(trial)
             log = read_log(store.path_of(row.id))
     except CutlabError as exc:
@@ -208,13 +208,63 @@ def trials_show(ctx: typer.Context, trial: Annotated[str, typer.Argument(help="I
     emit(ctx, out, "\n".join(lines))
 
 
+@trials_app.command("relabel")
+def trials_relabel(
+    ctx: typer.Context,
+    trial: Annotated[str, typer.Argument(help="Id or id prefix.")],
+    object_name: Annotated[str, typer.Option("--object", help="The trial's correct object class.")],
+) -> None:
+    """Correct a trial's object class; dataset versions made before keep the label they had."""
+    from cutlab.store.labels import relabel
+    from cutlab.store.trials import TrialStore
+
+    try:
+        with TrialStore(_store_home(ctx)) as store:
+            done = relabel(store, trial, object_name)
+    except CutlabError as exc:
+        fail(ctx, exc)
+    if not done.changed:
+        human = f"trial {done.trial_id[:12]} is already '{done.object}'"
+    else:
+        human = f"trial {done.trial_id[:12]}: '{done.previous}' -> '{done.object}'"
+        if done.versions_keeping:
+            verb = "keeps" if len(done.versions_keeping) == 1 else "keep"
+            human += (f"; {', '.join(done.versions_keeping)} {verb} '{done.previous}' "
+                      "(`cutlab dataset create` makes a version with the new label)")
+    emit(ctx, done, human)
+
+
+@trials_app.command("rebuild-catalog")
+def trials_rebuild_catalog(ctx: typer.Context) -> None:
+    """Rebuild a corrupt or lost catalog from the stored trials, labels.jsonl and each version.json
+    (the old catalog is kept beside it)."""
+    from cutlab.store.rebuild import rebuild_catalog
+
+    try:
+        home = _home(ctx)
+        with _progress(ctx) as bar:
+            from cutlab.cli.evaluate import phase_ticker
+
+            result = rebuild_catalog(home, phase_ticker(bar))
+    except CutlabError as exc:
+        fail(ctx, exc)
+    lines = [f"rebuilt {result.catalog}: {result.trials} trials, {result.relabelled} relabelled, "
+             f"{len(result.versions)} dataset versions ({', '.join(result.versions) or 'none'})"]
+    lines += [f"kept the old catalog as {p}" for p in result.moved_aside]
+    lines += [f"damaged, left out: {p}" for p in result.damaged]
+    lines += [f"version left out: {v}" for v in result.versions_left_out]
+    emit(ctx, result, "\n".join(lines))
+    if result.damaged or result.versions_left_out:
+        raise typer.Exit(code=1)
+
+
 @trials_app.command("verify")
 def trials_verify(ctx: typer.Context) -> None:
     """Re-hash every stored trial and report any mismatch (exit 1 if the store is damaged)."""
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_store_home(ctx)) as store:
+        with TrialStore(_store_home(ctx), read_only=True) as store:
             report = store.verify()
     except CutlabError as exc:
         fail(ctx, exc)
@@ -264,7 +314,7 @@ def dataset_list(ctx: typer.Context) -> None:
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_store_home(ctx)) as store:
+        with TrialStore(_store_home(ctx), read_only=True) as store:
             versions = store.catalog.versions()
     except CutlabError as exc:
         fail(ctx, exc)
@@ -279,7 +329,7 @@ def dataset_show(ctx: typer.Context, ref: Annotated[str, typer.Argument(help="NA
     from cutlab.store.trials import TrialStore
 
     try:
-        with TrialStore(_store_home(ctx)) as store:
+        with TrialStore(_store_home(ctx), read_only=True) as store:
             doc = describe_version(store, ref)
     except CutlabError as exc:
         fail(ctx, exc)

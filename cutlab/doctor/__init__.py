@@ -2,7 +2,7 @@
 and what to do about it.
 
 Everything here only looks: no folder is created, nothing in the store is changed or cleaned (the
-store is opened with ``TrialStore(home, side_effects=False)``, which makes no scratch folder and
+store is opened with ``TrialStore(home, read_only=True)``, which makes no scratch folder and
 deletes no dead temporaries). The store's checks reuse :meth:`cutlab.store.trials.TrialStore.verify`,
 which hashes every trial (O(store size)).
 

@@ -3,6 +3,7 @@ MuJoCo, and the home folder (there, writable, room on its disk)."""
 
 from __future__ import annotations
 
+import errno
 import importlib
 import importlib.metadata
 import os
@@ -173,9 +174,17 @@ def check_home(root: Path, min_free_gb: float) -> list[Check]:
         os.unlink(probe)
         checks.append(Check("home-writable", OK, f"created and deleted a file in {target.absolute()}"))
     except OSError as exc:
-        checks.append(Check("home-writable", FAIL, f"cannot write in {target.absolute()}: "
-                                                   f"{exc.strerror or exc}",
-                            f"chmod u+w {shlex.quote(str(target.absolute()))} {other}"))
+        reader = ("the commands that only read (trials list/show/verify, dataset list/show, blocks show, "
+                  "runs evaluate, view) work on it")
+        if exc.errno == errno.EROFS:  # an archived or shared store: fine for reading
+            checks.append(Check("home-writable", WARN, f"{target.absolute()} is on a read-only file system; "
+                                                       f"{reader}",
+                                "to write (ingest, train, eval), remount it read-write or copy the home "
+                                "to a writable disk"))
+        else:
+            checks.append(Check("home-writable", FAIL, f"cannot write in {target.absolute()}: "
+                                                       f"{exc.strerror or exc}; {reader}",
+                                f"chmod u+w {shlex.quote(str(target.absolute()))} {other}"))
     usage = shutil.disk_usage(target)
     free, total = usage.free / 1e9, usage.total / 1e9
     if free < min_free_gb:

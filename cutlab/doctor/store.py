@@ -4,6 +4,7 @@ interrupted. Nothing is changed: each problem comes with the command that fixes 
 
 from __future__ import annotations
 
+import os
 import platform
 import shlex
 import sqlite3
@@ -11,7 +12,7 @@ from pathlib import Path
 
 from cutlab.atomic import pid_alive
 from cutlab.doctor.check import FAIL, OK, WARN, Check
-from cutlab.errors import InputError
+from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home, is_trial_id
 from cutlab.store.catalog import SCHEMA_VERSION
 from cutlab.store.trials import TrialStore
@@ -67,11 +68,13 @@ def check_preprocessings(home: Home) -> Check:
 
 def check_catalog(home: Home) -> Check:
     """SQLite's own ``PRAGMA integrity_check`` on a read-only connection, and the schema version."""
-    rebuild = (f"move {home.catalog} aside (keep the copy) and rebuild the trial list from the stored "
-               f"files: `{_cli(home)} ingest {shlex.quote(str(home.trials))}` (dataset versions and "
-               "source names are not recovered)")
+    rebuild = (f"`{_cli(home)} trials rebuild-catalog` rebuilds it from the stored files, labels.jsonl "
+               "and each version.json (dataset versions included; the old catalog is kept beside it)")
     try:
-        con = sqlite3.connect(home.catalog.resolve().as_uri() + "?mode=ro", uri=True, timeout=30)
+        # immutable: a catalog in a read-only folder, whose WAL index SQLite cannot create, still
+        # reads (no process can be writing to it there).
+        query = "?mode=ro" if os.access(home.catalog.parent, os.W_OK) else "?mode=ro&immutable=1"
+        con = sqlite3.connect(home.catalog.resolve().as_uri() + query, uri=True, timeout=30)
         try:
             problems = [r[0] for r in con.execute("PRAGMA integrity_check").fetchall() if r[0] != "ok"]
             version = con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
@@ -93,13 +96,12 @@ def check_catalog(home: Home) -> Check:
 def check_trials(home: Home) -> list[Check]:
     """``TrialStore.verify``: every catalogued file present with its sha256; files it doesn't know."""
     try:
-        with TrialStore(home, side_effects=False) as store:
+        with TrialStore(home, read_only=True) as store:
             report = store.verify()
             names = {r.id: r.source_name for r in store.catalog.trials()}
-    except sqlite3.Error as exc:
+    except (sqlite3.Error, CutlabError) as exc:
         return [Check("store-trials", FAIL, f"{home.catalog} cannot be opened: {exc}",
-                      f"make {home.datasets} writable for this user (sqlite writes its journal beside "
-                      "the catalog)")]
+                      "see store-catalog")]
     fixes = []
     damaged, missing = report["mismatched"], report["missing"]
     unknown = report["versions_with_unknown_trials"]

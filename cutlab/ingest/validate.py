@@ -14,6 +14,7 @@ import numpy as np
 
 from cutlab.errors import InputError
 from cutlab.logs import topics
+from cutlab.paths import check_object_name
 from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Series, TrialLog
 
 #: Plausible mean sample rates of a recorded signal (Hz).
@@ -135,6 +136,11 @@ def _check_known_keys(metadata: dict[str, Any], origin: str) -> None:
     for key, kinds in _KINDS.items():
         if key in metadata and not isinstance(metadata[key], kinds):
             raise _kind_error(origin, key, metadata[key], _KIND_NAMES[kinds[0]])
+    if "object" in metadata:
+        try:
+            check_object_name(metadata["object"])
+        except InputError as exc:
+            raise InputError(f"{origin}: metadata 'object': {exc}") from None
     seed = metadata.get("seed")
     if seed is not None and not (isinstance(seed, int) and not isinstance(seed, bool)):
         raise _kind_error(origin, "seed", seed, "an integer")

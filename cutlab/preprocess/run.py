@@ -165,7 +165,7 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
     dataset = f"{name}@v{version}"
     ids = sorted(store.catalog.version_trials(name, version))
     rows = {t: store.catalog.trial(t) for t in ids}
-    objects = {t: rows[t].object for t in ids}
+    objects = store.catalog.version_objects(name, version)  # labels as the version was made
     config, split_of, fold_of = _assignment(cfg, dataset, objects)
     digest = config.digest()
     vdir = store.home.version_dir(name, version)

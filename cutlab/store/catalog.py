@@ -3,11 +3,17 @@
 One embedded database (``datasets/catalog.sqlite``) in WAL mode with a generous busy timeout, so
 several cutlab processes can ingest at once. Every write is one transaction; a trial's row is only
 inserted after its file is in place, so a row never points at a missing file.
+
+Schema versions: 1 as written by cutlab 0.1; 2 adds ``dataset_trials.object``, the object class
+each member had when its version was made, so that relabelling a trial
+(``cutlab trials relabel``) never changes an existing version. Opening a version 1 catalog for
+writing migrates it (its members get the labels of today, which no command could change before).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -17,7 +23,7 @@ from typing import Any
 
 from cutlab.errors import CutlabError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -51,6 +57,7 @@ CREATE TABLE IF NOT EXISTS dataset_trials (
     name TEXT NOT NULL,
     version INTEGER NOT NULL,
     trial_id TEXT NOT NULL REFERENCES trials (id),
+    object TEXT,                    -- the trial's object class when the version was made (v2)
     PRIMARY KEY (name, version, trial_id)
 );
 """
@@ -106,8 +113,18 @@ def _row(values: tuple) -> TrialRow:
 class Catalog:
     """Connection to the catalog; use as a context manager or call :meth:`close`."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, *, read_only: bool = False):
+        """Open (and, unless ``read_only``, create or migrate) the catalog at ``path``.
+
+        ``read_only`` opens it with SQLite's ``mode=ro``, for commands that only look: they work
+        on a home the user cannot write (a shared or archived store). When even that fails
+        because SQLite cannot create the WAL index beside a read-only catalog, the file is opened
+        ``immutable`` (no other process can be writing to a store in a read-only folder).
+        """
         self.path = path
+        if read_only:
+            self.db = self._open_read_only(path)
+            return
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self.db = sqlite3.connect(str(path), timeout=60.0, isolation_level=None)
@@ -120,11 +137,43 @@ class Catalog:
                     self.db.execute(stmt)
                 self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
                                 (str(SCHEMA_VERSION),))
+                self._migrate()
         except sqlite3.DatabaseError as exc:  # not a database, corrupt, read-only, locked
+            if not os.access(path.parent, os.W_OK):
+                raise CutlabError(f"{path}: the store is read-only here (SQLite writes its journal beside "
+                                  "the catalog); commands that only read it work, this one writes") from None
             raise CutlabError(f"{path}: cannot use the trial catalog ({exc}); the stored trials are "
                               "untouched; `cutlab doctor` checks the home") from None
         except OSError as exc:
             raise CutlabError(f"{path.parent}: cannot create the store's folder ({exc.strerror})") from None
+
+    def _migrate(self) -> None:
+        """Version 1 -> 2 (inside the opening transaction): members' labels of today."""
+        if not self._has_member_objects():
+            self.db.execute("ALTER TABLE dataset_trials ADD COLUMN object TEXT")
+            self.db.execute("UPDATE dataset_trials SET object = "
+                            "(SELECT object FROM trials WHERE trials.id = dataset_trials.trial_id)")
+        self.db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version' "
+                        "AND CAST(value AS INTEGER) < ?", (str(SCHEMA_VERSION), SCHEMA_VERSION))
+
+    def _has_member_objects(self) -> bool:
+        return any(r[1] == "object" for r in self.db.execute("PRAGMA table_info(dataset_trials)"))
+
+    @staticmethod
+    def _open_read_only(path: Path) -> sqlite3.Connection:
+        if not path.is_file():
+            raise CutlabError(f"{path}: no trial catalog here")
+        uri = path.resolve().as_uri()
+        problem: Exception | None = None
+        for query in ("?mode=ro", "?mode=ro&immutable=1"):
+            try:
+                db = sqlite3.connect(uri + query, uri=True, timeout=60.0, isolation_level=None)
+                db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+                return db
+            except sqlite3.DatabaseError as exc:  # not a database, corrupt, no WAL index possible
+                problem = exc
+        raise CutlabError(f"{path}: cannot use the trial catalog ({problem}); the stored trials are "
+                          "untouched; `cutlab doctor` checks the home") from None
 
     def close(self) -> None:
         self.db.close()
@@ -201,12 +250,13 @@ class Catalog:
         return int(v) if v is not None else 0
 
     def add_version(self, db: sqlite3.Connection, name: str, version: int, created_at: str,
-                    filters: dict[str, Any], trial_ids: list[str]) -> None:
-        """Record a version inside the caller's transaction (``db`` from :meth:`transaction`)."""
+                    filters: dict[str, Any], objects: dict[str, str]) -> None:
+        """Record a version inside the caller's transaction (``db`` from :meth:`transaction`):
+        ``objects`` maps each member trial to its object class (kept with the version)."""
         db.execute("INSERT INTO dataset_versions VALUES (?, ?, ?, ?, ?)",
-                   (name, version, created_at, json.dumps(filters, sort_keys=True), len(trial_ids)))
-        db.executemany("INSERT INTO dataset_trials VALUES (?, ?, ?)",
-                       [(name, version, t) for t in trial_ids])
+                   (name, version, created_at, json.dumps(filters, sort_keys=True), len(objects)))
+        db.executemany("INSERT INTO dataset_trials (name, version, trial_id, object) VALUES (?, ?, ?, ?)",
+                       [(name, version, t, o) for t, o in sorted(objects.items())])
 
     def versions(self, name: str | None = None) -> list[VersionRow]:
         sql = "SELECT name, version, created_at, filters, n_trials FROM dataset_versions"
@@ -221,6 +271,21 @@ class Catalog:
         rows = self.db.execute("SELECT trial_id FROM dataset_trials WHERE name = ? AND version = ? "
                                "ORDER BY trial_id", (name, version)).fetchall()
         return [r[0] for r in rows]
+
+    def version_objects(self, name: str, version: int) -> dict[str, str]:
+        """Each member trial's object class as the version was made (a catalog of schema 1, or a
+        row an older cutlab wrote, falls back on the trial's label)."""
+        own = "dt.object" if self._has_member_objects() else "NULL"
+        rows = self.db.execute(
+            f"SELECT dt.trial_id, COALESCE({own}, t.object, 'unknown') FROM dataset_trials dt "
+            "LEFT JOIN trials t ON t.id = dt.trial_id WHERE dt.name = ? AND dt.version = ? "
+            "ORDER BY dt.trial_id", (name, version)).fetchall()
+        return dict(rows)
+
+    def relabel(self, trial_id: str, object_name: str) -> None:
+        """Set a trial's object class (dataset versions keep the label they were made with)."""
+        with self.transaction() as db:
+            db.execute("UPDATE trials SET object = ? WHERE id = ?", (object_name, trial_id))
 
     def referenced_trials(self) -> set[str]:
         return {r[0] for r in self.db.execute("SELECT DISTINCT trial_id FROM dataset_trials")}

@@ -122,12 +122,13 @@ def create_version(store: TrialStore, name: str, selection: Selection) -> Versio
     with store.catalog.transaction() as db:
         version = store.catalog.latest_version(name) + 1
         created = utc_now()
+        objects = {t: store.catalog.trial(t).object for t in trial_ids}
         doc = {"format": FORMAT_VERSION, "name": name, "version": version, "ref": f"{name}@v{version}",
                "created_at": created, "cutlab_version": __version__, "filters": selection.to_dict(),
-               "trial_ids": trial_ids}
+               "trial_ids": trial_ids, "objects": objects}
         # A folder left by a create that was killed before its commit is not a version: overwrite.
         write_json_atomic(store.home.version_dir(name, version) / "version.json", doc)
-        store.catalog.add_version(db, name, version, created, selection.to_dict(), trial_ids)
+        store.catalog.add_version(db, name, version, created, selection.to_dict(), objects)
     return describe_version(store, f"{name}@v{version}")
 
 
@@ -138,8 +139,9 @@ def describe_version(store: TrialStore, ref: str) -> VersionInfo:
     rows = [store.catalog.trial(t) for t in ids]
     per_object: dict[str, int] = {}
     per_source: dict[str, int] = {}
+    for obj in store.catalog.version_objects(name, version).values():  # as the version was made
+        per_object[obj] = per_object.get(obj, 0) + 1
     for r in rows:
-        per_object[r.object] = per_object.get(r.object, 0) + 1
         per_source[r.source] = per_source.get(r.source, 0) + 1
     meta = next(v for v in store.catalog.versions(name) if v.version == version)
     return VersionInfo(**meta.__dict__, trial_ids=ids, objects=dict(sorted(per_object.items())),

@@ -198,7 +198,8 @@ def _relabel_warning(store: TrialStore, trial_id: str, log: TrialLog) -> str | N
     if stored is None or wanted is None or stored.object == wanted:
         return None
     return (f"already stored as '{stored.object}' (trial {trial_id[:12]}); the label '{wanted}' of this "
-            "ingest was not applied")
+            f"ingest was not applied (`cutlab trials relabel {trial_id[:12]} --object {wanted}` corrects "
+            "it; dataset versions keep the label they were made with)")
 
 
 def _gain_warning(log: TrialLog, name: str) -> str | None:

@@ -80,15 +80,16 @@ def row_for(log: TrialLog, trial_id: str, nbytes: int, fmt: str, source_sha256: 
 class TrialStore:
     """The store under a home folder: files plus catalog."""
 
-    def __init__(self, home: Home, *, side_effects: bool = True):
+    def __init__(self, home: Home, *, read_only: bool = False):
         """Open the store under ``home``: make its scratch folder, open the catalog and delete the
-        temporaries of killed processes. ``side_effects=False`` does neither folder nor cleaning (for
-        looking, as ``cutlab doctor`` does: it reports leftover temporaries instead)."""
+        temporaries of killed processes. ``read_only=True`` does neither folder nor cleaning and
+        opens the catalog read-only (for commands that only look, which then work on a home the
+        user cannot write; ``cutlab doctor`` reports leftover temporaries instead)."""
         self.home = home
-        if side_effects:
+        if not read_only:
             home.tmp.mkdir(parents=True, exist_ok=True)
-        self.catalog = Catalog(home.catalog)
-        if side_effects:
+        self.catalog = Catalog(home.catalog, read_only=read_only)
+        if not read_only:
             self._clean_scratch()
 
     def close(self) -> None:
