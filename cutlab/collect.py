@@ -217,6 +217,11 @@ def _check_folder(config: CollectConfig) -> None:
     """An out folder belongs to one collection (seed, ranges, rig): refuse to mix another in."""
     mine = CollectDoc(seed=config.seed, ranges=config.ranges, cutlab_version=__version__, rig=config.rig,
                       policy=config.policy)
+    try:
+        config.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # /proc/x, a file in the way, a read-only disk
+        raise ConfigError("collect.out", f" = {config.out}: cannot make the folder ({exc.strerror})") \
+            from None
     if CollectDoc.exists_in(config.out):
         theirs = CollectDoc.load(config.out)
         for key, a, b in (("seed", theirs.seed, mine.seed), ("ranges", theirs.ranges, mine.ranges),

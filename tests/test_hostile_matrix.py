@@ -135,8 +135,66 @@ def test_options_of_commands_on_a_store(args, needle, blocks_home):
     _check(args, needle, blocks_home)
 
 
+# -- every file option, given a hostile file -------------------------------------------------------
+
+#: File contents no option may answer with a traceback: nesting deep enough to exhaust Python's
+#: recursion in TOML and JSON parsers, bytes that are no text, a zip header with nothing behind it.
+HOSTILE_FILES = {
+    "deep.toml": "a = " + "[" * 50_000 + "]" * 50_000 + "\n",
+    "deep.json": "[" * 50_000 + "]" * 50_000,
+    "deep-table.json": '{"a": ' * 50_000 + "1" + "}" * 50_000,
+    "binary.toml": bytes(range(256)) * 4,
+    "zip.npz": b"PK\x03\x04" + bytes(60),
+}
+#: (command with FILE for the file, needs a store, which hostile files) per file option.
+FILE_OPTIONS = [
+    (["objects", "list", "--objects-file", "FILE"], False, ("deep.toml", "binary.toml")),
+    (["rig", "run", "--object", "cake", "--objects-file", "FILE"], False, ("deep.toml", "binary.toml")),
+    ([*COLLECT, "--objects-file", "FILE"], False, ("deep.toml", "binary.toml")),
+    (["eval", "--run", "nope", "--objects-file", "FILE"], False, ("deep.toml", "binary.toml")),
+    (["eval", "--run", "nope", "--mpc-config", "FILE"], False, ("deep.toml", "deep-table.json",
+                                                                "binary.toml")),
+    (["ingest", "FILE", "--topic-map", "FILE"], False, ("deep.toml", "deep.json", "binary.toml")),
+    (["ingest", "FILE", "--descriptions", "FILE"], False, ("deep.json", "binary.toml")),
+    (["train", "--dataset", "d@v1", "--config", "FILE"], True, ("deep.toml", "deep-table.json",
+                                                                "binary.toml")),
+    (["preprocess", "d@v1", "--split-file", "FILE"], True, ("deep.json", "deep-table.json",
+                                                          "binary.toml")),
+    (["calibrate", "--dataset", "d@v1", "--object", "cake", "--objects-file", "FILE"], True,
+     ("deep.toml", "binary.toml")),
+    (["view", "TRIAL", "--sidecar", "FILE", "--save", "x.rrd"], True, ("zip.npz", "binary.toml")),
+]
+FILE_CASES = [(args, store, name) for args, store, names in FILE_OPTIONS for name in names]
+#: Places that are not folders where a folder is wanted.
+PLACE_CASES = [
+    (["--home", "/dev/null", "trials", "list"], "--home"),
+    (["--home", "/dev/null", "ingest", "x.mcap"], "--home"),
+    (["--home", "/dev/null", "eval", "--run", "r"], "--home"),
+    ([*COLLECT[:-1], "/proc/x"], "--out"),
+    ([*COLLECT[:-1], "/dev/null/x"], "--out"),
+]
+
+
+@pytest.mark.parametrize(("args", "store", "name"), FILE_CASES,
+                         ids=[f"{' '.join(a[:2])} {a[a.index('FILE') - 1]} {n}" for a, _, n in FILE_CASES])
+def test_every_file_option_refuses_a_hostile_file(args, store, name, tmp_path, request):
+    path = tmp_path / name
+    content = HOSTILE_FILES[name]
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    home = request.getfixturevalue("blocks_home") if store else tmp_path / "home"
+    trial = next(iter(sorted((home / "datasets" / "trials").glob("*/*.mcap"))), None) if store else None
+    args = [str(path) if a == "FILE" else str(trial) if a == "TRIAL" else a for a in args]
+    _check([*args], name, home)
+
+
+@pytest.mark.parametrize(("args", "needle"), PLACE_CASES, ids=[" ".join(a)[:50] for a, _ in PLACE_CASES])
+def test_a_place_that_is_no_folder(args, needle, tmp_path):
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2 and "Traceback" not in res.output and needle in res.output, res.output
+
+
 def test_the_matrix_is_large():
     """The note reports this count (issue 16: at least the cases it lists)."""
     n = (len(RIG_CASES) + 2 * len(RIG_CASES[::5]) + len(MPC_CASES) + len(RANGE_CASES) + len(OPTION_CASES)
-         + len(TRAIN_CASES) + len(STORE_CASES))
+         + len(TRAIN_CASES) + len(STORE_CASES) + len(FILE_CASES) + len(PLACE_CASES))
     assert n >= 250

@@ -82,6 +82,8 @@ def root(
     version: Annotated[bool | None, typer.Option(
         "--version", callback=_version, is_eager=True, help="Print the version and exit.")] = None,
 ) -> None:
+    if home.exists() and not home.is_dir():  # /dev/null, a file: click's file_okay checks regular files only
+        raise typer.BadParameter(f"{home} is not a folder", param_hint="--home")
     ctx.obj = CliState(json=json_output, home=home)
 
 

@@ -104,7 +104,7 @@ def read_split_file(path: Path, trial_ids: list[str]) -> dict[str, str]:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError("preprocess.split_file", f" = {path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ConfigError("preprocess.split_file", f" = {path}: not valid JSON ({exc})") from None
     if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
         raise ConfigError("preprocess.split_file", f" = {path}: expected an object {{trial_id: split}}")

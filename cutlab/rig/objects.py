@@ -474,7 +474,7 @@ def load_objects_file(path: str | Path) -> list[ObjectClass]:
         raise InputError(f"{origin}: cannot read: {exc}") from None
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:  # RecursionError: absurdly deep nesting
         raise InputError(f"{origin}: not valid TOML: {exc}") from None
     if "object" in data:
         items = data["object"]

@@ -30,6 +30,7 @@ import re
 import shutil
 import subprocess
 import sys
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -130,8 +131,8 @@ def _load_sidecar(path: Path) -> _Sidecar:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: np.asarray(npz[k]) for k in ("t_ns", "predicted", "cost", "latency_s")
                       if k in npz.files}
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable MPC sidecar (.npz): {exc}") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise InputError(f"{path}: not a readable MPC sidecar (.npz): {exc or type(exc).__name__}") from None
     missing = sorted({"t_ns", "predicted", "cost", "latency_s"} - set(arrays))
     if missing:
         raise InputError(f"{path}: MPC sidecar lacks {', '.join(missing)}")
