@@ -46,6 +46,34 @@ def temporary_beside(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.part")
 
 
+def _temporary_pid(name: str) -> int | None:
+    """The writer's pid in a temporary's name (``.<name>.<pid>.part``), else None."""
+    parts = name.split(".")
+    if len(parts) >= 4 and parts[0] == "" and parts[-1] == "part" and parts[-2].isdigit():
+        return int(parts[-2])
+    return None
+
+
+def dead_temporaries(folder: Path, *, recursive: bool = False) -> list[Path]:
+    """The temporaries (``.<name>.<pid>.part``) under ``folder`` whose writer no longer runs: what a
+    killed command left (a running writer's are never listed)."""
+    if not folder.is_dir():
+        return []
+    found = folder.rglob(".*.part") if recursive else folder.glob(".*.part")
+    return sorted(p for p in found
+                  if (pid := _temporary_pid(p.name)) is not None and not pid_alive(pid) and p.is_file())
+
+
+def remove_dead_temporaries(folder: Path, *, recursive: bool = False) -> int:
+    """Delete :func:`dead_temporaries`; returns how many."""
+    gone = 0
+    for p in dead_temporaries(folder, recursive=recursive):
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+            gone += 1
+    return gone
+
+
 def rename_into_place(tmp: Path, final: Path) -> None:
     """``os.replace`` a finished, fsynced file (or folder) onto ``final`` and fsync its folder."""
     os.replace(tmp, final)

@@ -74,7 +74,7 @@ def test_fresh_home_environment_passes(tmp_path):
     code, doc = _doctor(tmp_path / "home")
     checks = _by_name(doc)
     assert code == 0 and doc["ok"] is True
-    assert list(checks) == [*ENV_CHECKS, "store", "runs"]
+    assert list(checks) == [*ENV_CHECKS, "store", "reports-scratch", "runs"]
     assert all(c["status"] in ("ok", "warn") for c in doc["checks"]), doc
     assert all(c["fix"] == "" for c in doc["checks"] if c["status"] == "ok")
     assert "no store yet" in checks["store"]["detail"]
@@ -234,3 +234,25 @@ def test_a_damaged_preprocessing_fails_naming_the_file(tmp_path):
     blocks = _by_name(doc)["store-blocks"]
     assert code == 1 and blocks["status"] == "fail" and str(shard) in blocks["detail"]
     assert "cutlab preprocess" in blocks["fix"]
+
+
+def test_killed_evaluations_leftovers_are_reported(tmp_path):
+    """A killed eval's half-written trial logs (``.<name>.<pid>.part`` of a dead pid) are named, with
+    the advice; a running writer's temporaries are not (issue 16, defect 14)."""
+    import subprocess
+    import sys
+
+    home = tmp_path / "home"
+    trials = home / "reports" / "eval-0123456789" / "trials"
+    trials.mkdir(parents=True)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    left = trials / f".cake-mpc-s1.mcap.{dead}.part"
+    left.write_bytes(b"half")
+    (trials / f".cake-mpc-s2.mcap.{os.getpid()}.part").write_bytes(b"being written")  # alive: ours
+    code, doc = _doctor(home)
+    assert code == 0  # a warning, not a failure
+    check = _by_name(doc)["reports-scratch"]
+    assert check["status"] == "warn" and "1 leftover temporary" in check["detail"]
+    assert "eval-0123456789/trials/.cake-mpc-s1" in check["detail"] and str(left) in check["fix"]
+    assert left.exists()  # doctor only looks

@@ -83,13 +83,93 @@ def test_a_killed_collect_leaves_no_worker_and_resumes_to_the_same_logs(tmp_path
     assert not [p for p in out.iterdir() if p.suffix in (".part", ".tmp") or ".part" in p.name]
 
 
-def test_a_killed_eval_leaves_no_worker(tmp_path):
+def _dead_pid() -> int:
+    return int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                              text=True, check=True).stdout)
+
+
+def _leftovers(folder: Path) -> list[Path]:
+    """Scratch a run could leave: temporaries of any writer (dead or not: the run is over)."""
+    return [p for p in folder.rglob("*")
+            if p.is_file() and (p.name.endswith((".part", ".tmp")) or ".partial" in p.name)]
+
+
+def _stable(results_file: Path):
+    """A campaign's results without what a re-run legitimately changes (timings)."""
+    import pandas as pd
+
+    df = pd.read_parquet(results_file)
+    keep = [c for c in df.columns if "latency" not in c and c != "wall_time_s"]
+    return df[keep].sort_values(["object", "controller", "seed"]).reset_index(drop=True)
+
+
+def test_a_killed_eval_leaves_no_worker_and_resumes_to_the_same_results(tmp_path):
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from cutlab.cli import app
     from tests.eval.campaign_helpers import tiny_run
 
-    run = tiny_run(tmp_path)
-    tuning = tmp_path / "reports" / "tuning"
-    args = ["--home", str(tmp_path), "eval", "--run", run, "--objects", "carrot,zucchini", "--trials", "2",
-            "--tuning-candidates", "8", "--tuning-seeds", "2", "--mpc", "samples=32",
-            "--param", "time_limit=20", "--workers", "2"]
-    workers = _kill_mid_run(args, lambda: any(tuning.glob("*.partial.jsonl")))
+    home = tmp_path / "home"
+    run = tiny_run(home)
+    clean_home = tmp_path / "clean"
+    shutil.copytree(home, clean_home)
+    reports = home / "reports"
+    args = ["eval", "--run", run, "--objects", "carrot,zucchini", "--trials", "3",
+            "--tuning-candidates", "2", "--tuning-seeds", "1", "--mpc", "samples=32",
+            "--param", "time_limit=12", "--workers", "2"]
+    # Killed in the trial phase, once the first evaluation trial is stored.
+    workers = _kill_mid_run(["--home", str(home), *args],
+                            lambda: any(reports.glob("eval-*/trials/*.mcap")))
     _no_survivors(workers)
+    # A kill during a log's write leaves its temporary (the driver writes atomically): as if here.
+    (trials,) = reports.glob("eval-*/trials")
+    half = trials / f".carrot-mpc-s10001.mcap.{_dead_pid()}.part"
+    half.write_bytes(b"half a log")
+    res = CliRunner().invoke(app, ["--home", str(home), "--json", *args])
+    assert res.exit_code == 0, res.output
+    assert not half.exists()
+    res_clean = CliRunner().invoke(app, ["--home", str(clean_home), "--json", *args[:-2], "--workers", "1"])
+    assert res_clean.exit_code == 0, res_clean.output
+    (folder,) = reports.glob("eval-*")
+    (clean_folder,) = (clean_home / "reports").glob("eval-*")
+    assert folder.name == clean_folder.name
+    a, b = _stable(folder / "results.parquet"), _stable(clean_folder / "results.parquet")
+    assert len(a) == 2 * 3 * 2 and a.equals(b)
+    assert not _leftovers(reports), _leftovers(reports)
+
+
+REAL = ROOT.parent / "shared" / "real-cutting"
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="the real runs are not here")
+def test_a_killed_calibrate_leaves_no_worker_and_reruns_to_the_same_fit(tmp_path):
+    from typer.testing import CliRunner
+
+    from cutlab.cli import app
+
+    home = tmp_path / "home"
+    runs = [str(REAL / r) for r in ("12_05/04", "12_05/09", "12_05/10", "12_05/19")]
+    runner = CliRunner()
+    assert runner.invoke(app, ["--home", str(home), "ingest", *runs, "--descriptions",
+                               str(REAL / "descriptions.csv")]).exit_code == 0
+    assert runner.invoke(app, ["--home", str(home), "dataset", "create", "yumi"]).exit_code == 0
+    args = ["--home", str(home), "calibrate", "--dataset", "yumi@v1", "--object", "potato", "--budget", "3",
+            "--seed", "7"]
+    t0 = [None]
+
+    def a_while_in() -> bool:  # workers replaying for a second
+        t0[0] = t0[0] or time.monotonic()
+        return time.monotonic() - t0[0] > 1.0
+
+    workers = _kill_mid_run([*args, "--out", str(tmp_path / "killed"), "--workers", "2"], a_while_in)
+    _no_survivors(workers)
+    fits = {}
+    for name, w in (("killed", "2"), ("clean", "1")):
+        res = runner.invoke(app, ["--json", *args, "--out", str(tmp_path / name), "--workers", w])
+        assert res.exit_code == 0, res.output
+        fits[name] = (tmp_path / name / "potato.toml").read_bytes()
+        assert not _leftovers(tmp_path / name), _leftovers(tmp_path / name)
+    assert fits["killed"] == fits["clean"]
+    assert not _leftovers(home)

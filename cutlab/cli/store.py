@@ -96,7 +96,8 @@ def _load_topic_map(path: Path | None, flags: dict[str, str | None]) -> dict[str
     mapping.update({k: v for k, v in flags.items() if v})
     for role in mapping:
         if role not in ROLE_WIDTHS:
-            raise InputError(f"topic map: unknown role {role!r} (roles: {', '.join(ROLE_WIDTHS)})")
+            raise InputError(f"{path if path is not None else 'topic map'}: unknown role {role!r} "
+                             f"(roles: {', '.join(ROLE_WIDTHS)})")
     return mapping or None
 
 

@@ -10,7 +10,7 @@ import shlex
 import sqlite3
 from pathlib import Path
 
-from cutlab.atomic import pid_alive
+from cutlab.atomic import dead_temporaries, pid_alive
 from cutlab.doctor.check import FAIL, OK, WARN, Check
 from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home, is_trial_id
@@ -40,11 +40,27 @@ def _some(items: list[str]) -> str:
 def check_store(home: Home) -> list[Check]:
     """Catalog integrity, every trial's hash, orphan files and leftover temporaries."""
     if not home.catalog.exists():
-        return [Check("store", OK, f"no store yet ({home.catalog} does not exist)")]
+        return [Check("store", OK, f"no store yet ({home.catalog} does not exist)"), check_reports(home)]
     catalog = check_catalog(home)
     if catalog.status == FAIL:
-        return [catalog, check_preprocessings(home), check_scratch(home)]
-    return [catalog, *check_trials(home), check_preprocessings(home), check_scratch(home)]
+        return [catalog, check_preprocessings(home), check_scratch(home), check_reports(home)]
+    return [catalog, *check_trials(home), check_preprocessings(home), check_scratch(home),
+            check_reports(home)]
+
+
+def check_reports(home: Home) -> Check:
+    """Temporaries under ``reports/`` (campaigns, tuning) whose writer was killed."""
+    left = dead_temporaries(home.reports, recursive=True)
+    if not left:
+        return Check("reports-scratch", OK, f"no leftover temporaries under {home.reports}")
+    size = sum(p.stat().st_size for p in left) / 1e6
+    what = "temporaries" if len(left) != 1 else "temporary"
+    return Check("reports-scratch", WARN,
+                 f"{len(left)} leftover {what} ({size:.1f} MB) of killed evaluations under {home.reports}: "
+                 + _some([str(p.relative_to(home.reports)) for p in left]),
+                 "the next `cutlab eval` of the same campaign deletes its own and redoes those trials; or "
+                 "delete them: " + " ".join(shlex.quote(str(p)) for p in left[:_LISTED])
+                 + (" ..." if len(left) > _LISTED else ""))
 
 
 def check_preprocessings(home: Home) -> Check:

@@ -12,15 +12,18 @@ whose results row exists is not redone (its log is written before its row, each 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import shutil
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from cutlab.atomic import write_bytes_atomic, write_text_atomic
+from cutlab.atomic import remove_dead_temporaries, write_bytes_atomic, write_text_atomic
 from cutlab.config import ConfigError, digest
 from cutlab.documents import Document
 from cutlab.eval.controllers import BASELINE, MPC_VARIANTS, ControllerSpec, check_mpc_base
@@ -340,21 +343,45 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
 
     ``progress(phase, done, total)`` reports each phase (tuning, trials, report).
     """
-    from cutlab.eval.report import write_report
-
     run_dirs = _check(cfg, home)
     runs = [RunDoc.load(d) for d in run_dirs]
     proto = protocol(cfg, runs)
     cid = campaign_id(cfg, proto)
     out = home.reports / cid
-    trials_dir = out / TRIALS
     seen = seen_objects(home, runs[0])
     for other in runs[1:]:
         if seen_objects(home, other) != seen:
             raise ConfigError("campaign.runs", f": {other.run_id} was trained on other classes than "
                               f"{runs[0].run_id}; a campaign's runs share their seen classes")
     specs, tuned_baseline, tuned_mpc = _tune(cfg, home, run_dirs, runs, seen, progress)
-    trials_dir.mkdir(parents=True, exist_ok=True)
+    with _no_empty_folder_on_failure(out):
+        return _run_trials_and_report(cfg, out, cid, proto, runs, specs, seen, tuned_baseline,
+                                      tuned_mpc, progress)
+
+
+@contextlib.contextmanager
+def _no_empty_folder_on_failure(out: Path) -> Iterator[None]:
+    """The campaign folder for the block: made here if new, cleared of what a killed run of the
+    campaign left half-written; removed again if the block fails before any trial is stored (an
+    empty campaign folder resumes nothing)."""
+    fresh = not out.exists()
+    (out / TRIALS).mkdir(parents=True, exist_ok=True)
+    remove_dead_temporaries(out, recursive=True)
+    try:
+        yield
+    except BaseException:
+        if fresh and not any((out / TRIALS).glob("*.mcap")):
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Protocol, runs: list[RunDoc],
+                           specs: Specs, seen: set[str], tuned_baseline: dict[str, TuningSummary],
+                           tuned_mpc: dict[str, TuningSummary], progress: Progress | None) -> CampaignResult:
+    """The campaign after tuning: its document, the missing trials, results, report, recording."""
+    from cutlab.eval.report import write_report
+
+    trials_dir = out / TRIALS
     campaign = CampaignDoc(
         id=cid, name=cfg.name, runs=cfg.runs, objects=cfg.objects, seeds=tuple(cfg.seeds()),
         controllers=cfg.controllers, protocol=proto, tuning=CampaignTuning(tuned_baseline, tuned_mpc),

@@ -286,9 +286,13 @@ def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str]
                 break  # an ambiguous optional role is left out
     for role in REQUIRED_ROLES:
         if role not in roles:
-            types = " or ".join(t for tier in AUTO_DETECT[role] for t in tier)
+            kinds = [t for tier in AUTO_DETECT[role] for t in tier]
+            empty = sorted(t for t, info in found.items() if info.type in kinds and not info.count)
+            if empty:  # the topic is there, but was never published on
+                raise InputError(f"{name}: missing role '{role}': topic {', '.join(empty)} "
+                                 f"({found[empty[0]].type}) has no messages")
             raise InputError(
-                f"{name}: missing role '{role}': no {types} topic (topics: {_listing(found)}); "
+                f"{name}: missing role '{role}': no {' or '.join(kinds)} topic (topics: {_listing(found)}); "
                 f"pass a topic map naming the '{role}' topic"
             )
     return {role: roles[role] for role in ROLE_WIDTHS if role in roles}

@@ -216,9 +216,12 @@ def read_descriptions(path: PathLike) -> dict[str, RunDescription]:
 
 
 def is_run_folder(path: PathLike) -> bool:
-    """Whether ``path`` is a folder holding at least ``forces.txt`` and ``positions.txt``."""
+    """Whether ``path`` is a folder holding at least ``forces.txt`` and ``positions.txt`` (a run folder,
+    though maybe a broken one)."""
     p = Path(path)
-    return p.is_dir() and all((p / name).is_file() for name in REQUIRED_FILES)
+    # exists(), not is_file(): a folder named forces.txt makes a broken run, refused by name, not a
+    # folder searched (and silently found empty).
+    return p.is_dir() and all((p / name).exists() for name in REQUIRED_FILES)
 
 
 def find_run_folders(root: PathLike) -> list[Path]:
@@ -412,6 +415,8 @@ def read_run(
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder")
     for name in REQUIRED_FILES:
+        if (folder / name).exists() and not (folder / name).is_file():
+            raise InputError(f"{folder / name}: is a folder, not the {name} of a rostopic CSV run")
         if not (folder / name).is_file():
             raise InputError(f"{folder / name}: missing (a run folder needs {' and '.join(REQUIRED_FILES)})")
 

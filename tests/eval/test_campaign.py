@@ -200,3 +200,17 @@ def test_a_tie_is_printed_as_a_tie():
     s = SimpleNamespace(summary=(), faster={"plum": None, "cake": "mpc"}, report_html="r.html",
                         report_md="r.md", recording="c.rrd")
     assert "faster: plum neither (a tie), cake mpc" in result_lines(s)
+
+
+def test_a_campaign_failing_before_its_first_trial_leaves_no_folder(tmp_path):
+    """(issue 16, defect 14) A failure before any trial is stored leaves no empty campaign folder to
+    confuse a later listing; once a trial is stored, the folder stays to be resumed."""
+    home = Home(tmp_path)
+    cfg = _cfg(tiny_run(tmp_path))
+    with pytest.raises(Killed):
+        run_campaign(cfg, home, kill_after_trials(0))
+    assert not list(home.reports.glob("eval-*"))
+    with pytest.raises(Killed):
+        run_campaign(cfg, home, kill_after_trials(1))
+    (folder,) = home.reports.glob("eval-*")
+    assert len(list((folder / "trials").glob("*.mcap"))) == 1

@@ -461,3 +461,24 @@ def test_a_topic_of_several_types_is_never_a_role(tmp_path):
         read_ros2(f)
     with pytest.raises(InputError, match="topic /w for role 'wrench' has channels of several types"):
         read_ros2(f, {"wrench": "/w"})
+
+
+def test_a_topic_with_no_messages_is_named_as_empty(tmp_path):
+    """(issue 16, defect 14) A PoseStamped topic that was advertised but never published on is
+    reported as empty, not as 'no PoseStamped topic'."""
+    f = tmp_path / "silent.mcap"
+    with open(f, "wb") as stream:
+        w = McapWriter(stream)
+        w.start(profile="ros2")
+        wrench, pose = "geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/PoseStamped"
+        ids = {}
+        for topic, msgtype in (("/w", wrench), ("/tool/pose", pose)):
+            sid = w.register_schema(msgtype, "ros2msg", msgdefs.MSGDEFS[msgtype].encode())
+            ids[msgtype] = w.register_channel(topic, "cdr", sid)
+        for i in range(5):
+            t = T0 + i * 10_000_000
+            w.add_message(ids[wrench], t, TS.serialize_cdr(make_msg(wrench, t, np.zeros(6)), wrench), t)
+        w.finish()
+    with pytest.raises(InputError, match=r"missing role 'ee_pose': topic /tool/pose \(geometry_msgs/msg/"
+                                         r"PoseStamped\) has no messages"):
+        read_ros2(f)

@@ -450,3 +450,26 @@ def test_nan_values_are_kept(tmp_path: Path) -> None:
     path = folder / "forces.txt"
     path.write_text(path.read_text().replace("0.1,-0.2,0.0,", "nan,-0.2,0.0,", 1))
     assert np.isnan(read_run(folder).series["wrench"].values[0, 0])
+
+
+def test_a_folder_in_place_of_forces_txt_is_a_refused_run_not_a_silent_skip(tmp_path: Path) -> None:
+    """(issue 16, defect 14) The run is found (by its file names) and refused, naming the folder."""
+    from cutlab.store.ingest import KIND_CSV, discover
+
+    run = _write_run(tmp_path / "06_05" / "07")
+    (run / "forces.txt").unlink()
+    (run / "forces.txt").mkdir()
+    assert is_run_folder(run) and discover([tmp_path]) == [(run, KIND_CSV)]
+    assert "forces.txt: is a folder" in _error(read_run, run, None, object_name="carrot")
+
+
+def test_an_unknown_role_in_a_topic_map_names_the_file(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cutlab.cli import app
+
+    tmap = tmp_path / "topics.toml"
+    tmap.write_text('wrench = "/w"\nforce = "/f"\n')
+    res = CliRunner().invoke(app, ["--home", str(tmp_path / "h"), "ingest", str(tmp_path), "--topic-map",
+                                   str(tmap)])
+    assert res.exit_code == 2 and f"{tmap}: unknown role 'force'" in res.output
