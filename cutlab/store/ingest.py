@@ -191,15 +191,27 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
 
 
 def _relabel_warning(store: TrialStore, trial_id: str, log: TrialLog) -> str | None:
-    """A trial stored before under another object class: the new label is not applied (a stored
-    trial's catalog row, which dataset versions select by, does not change on a re-ingest)."""
+    """A trial stored before from the same input, read differently this time (another object
+    class, topic map or description): the stored trial is kept as it is (dataset versions select
+    by it), and this says so, naming how to change what can be changed."""
     stored = store.catalog.trial(trial_id)
-    wanted = log.metadata.get("object")
-    if stored is None or wanted is None or stored.object == wanted:
+    if stored is None:
         return None
-    return (f"already stored as '{stored.object}' (trial {trial_id[:12]}); the label '{wanted}' of this "
-            f"ingest was not applied (`cutlab trials relabel {trial_id[:12]} --object {wanted}` corrects "
-            "it; dataset versions keep the label they were made with)")
+    notes = []
+    wanted = log.metadata.get("object")
+    if wanted is not None and stored.object != wanted:
+        notes.append(f"already stored as '{stored.object}' (trial {trial_id[:12]}); the label '{wanted}' of "
+                     f"this ingest was not applied (`cutlab trials relabel {trial_id[:12]} --object "
+                     f"{wanted}` corrects it; dataset versions keep the label they were made with)")
+    topics = (log.metadata.get("provenance") or {}).get("topics")
+    if topics is not None and stored.provenance.get("topics") not in (None, topics):
+        notes.append(f"trial {trial_id[:12]} was converted with the topics {stored.provenance['topics']}; "
+                     f"this ingest's {topics} were not applied (a stored trial never changes)")
+    params = ((log.metadata.get("controller") or {}).get("params")) or {}
+    if params and stored.params and params != stored.params:
+        notes.append(f"trial {trial_id[:12]} is stored with the gains {stored.params}; this ingest's "
+                     f"description {params} was not applied (a stored trial never changes)")
+    return "; ".join(notes) or None
 
 
 def _gain_warning(log: TrialLog, name: str) -> str | None:

@@ -197,3 +197,32 @@ def test_rebuild_of_a_readable_catalog_loses_nothing(home):
     assert cli(home, "trials", "list")["trials"] == trials  # names and ingest times from the old one
     after = cli(home, "dataset", "show", "all@v1")
     assert after == before
+
+
+def test_a_re_ingest_with_another_topic_map_warns_that_it_was_not_applied(tmp_path):
+    import numpy as np
+    from mcap.writer import Writer
+
+    from cutlab.logs import cdr, msgdefs, topics
+
+    bag = tmp_path / "two-wrenches.mcap"
+    with open(bag, "wb") as stream:
+        w = Writer(stream)
+        w.start(profile="ros2")
+        ids = {}
+        for topic, mt in (("/a", topics.WRENCH_STAMPED), ("/b", topics.WRENCH_STAMPED),
+                          ("/p", topics.POSE_STAMPED)):
+            schema = w.register_schema(mt, "ros2msg", msgdefs.schema_data(mt))
+            ids[topic] = (w.register_channel(topic, "cdr", schema), mt)
+        for i in range(300):
+            t = 1_700_000_000_000_000_000 + i * 10_000_000
+            for cid, mt in ids.values():
+                v = np.zeros((1, cdr.message_type(mt).n_values))
+                v[0, -1] = 1.0 if mt == topics.POSE_STAMPED else 0.0  # a unit quaternion
+                w.add_message(cid, t, cdr.encode(mt, v, np.array([t]))[0].tobytes(), t)
+        w.finish()
+    home = tmp_path / "home"
+    first = cli(home, "ingest", str(bag), "--wrench-topic", "/a", "--object", "carrot")["files"][0]
+    assert first["status"] == "added" and "warning" not in first
+    again = cli(home, "ingest", str(bag), "--wrench-topic", "/b", "--object", "carrot")["files"][0]
+    assert again["status"] == "duplicate" and "'wrench': '/b'} were not applied" in again["warning"]
