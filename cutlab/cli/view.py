@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -13,8 +14,9 @@ from typing import Annotated
 import typer
 
 from cutlab.atomic import atomic_path
-from cutlab.cli._state import emit, fail, stderr
+from cutlab.cli._state import emit, fail, state, stderr
 from cutlab.errors import CutlabError, InputError
+from cutlab.paths import Home
 from cutlab.viz.recording import (
     check_rrd_header,
     entry_for,
@@ -30,6 +32,18 @@ def _has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+#: A trial id or id prefix, as `cutlab trials list` shows them.
+_TRIAL_REF = re.compile(r"[0-9a-f]{6,64}")
+
+
+def _stored_trial(home: Home, ref: str) -> Path:
+    """The stored log of the trial ``ref`` (id or prefix) in ``home``'s store."""
+    from cutlab.store.trials import TrialStore, require_store
+
+    with TrialStore(require_store(home), read_only=True) as store:
+        return store.path_of(store.resolve(ref).id)
+
+
 def _copy_atomic(src: Path, dst: Path) -> None:
     """Copy ``src`` to ``dst`` through a temporary beside ``dst`` (see :mod:`cutlab.atomic`)."""
     with atomic_path(dst) as tmp:
@@ -39,8 +53,8 @@ def _copy_atomic(src: Path, dst: Path) -> None:
 def view_command(
     ctx: typer.Context,
     path: Annotated[Path, typer.Argument(
-        help="A trial log (.mcap; its MPC sidecar <stem>.mpc.npz is used when present) "
-             "or a Rerun recording (.rrd).", dir_okay=False)],
+        help="A trial log (.mcap; its MPC sidecar <stem>.mpc.npz is used when present), "
+             "a stored trial's id (or id prefix), or a Rerun recording (.rrd).", dir_okay=False)],
     save: Annotated[Path | None, typer.Option(
         "--save", help="Write the recording here (.rrd) instead of opening a viewer "
                        "(for machines without a display).", dir_okay=False)] = None,
@@ -50,8 +64,10 @@ def view_command(
 ) -> None:
     """Show a trial in the Rerun viewer: the rig in 3D, forces, motion and the MPC's plans."""
     try:
+        if not path.is_file() and _TRIAL_REF.fullmatch(str(path)):
+            path = _stored_trial(Home(state(ctx).home), str(path))
         if not path.is_file():
-            raise InputError(f"{path}: no such file")
+            raise InputError(f"{path}: no such file (nor a stored trial's id)")
         if save is None and not _has_display():
             raise InputError(f"{path}: no display ($DISPLAY and $WAYLAND_DISPLAY are unset) to open "
                              "the viewer on; use --save OUT.rrd and open that file elsewhere")

@@ -16,9 +16,11 @@ Each trial lives under ``/trials/<object>/<controller>/s<seed>``::
     mpc/latency_ms     Scalars (ms)
     summary            TextDocument (markdown) of the trial's outcome metrics
 
-Time is the duration timeline ``trial_time``: seconds from the record's first sample, so trials
-overlay in the time-series views. All temporal data goes in with ``send_columns`` (one call per
-entity, no per-sample logging).
+Time is the duration timeline ``trial_time``: seconds from the trial's first pose or wrench sample,
+so trials overlay in the time-series views. Each signal keeps its own clock: a real robot's topics
+are not synchronised, and a log from a real run or a ROS 2 bag shows as recorded. All temporal data
+goes in with ``send_columns`` (one call per entity, no per-sample logging). A simulated trial is
+``<object>/<controller>/s<seed>``; a real one, which has no seed, is named by its run or source.
 """
 
 from __future__ import annotations
@@ -41,11 +43,11 @@ import rerun.blueprint as rrb
 
 from cutlab.atomic import atomic_path
 from cutlab.errors import CutlabError, InputError
-from cutlab.logs.trial_mcap import read_metadata, read_trial
+from cutlab.logs.trial_mcap import read_log, read_metadata
 from cutlab.paths import sidecar_path
 from cutlab.rig.config import KnifeConfig
 from cutlab.rig.mjcf import OBJECT_LENGTH
-from cutlab.trial import TrialRecord
+from cutlab.trial import Series, TrialLog
 
 #: Name of the duration timeline every temporal entity is logged on.
 TIMELINE = "trial_time"
@@ -101,12 +103,52 @@ def _part(value: Any, fallback: str) -> str:
 
 
 def trial_root(metadata: dict[str, Any]) -> str:
-    """The entity root of a trial, ``/trials/<object>/<controller>/s<seed>``, from its metadata."""
+    """The entity root of a trial, ``/trials/<object>/<controller>/s<seed>``, from its metadata; a
+    trial without a seed (a real run) ends in its run id or source name instead."""
     controller = metadata.get("controller")
     name = controller.get("name") if isinstance(controller, dict) else controller
     seed = metadata.get("seed")
-    return (f"/trials/{_part(metadata.get('object'), 'object')}/{_part(name, 'controller')}"
-            f"/s{_part(seed, 'unknown')}")
+    if seed is not None:
+        last = f"s{_part(seed, 'unknown')}"
+    else:
+        prov = metadata.get("provenance") if isinstance(metadata.get("provenance"), dict) else {}
+        last = _part(metadata.get("run") or prov.get("source_name"), "trial")
+    return f"/trials/{_part(metadata.get('object'), 'object')}/{_part(name, 'controller')}/{last}"
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """What the recording shows of one trial log, each signal on its own clock.
+
+    Attributes:
+        metadata: the log's metadata.
+        pose, force: ``ee_pose`` position (m) and ``wrench`` force (N), ``N x 3`` each with their times.
+        reference_force: ``F_r`` (N), or None.
+        depth: the simulator's cut depth (m, width 1), or None.
+        aux: the log's aux series.
+        t0: ns, the first pose or wrench sample: time zero of the timeline.
+    """
+
+    metadata: dict[str, Any]
+    pose: Series
+    force: Series
+    reference_force: Series | None
+    depth: Series | None
+    aux: dict[str, Series]
+    t0: int
+    samples: int
+    duration_s: float
+
+    @classmethod
+    def of(cls, log: TrialLog) -> _Trial:
+        def xyz(role: str) -> Series | None:
+            s = log.series.get(role)
+            return None if s is None else Series(np.asarray(s.t_ns, np.int64), np.asarray(s.values)[:, :3])
+
+        pose, force = xyz("ee_pose"), xyz("wrench")
+        firsts = [int(s.t_ns[0]) for s in (pose, force) if len(s)]
+        return cls(log.metadata, pose, force, xyz("reference_force"), log.sim.get("cut_depth"),
+                   dict(log.aux), min(firsts) if firsts else 0, log.samples, log.duration_s)
 
 
 @dataclass(frozen=True)
@@ -163,10 +205,9 @@ def _scalars(rec: rr.RecordingStream, path: str, t: rr.TimeColumn, values: np.nd
         scalars=np.asarray(values, np.float64).reshape(len(values), -1)))
 
 
-def _log_scene(rec: rr.RecordingStream, root: str, record: TrialRecord, sidecar: _Sidecar | None,
-               t0: int) -> None:
+def _log_scene(rec: rr.RecordingStream, root: str, trial: _Trial, sidecar: _Sidecar | None) -> None:
     """The table, the object, the cut slot, the knife and the MPC's plans of one trial."""
-    md = record.metadata
+    md, t0 = trial.metadata, trial.t0
     rig = md.get("rig") if isinstance(md.get("rig"), dict) else {}
     table_z = float(rig.get("table_height", 0.0))
     knife_md = rig.get("knife") if isinstance(rig.get("knife"), dict) else {}
@@ -179,7 +220,6 @@ def _log_scene(rec: rr.RecordingStream, root: str, record: TrialRecord, sidecar:
 
     inst = md.get("object_instance") if isinstance(md.get("object_instance"), dict) else {}
     shape = (inst.get("instance") or {}).get("shape") if isinstance(inst.get("instance"), dict) else None
-    t_rec = _time(record.t_ns, t0)
     if isinstance(shape, dict) and "width" in shape and "height" in shape:
         width, height = float(shape["width"]), float(shape["height"])
         length = float(shape.get("length", OBJECT_LENGTH))
@@ -195,14 +235,14 @@ def _log_scene(rec: rr.RecordingStream, root: str, record: TrialRecord, sidecar:
             rec.log(f"{scene}/object", rr.Boxes3D(half_sizes=[[0.5 * length, 0.5 * width, 0.5 * height]],
                                                   centers=[centre], colors=[_COLOURS["object"]],
                                                   fill_mode="solid"), static=True)
-        depth = record.sim.get("cut_depth")
-        if depth is not None and len(depth) == len(record):
-            d = np.clip(np.asarray(depth, np.float64).reshape(-1), 0.0, height)
+        depth = trial.depth
+        if depth is not None and len(depth):
+            d = np.clip(np.asarray(depth.values, np.float64).reshape(-1), 0.0, height)
             n = len(d)
             top = table_z + height
             rec.log(f"{scene}/cut", rr.Boxes3D.from_fields(colors=[_COLOURS["cut"]], fill_mode="solid"),
                     static=True)
-            rec.send_columns(f"{scene}/cut", indexes=[t_rec], columns=rr.Boxes3D.columns(
+            rec.send_columns(f"{scene}/cut", indexes=[_time(depth.t_ns, t0)], columns=rr.Boxes3D.columns(
                 half_sizes=np.column_stack([np.full(n, 0.75 * knife.blade_thickness),
                                             np.full(n, 0.5 * width + 1e-4), 0.5 * d]),
                 centers=np.column_stack([np.zeros(n), np.full(n, y0), top - 0.5 * d])))
@@ -212,10 +252,10 @@ def _log_scene(rec: rr.RecordingStream, root: str, record: TrialRecord, sidecar:
         half_sizes=[[0.5 * knife.blade_thickness, 0.5 * knife.blade_length, 0.5 * knife.blade_height]],
         centers=[[0.0, 0.0, 0.5 * knife.blade_height]], colors=[_COLOURS["knife"]], fill_mode="solid"),
         static=True)
-    rec.send_columns(f"{scene}/knife", indexes=[t_rec],
-                     columns=rr.Transform3D.columns(translation=np.asarray(record.position, np.float64)))
-    if len(record):
-        rec.log(f"{scene}/edge_path", rr.LineStrips3D([np.asarray(record.position, np.float32)],
+    rec.send_columns(f"{scene}/knife", indexes=[_time(trial.pose.t_ns, t0)],
+                     columns=rr.Transform3D.columns(translation=np.asarray(trial.pose.values, np.float64)))
+    if len(trial.pose):
+        rec.log(f"{scene}/edge_path", rr.LineStrips3D([np.asarray(trial.pose.values, np.float32)],
                                                       colors=[_COLOURS["edge_path"]], radii=[2e-4]),
                 static=True)
     if sidecar is not None and len(sidecar.t_ns):
@@ -225,23 +265,24 @@ def _log_scene(rec: rr.RecordingStream, root: str, record: TrialRecord, sidecar:
                          columns=rr.LineStrips3D.columns(strips=list(sidecar.predicted)))
 
 
-def _log_signals(rec: rr.RecordingStream, root: str, label: str, record: TrialRecord,
-                 sidecar: _Sidecar | None, t0: int) -> bool:
-    """The time series of one trial; returns whether it has MPC cost/latency series."""
-    t = _time(record.t_ns, t0)
-    _scalars(rec, f"{root}/forces/F_s", t, record.force, [f"{label} F_s {a}" for a in "xyz"])
-    if record.reference_force is not None:
-        _scalars(rec, f"{root}/forces/F_r", t, np.asarray(record.reference_force)[:, 1:3],
-                 [f"{label} F_r {a}" for a in "yz"])
-    _scalars(rec, f"{root}/motion/position", t, 1e3 * np.asarray(record.position)[:, 1:3],
-             [f"{label} p {a} (mm)" for a in "yz"])
-    depth = record.sim.get("cut_depth")
-    if depth is not None and len(depth) == len(record):
-        _scalars(rec, f"{root}/motion/cut_depth", t, 1e3 * np.asarray(depth).reshape(-1, 1),
-                 [f"{label} cut depth (mm)"])
+def _log_signals(rec: rr.RecordingStream, root: str, label: str, trial: _Trial,
+                 sidecar: _Sidecar | None) -> bool:
+    """The time series of one trial, each on its own clock; returns whether it has MPC cost/latency
+    series."""
+    t0 = trial.t0
+    _scalars(rec, f"{root}/forces/F_s", _time(trial.force.t_ns, t0), trial.force.values,
+             [f"{label} F_s {a}" for a in "xyz"])
+    if trial.reference_force is not None:
+        _scalars(rec, f"{root}/forces/F_r", _time(trial.reference_force.t_ns, t0),
+                 np.asarray(trial.reference_force.values)[:, 1:3], [f"{label} F_r {a}" for a in "yz"])
+    _scalars(rec, f"{root}/motion/position", _time(trial.pose.t_ns, t0),
+             1e3 * np.asarray(trial.pose.values)[:, 1:3], [f"{label} p {a} (mm)" for a in "yz"])
+    if trial.depth is not None and len(trial.depth):
+        _scalars(rec, f"{root}/motion/cut_depth", _time(trial.depth.t_ns, t0),
+                 1e3 * np.asarray(trial.depth.values).reshape(-1, 1), [f"{label} cut depth (mm)"])
 
-    # The record's aux series (one sample per MPC step) come first; the sidecar holds the same.
-    aux = getattr(record, "aux", None) or {}
+    # The log's aux series (one sample per MPC step) come first; the sidecar holds the same.
+    aux = trial.aux
     sources = {"cost": ("mpc_cost", 1.0, "cost", "MPC cost"),
                "latency_ms": ("mpc_latency_s", 1e3, "latency_s", "MPC latency (ms)")}
     has_mpc = False
@@ -267,12 +308,12 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _summary(entry: TrialEntry, record: TrialRecord) -> str:
+def _summary(entry: TrialEntry, trial: _Trial) -> str:
     """Markdown: the trial's identity and its outcome metrics as a table."""
-    outcome = record.metadata.get("outcome")
+    outcome = trial.metadata.get("outcome")
     lines = [f"## {entry.label}", "", f"log `{entry.mcap.name}`"
              + (f", MPC sidecar `{entry.sidecar.name}`" if entry.sidecar else ""),
-             f"{len(record)} samples over {record.duration_s:.2f} s", ""]
+             f"{trial.samples} samples over {trial.duration_s:.2f} s", ""]
     if isinstance(outcome, dict) and outcome:
         lines += ["| metric | value |", "|---|---|"]
         lines += [f"| {k} | {_fmt(v)} |" for k, v in outcome.items()]
@@ -355,8 +396,8 @@ def write_recording(out: Path, trials: list[TrialEntry], *, application_id: str 
             logged: list[_Logged] = []
             seen: dict[str, TrialEntry] = {}
             for entry in trials:
-                record, _ = read_trial(entry.mcap)
-                root = trial_root(record.metadata)
+                trial = _Trial.of(read_log(entry.mcap))
+                root = trial_root(trial.metadata)
                 if entry.model is not None:
                     head, _, tail = root.rpartition("/")
                     root = f"{head}/{_part(entry.model, 'model')}/{tail}"
@@ -364,10 +405,9 @@ def write_recording(out: Path, trials: list[TrialEntry], *, application_id: str 
                     raise InputError(f"{entry.mcap}: trial {root} is also {seen[root].mcap}")
                 seen[root] = entry
                 sidecar = _load_sidecar(Path(entry.sidecar)) if entry.sidecar is not None else None
-                t0 = int(record.t_ns[0]) if len(record) else 0
-                _log_scene(rec, root, record, sidecar, t0)
-                has_mpc = _log_signals(rec, root, entry.label, record, sidecar, t0)
-                summary = rr.TextDocument(_summary(entry, record), media_type="text/markdown")
+                _log_scene(rec, root, trial, sidecar)
+                has_mpc = _log_signals(rec, root, entry.label, trial, sidecar)
+                summary = rr.TextDocument(_summary(entry, trial), media_type="text/markdown")
                 rec.log(f"{root}/summary", summary, static=True)
                 logged.append(_Logged(entry.label, root, root.split("/")[2], has_mpc))
             rec.send_blueprint(_blueprint(logged), make_active=True, make_default=True)

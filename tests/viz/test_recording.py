@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -282,3 +283,62 @@ def test_view_spawns_the_viewer_on_the_recording(trials, monkeypatch, tmp_path):
     assert Path(doc["recording"]).parent == tmp_path / "cutlab-view"
     monkeypatch.undo()  # verify_recording runs the real rerun
     verify_recording(Path(doc["recording"]))
+
+
+# -- real logs: every topic on its own clock (issue 17, defect 1) -----------------------------------
+
+REAL = Path(__file__).resolve().parents[2].parent / "shared" / "real-cutting"
+
+
+def _app() -> typer.Typer:
+    from cutlab.cli import app
+
+    return app
+
+
+def test_a_log_with_a_clock_per_topic_is_recorded_as_recorded(tmp_path):
+    """A ROS 2 bag's topics (wrench 250 Hz, pose 125 Hz, jittered) each keep their own times."""
+    from tests.ingest.test_ros2 import POSE_TOPIC, WRENCH_TOPIC, signal, write_bag
+
+    bag = write_bag(tmp_path / "bag",
+                    [signal(WRENCH_TOPIC, "geometry_msgs/msg/WrenchStamped", 250.0, 6, seed=1),
+                     signal(POSE_TOPIC, "geometry_msgs/msg/PoseStamped", 125.0, 7, seed=2)])
+    home = tmp_path / "home"
+    res = runner.invoke(_app(), ["--home", str(home), "--json", "ingest", str(bag), "--object", "potato"])
+    assert res.exit_code == 0, res.output
+    trial_id = json.loads(res.stdout)["files"][0]["trial_id"]
+    out = tmp_path / "bag.rrd"
+    res = runner.invoke(_app(), ["--home", str(home), "view", trial_id[:10], "--save", str(out)])
+    assert res.exit_code == 0, res.output  # a trial id names the stored log
+    verify_recording(out)
+    from cutlab.logs.trial_mcap import read_log
+    from cutlab.paths import Home
+
+    log = read_log(Home(home).trial_path(trial_id))
+    chunks = rr.chunk.RrdReader(out).stream().to_chunks()
+    root = f"/trials/potato/unknown/{bag.name}"
+    fs, pos = temporal(chunks, f"{root}/forces/F_s"), temporal(chunks, f"{root}/motion/position")
+    wrench, pose = log.series["wrench"], log.series["ee_pose"]
+    assert (fs.num_rows, pos.num_rows) == (len(wrench), len(pose)) == (500, 250)
+    t0 = min(wrench.t_ns[0], pose.t_ns[0])
+    np.testing.assert_allclose(trial_seconds(fs), (wrench.t_ns - t0) * 1e-9)
+    np.testing.assert_allclose(trial_seconds(pos), (pose.t_ns - t0) * 1e-9)
+    np.testing.assert_array_equal(column(fs, "scalars"), wrench.values[:, :3])
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="the real runs are not here")
+def test_every_real_run_views_as_a_verified_recording(tmp_path):
+    home = tmp_path / "home"
+    res = runner.invoke(_app(), ["--home", str(home), "--json", "ingest", str(REAL), "--descriptions",
+                                 str(REAL / "descriptions.csv")])
+    assert res.exit_code == 0, res.output
+    files = json.loads(res.stdout)["files"]
+    assert len(files) == 34
+    labels = set()
+    for f in files:
+        out = tmp_path / f"{f['trial_id'][:12]}.rrd"
+        res = runner.invoke(_app(), ["--home", str(home), "view", f["trial_id"], "--save", str(out)])
+        assert res.exit_code == 0, (f["path"], res.output)
+        verify_recording(out)
+        labels.add(re.search(r"recording (\S+) \(", res.output).group(1))
+    assert len(labels) == 34 and not any("sNone" in label for label in labels)  # each named by its run
