@@ -293,14 +293,17 @@ def dataset_create(
     add: Annotated[str | None, typer.Option(
         "--add", help="Trial ids to add to what the other options select (e.g. --from NAME@vK --add IDS).")
     ] = None,
+    include_unknown: Annotated[bool, typer.Option(
+        "--include-unknown", help="Also take trials whose object is 'unknown' (left out by default).")
+    ] = False,
 ) -> None:
-    """Make an immutable version of the matching trials (all of them without filters)."""
+    """Make an immutable version of the matching trials (all labelled ones without filters)."""
     from cutlab.store.datasets import Selection, create_version
     from cutlab.store.trials import TrialStore
 
     try:
         sel = Selection(objects=_csv(object_name), source=source, trial_refs=_csv(trials), base=base,
-                        exclude=_csv(exclude), add=_csv(add))
+                        exclude=_csv(exclude), add=_csv(add), include_unknown=include_unknown)
         with TrialStore(_store_home(ctx)) as store:
             doc = create_version(store, name, sel)
     except CutlabError as exc:

@@ -23,6 +23,8 @@ from cutlab.timestamps import utc_now
 
 _REF_RE = re.compile(r"^(?P<name>[^@]+)(?:@v(?P<version>[0-9]+))?$")
 FORMAT_VERSION = 1
+#: The label of a trial whose object nobody named.
+UNKNOWN = "unknown"
 
 
 @dataclass(frozen=True)
@@ -57,11 +59,17 @@ class Selection:
     base: str | None = None  # start from this version's trials
     exclude: tuple[str, ...] = ()  # ids or prefixes to leave out
     add: tuple[str, ...] = ()  # ids or prefixes to add to the selection
+    #: Trials labelled ``unknown`` are left out of a selection by filters unless asked for (here,
+    #: or by ``objects`` naming ``unknown``): an unlabelled trial must not slip into a version.
+    include_unknown: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        return {"objects": list(self.objects), "source": self.source,
-                "trials": list(self.trial_refs), "from": self.base, "exclude": list(self.exclude),
-                "add": list(self.add)}
+        out = {"objects": list(self.objects), "source": self.source,
+               "trials": list(self.trial_refs), "from": self.base, "exclude": list(self.exclude),
+               "add": list(self.add)}
+        if self.include_unknown:  # only when set: the selections of older versions read the same
+            out["include_unknown"] = True
+        return out
 
 
 def resolve_version(store: TrialStore, ref: DatasetRef | str) -> tuple[str, int]:
@@ -90,6 +98,8 @@ def _select(store: TrialStore, sel: Selection) -> list[str]:
         pool &= {store.resolve(t).id for t in sel.trial_refs}
     if sel.objects or sel.source:
         pool &= {r.id for r in store.catalog.trials(list(sel.objects) or None, sel.source)}
+    if not (sel.base or sel.trial_refs or sel.include_unknown or UNKNOWN in sel.objects):
+        pool -= {r.id for r in store.catalog.trials([UNKNOWN])}
     pool -= {store.resolve(t).id for t in sel.exclude}
     pool |= {store.resolve(t).id for t in sel.add}
     return sorted(pool)

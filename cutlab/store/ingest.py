@@ -184,6 +184,11 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
     warning = _gain_warning(log, stored.row.source_name)
     if not stored.added:
         warning = _relabel_warning(store, stored.trial_id, log) or warning
+    elif stored.row.object == "unknown":
+        warning = "; ".join(filter(None, [warning, (
+            f"stored as 'unknown': nothing named its object (pass --object, or `cutlab trials relabel "
+            f"{stored.trial_id[:12]} --object NAME`); dataset versions leave it out unless "
+            "--include-unknown")]))
     return IngestResult(shown, kind, "added" if stored.added else "duplicate",
                         trial_id=stored.trial_id, object=stored.row.object,
                         samples=stored.row.samples, duration_s=round(stored.row.duration_s, 3),

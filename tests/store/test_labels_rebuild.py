@@ -226,3 +226,17 @@ def test_a_re_ingest_with_another_topic_map_warns_that_it_was_not_applied(tmp_pa
     assert first["status"] == "added" and "warning" not in first
     again = cli(home, "ingest", str(bag), "--wrench-topic", "/b", "--object", "carrot")["files"][0]
     assert again["status"] == "duplicate" and "'wrench': '/b'} were not applied" in again["warning"]
+
+
+def test_unlabelled_trials_are_flagged_and_left_out_of_versions_unless_asked(tmp_path, inputs):
+    """(issue 17, defect 3) A bag ingested without --object is stored as 'unknown' with a warning,
+    and a version made by filters leaves it out unless --include-unknown or --object unknown."""
+    home = tmp_path / "home"
+    out = cli(home, "ingest", *map(str, inputs))
+    robot = next(f for f in out["files"] if f["path"].endswith("robot.mcap"))
+    assert robot["object"] == "unknown" and "--include-unknown" in robot["warning"]
+    assert "trials relabel" in robot["warning"]
+    assert cli(home, "dataset", "create", "all")["objects"] == {"cake": 1}
+    assert cli(home, "dataset", "create", "all", "--include-unknown")["objects"] == {"cake": 1, "unknown": 1}
+    assert cli(home, "dataset", "create", "odd", "--object", "unknown")["trial_ids"] == [robot["trial_id"]]
+    assert cli(home, "dataset", "create", "one", "--trials", robot["trial_id"][:8])["n_trials"] == 1
