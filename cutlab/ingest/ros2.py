@@ -1,5 +1,8 @@
 """Foreign ROS 2 recordings as :class:`~cutlab.trial.TrialLog`: a bare ``.mcap`` file, or a rosbag2
-folder (``metadata.yaml`` plus ``.mcap`` storage files).
+folder (``metadata.yaml`` plus storage files). Uncompressed mcap storage is read by
+:mod:`cutlab.logs.mcap_io` (memory-mapped, chunk by chunk); sqlite3 storage and zstd compression
+(by file or by message) through the storage reader of ``rosbags``, which yields each message's raw
+bytes. Either way the messages are decoded here, in batches.
 
 Messages must be CDR with ``ros2msg`` (or ``ros2idl``) schemas; schema names may be ``pkg/msg/Type``
 or ``pkg/Type``. The topics of the types roles take are decoded in bulk with :mod:`cutlab.logs.cdr`
@@ -33,6 +36,7 @@ import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -116,6 +120,7 @@ class _Source:
     fmt: str
     files: list[tuple[Path, str]]  # (path, how errors name it)
     metadata_yaml: bytes | None = None
+    rosbags_folder: Path | None = None  # read with rosbags (sqlite3 storage, compression)
 
 
 def _bag_source(path: Path, name: str) -> _Source:
@@ -136,18 +141,11 @@ def _bag_source(path: Path, name: str) -> _Source:
     if not isinstance(info, dict):
         raise InputError(f"{name}: {METADATA_YAML} has no rosbag2_bagfile_information")
     storage = info.get("storage_identifier")
-    if storage == "sqlite3":
-        raise InputError(
-            f"{name}: rosbag2 storage 'sqlite3' is not supported; convert it to mcap with "
-            f"`ros2 bag convert`"
-        )
-    if storage != "mcap":
-        raise InputError(f"{name}: rosbag2 storage {storage!r} is not supported (only 'mcap')")
-    if info.get("compression_format"):
-        raise InputError(
-            f"{name}: rosbag2 {info.get('compression_mode') or 'file'} compression "
-            f"{info['compression_format']!r} is not supported; decompress it with `ros2 bag convert`"
-        )
+    if storage not in ("mcap", "sqlite3"):
+        raise InputError(f"{name}: rosbag2 storage {storage!r} is not supported (mcap or sqlite3)")
+    compression = info.get("compression_format") or ""
+    if compression not in ("", "zstd"):
+        raise InputError(f"{name}: rosbag2 compression {compression!r} is not supported (only zstd)")
     rels = info.get("relative_file_paths")
     if not isinstance(rels, list) or not rels or not all(isinstance(r, str) and r for r in rels):
         raise InputError(f"{name}: {METADATA_YAML} lists no storage files (relative_file_paths)")
@@ -162,7 +160,10 @@ def _bag_source(path: Path, name: str) -> _Source:
             raise InputError(f"{name}: storage file {rel!r} is a link to {(path / rel).resolve()}, "
                              "outside the bag")
         files.append((path / rel, f"{name}: {rel}"))
-    return _Source(name, FORMAT_ROSBAG2, files, raw)
+    # The fast path reads uncompressed mcap storage itself; sqlite3 storage and compressed bags go
+    # through rosbags' reader (its storage plugins and decompression), the decoding stays ours.
+    via_rosbags = storage == "sqlite3" or bool(compression)
+    return _Source(name, FORMAT_ROSBAG2, files, raw, path if via_rosbags else None)
 
 
 def _source(path: PathLike) -> _Source:
@@ -214,6 +215,61 @@ def _reordered(parts: list[cdr.Batch], order: np.ndarray) -> cdr.Batch:
     stamps = None if any(p.stamp_ns is None for p in parts) else np.concatenate([p.stamp_ns for p in parts])
     return cdr.Batch(np.concatenate([p.values for p in parts])[order],
                  None if stamps is None else stamps[order], frozenset().union(*(p.frames for p in parts)))
+
+
+def _file_sha256(path: Path) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+#: Messages per topic gathered from rosbags' reader before they are decoded as one batch.
+_ROSBAGS_BATCH = 1 << 16
+
+
+def _read_with_rosbags(source: _Source, found: dict[str, _Topic], decode: Any) -> None:
+    """Fill ``found`` from a bag that rosbags reads (sqlite3 storage, file or message compression):
+    its reader yields each message's raw CDR bytes, in storage order, which are decoded in batches
+    as the mcap path does (a long bag's payloads are never all held)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+
+    try:
+        with Reader(source.rosbags_folder) as reader:
+            pending: dict[int, tuple[list[int], list[bytes]]] = {}
+            conns = {}
+            for c in reader.connections:
+                type_name = _type_name(c.msgtype)
+                encoding = getattr(c.ext, "serialization_format", "cdr")
+                topic = found.setdefault(c.topic, _Topic(c.topic, type_name, encoding))
+                topic.mixed |= (topic.type, topic.message_encoding) != (type_name, encoding)
+                conns[c.id] = (c, type_name in cdr.MESSAGE_TYPES)
+
+            def flush(cid: int) -> None:
+                times, data = pending.pop(cid)
+                conn = conns[cid][0]
+                topic = found[conn.topic]
+                t = np.array(times, dtype=np.int64)
+                topic.count += len(t)
+                if topic.mixed:
+                    return
+                # The transform takes mcap's records; these two fields are all it reads of them.
+                channel = SimpleNamespace(topic=conn.topic, message_encoding=topic.message_encoding)
+                topic.log_time.append(t)
+                topic.parts.append(decode(channel, SimpleNamespace(name=conn.msgtype), t, data))
+
+            for conn, timestamp, raw in reader.messages():
+                if not conns[conn.id][1]:
+                    found[conn.topic].count += 1
+                    continue
+                times, data = pending.setdefault(conn.id, ([], []))
+                times.append(timestamp)
+                data.append(raw)
+                if len(times) >= _ROSBAGS_BATCH:
+                    flush(conn.id)
+            for cid in list(pending):
+                flush(cid)
+    except ReaderError as exc:
+        raise InputError(f"{source.name}: not a readable rosbag2 bag: {exc}") from None
 
 
 def _listing(found: dict[str, _Topic]) -> str:
@@ -374,7 +430,10 @@ def read_ros2(
         found: dict[str, _Topic] = {}
         digests = []
         decode = _decoder({})
-        for file, file_name in source.files:
+        if source.rosbags_folder is not None:
+            digests = [_file_sha256(file) for file, _ in source.files]
+            _read_with_rosbags(source, found, decode)
+        for file, file_name in source.files if source.rosbags_folder is None else ():
             contents = read_mcap(file, want=_supported, side_records=False, digest=True, name=file_name,
                                  transform=decode)
             digests.append(contents.sha256)

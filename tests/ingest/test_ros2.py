@@ -14,7 +14,7 @@ import pytest
 import yaml
 from mcap.writer import Writer as McapWriter
 from mcap_ros2.writer import Writer as Ros2Writer
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from cutlab.errors import InputError
@@ -364,11 +364,29 @@ def test_bad_topic_maps(bag, topic_map, match):
         read_ros2(bag, topic_map)
 
 
-def test_sqlite3_bag_is_rejected_with_advice(tmp_path, robot_signals):
-    bag = write_bag(tmp_path / "sqlite_bag", robot_signals, storage=StoragePlugin.SQLITE3)
-    expected = f"{bag}: rosbag2 storage 'sqlite3' is not supported; "
-    with pytest.raises(InputError, match="^" + re.escape(expected) + ".*ros2 bag convert"):
-        read_ros2(bag)
+@pytest.mark.parametrize(("storage", "compression"), [
+    (StoragePlugin.SQLITE3, None), (StoragePlugin.SQLITE3, CompressionMode.FILE),
+    (StoragePlugin.SQLITE3, CompressionMode.MESSAGE), (StoragePlugin.MCAP, CompressionMode.FILE),
+    (StoragePlugin.MCAP, CompressionMode.MESSAGE)])  # uncompressed mcap: the fast path, tested above
+def test_sqlite3_and_compressed_bags_read_the_written_values(tmp_path, robot_signals, storage, compression):
+    """(issue 17, defect 2) rosbag2's sqlite3 storage and zstd file or message compression, each
+    written by rosbags, read through rosbags' storage reader and our decoder, values exact."""
+    bag = tmp_path / "bag"
+    writer = Writer(bag, version=9, storage_plugin=storage)
+    if compression is not None:
+        writer.set_compression(compression, CompressionFormat.ZSTD)
+    with writer as w:
+        conns = [w.add_connection(s.topic, s.msgtype, typestore=TS) for s in robot_signals]
+        events = sorted((int(t) + LATENCY_NS, k, TS.serialize_cdr(make_msg(s.msgtype, int(t), v), s.msgtype))
+                        for k, s in enumerate(robot_signals) for t, v in zip(s.stamps, s.values, strict=True))
+        for t, k, data in events:
+            w.write(conns[k], t, data)
+    log = read_ros2(bag)
+    assert_series(log.series["wrench"], robot_signals[0])
+    assert_series(log.series["ee_pose"], robot_signals[1])
+    assert log.metadata["provenance"]["format"] == "rosbag2"
+    validate_log(log, "bag")
+    assert read_ros2(bag).metadata == log.metadata  # the same source hash each time
 
 
 def test_bad_bag_folders(tmp_path, bag):
@@ -381,7 +399,7 @@ def test_bad_bag_folders(tmp_path, bag):
         "just: text": "metadata.yaml has no rosbag2_bagfile_information",
         good.replace(the_mcap(bag).name, "gone.mcap"): "file 'gone.mcap' listed in metadata.yaml is missing",
         good.replace(the_mcap(bag).name, "../x.mcap"): "outside the bag",
-        good.replace("compression_format: ''", "compression_format: zstd"): "compression 'zstd' is not",
+        good.replace("compression_format: ''", "compression_format: lz4"): "compression 'lz4' is not",
     }
     for text, match in cases.items():
         meta.write_text(text)
