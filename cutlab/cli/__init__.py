@@ -16,7 +16,20 @@ import typer
 from typer.core import TyperGroup
 
 from cutlab import __version__
-from cutlab.cli import blocks, calibrate, demo, doctor, evaluate, improve, objects, rig, store, train, view
+from cutlab.cli import (
+    blocks,
+    calibrate,
+    demo,
+    doctor,
+    evaluate,
+    improve,
+    objects,
+    replay,
+    rig,
+    store,
+    train,
+    view,
+)
 from cutlab.cli._state import CliState, stderr
 from cutlab.errors import os_failure
 
@@ -64,6 +77,7 @@ app.command("improve")(improve.improve_command)
 app.command("demo")(demo.demo_command)
 app.command("doctor")(doctor.doctor_command)
 app.command("view")(view.view_command)
+app.command("replay")(replay.replay_command)
 
 
 def _version(value: bool) -> None:

@@ -112,23 +112,35 @@ def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | 
     pairs of the train split of ``train_folder`` (the run's own training data: default ``folder``)
     with ``train_fold`` (default ``fold``). With ``fold`` (a k-fold folder) the split is that
     held-out test fold."""
-    from sklearn.linear_model import Ridge
-
-    net, package = load_model(model_dir)
+    _, package = load_model(model_dir)
     _check_blocks(package, folder)
     h = int(horizon or package.horizon)
-    mean, std = package.stats.mean(), package.stats.std()
     if fold is not None:
         split = "test"
     if train_folder is None:
         train_folder = folder
         train_fold = fold if train_fold is None else train_fold
+    states, inputs = raw_windows(folder, split, h, fold)
+    return evaluate_windows(model_dir, states, inputs, train_folder, train_fold, split, fold)
+
+
+def evaluate_windows(model_dir: Path, states: np.ndarray, inputs: np.ndarray, train_folder: Path,
+                     train_fold: int | None = None, split: str = "all", fold: int | None = None
+                     ) -> Evaluation:
+    """RMSE tables on given windows (physical units: states (N, H+1, M, 6) in m and N, inputs
+    (N, H+1, M, 3) in N; H is the horizon), the linear ARX fitted on ``train_folder``'s train split.
+    What :func:`evaluate` computes on a folder's windows, and ``cutlab replay`` on one log's."""
+    from sklearn.linear_model import Ridge
+
+    net, package = load_model(model_dir)
     _check_blocks(package, train_folder)
+    h = states.shape[1] - 1
+    mean, std = package.stats.mean(), package.stats.std()
 
     def norm(states: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return (states - mean[:6]) / std[:6], (inputs - mean[6:]) / std[6:]
 
-    sn, vn = norm(*raw_windows(folder, split, h, fold))
+    sn, vn = norm(states, inputs)
     s, v = torch.from_numpy(sn.astype(np.float32)), torch.from_numpy(vn.astype(np.float32))
     with torch.no_grad():
         pred = net.rollout(s[:, 0], v[:, 1:], s[:, 1:, :, 3:])[0].numpy().astype(np.float64)

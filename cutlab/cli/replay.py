@@ -1,0 +1,54 @@
+"""``cutlab replay``: a trained model and its MPC against one recorded trial log, open loop."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cutlab.cli._state import emit, fail, parse_params, state, stderr
+from cutlab.errors import CutlabError, InputError
+from cutlab.paths import Home
+
+
+def replay_command(
+    ctx: typer.Context,
+    log: Annotated[Path, typer.Argument(help="A trial log (.mcap) or a stored trial's id (or id prefix).",
+                                        dir_okay=False)],
+    run: Annotated[str, typer.Option("--run", help="The training run whose model is replayed.")],
+    horizon: Annotated[int, typer.Option(
+        "--horizon", help="Blocks predicted per window (0: the run's).")] = 0,
+    plans: Annotated[bool, typer.Option(
+        "--plans/--no-plans", help="Also stream the log through the run's MPC (open loop).")] = True,
+    mpc: Annotated[list[str] | None, typer.Option("--mpc", help="MPC KEY=VALUE (see `cutlab eval`).")] = None,
+) -> None:
+    """Per-horizon prediction error of a run's model on one log, and the plans its MPC would have
+    chosen there; a report and a Rerun recording under reports/replay-<run>-<trial>/."""
+    from cutlab.cli.view import _TRIAL_REF, _stored_trial
+    from cutlab.model.evaluate import format_table
+    from cutlab.mpc.controller import MpcConfig
+    from cutlab.replay import ReplayConfig, replay
+
+    home = Home(state(ctx).home)
+    try:
+        if not log.is_file() and _TRIAL_REF.fullmatch(str(log)):
+            log = _stored_trial(home, str(log))
+        if not log.is_file():
+            raise InputError(f"{log}: no such file (nor a stored trial's id)")
+        if horizon < 0:
+            raise InputError(f"--horizon {horizon}: must be >= 0")
+        cfg = ReplayConfig(run=run, log=log, horizon=horizon, plans=plans,
+                           mpc=MpcConfig.from_dict(parse_params(mpc, "--mpc")))
+        stderr.print(f"replaying {run} on {log} ...")
+        result = replay(home, cfg)
+    except CutlabError as exc:
+        fail(ctx, exc)
+    lines = [f"{run} on {log.name}: {result.windows} windows, RMSE mm per block 1..{result.horizon}:",
+             *format_table(result.horizon_rmse_mm)]
+    if result.plans:
+        lines.append(f"MPC: {result.plans} plans, latency p50 {result.plan_latency_ms_p50:.2f} ms, "
+                     f"p99 {result.plan_latency_ms_p99:.2f} ms")
+    lines.append(f"report: {result.folder}/replay.md" + (f"\nrerun:  {result.recording}" if result.recording
+                                                          else ""))
+    emit(ctx, result, "\n".join(lines))
