@@ -51,6 +51,8 @@ OPTION_CASES = [  # (command args, text the message must hold)
     (["eval", "--run", "nope", "--mpc", "samples=100000000000"], "mpc.samples"),
     (["eval", "--run", "nope", "--mpc", "horizon_blocks=100000000"], "mpc.horizon_blocks"),
     (["improve", "--run", "nope"], "no such run"),
+    (["ingest", "x.mcap", "--tf", "base"], "--tf"),
+    (["ingest", "x.mcap", "--tf", "base:base"], "--tf"),
 ]
 
 

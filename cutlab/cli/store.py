@@ -115,6 +115,9 @@ def ingest_command(
         "--descriptions", help="descriptions.csv of rostopic CSV runs (object and gains).")] = None,
     object_name: Annotated[str | None, typer.Option(
         "--object", help="Object class of inputs that do not name one.")] = None,
+    tf: Annotated[str | None, typer.Option(
+        "--tf", help="PARENT:CHILD: take the pose from /tf, the CHILD frame (the knife edge) in PARENT.")
+    ] = None,
 ) -> None:
     """Validate and store trials: cutlab MCAP, ROS 2 bags / MCAP, rostopic CSV run folders."""
     from cutlab.store.ingest import IngestOptions, ingest
@@ -129,7 +132,10 @@ def ingest_command(
             from cutlab.ingest.rostopic_csv import read_descriptions
 
             desc = read_descriptions(descriptions)
-        options = IngestOptions(topic_map=tmap, descriptions=desc, object_name=object_name)
+        from cutlab.ingest.tf import parse_frames
+
+        options = IngestOptions(topic_map=tmap, descriptions=desc, object_name=object_name,
+                                tf_frames=parse_frames(tf) if tf is not None else None)
         from cutlab.cli.evaluate import phase_ticker
 
         with TrialStore(_home(ctx)) as store, _progress(ctx) as bar:

@@ -43,6 +43,7 @@ import numpy as np
 import yaml
 
 from cutlab.errors import InputError
+from cutlab.ingest.tf import TF_TYPE, TfTree, decode_tf
 from cutlab.logs import cdr, topics
 from cutlab.logs.mcap_io import McapContents, input_errors, read_mcap
 from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Series, TrialLog
@@ -80,8 +81,13 @@ def _type_name(schema_name: str) -> str:
     return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else schema_name
 
 
+def _readable(type_name: str) -> bool:
+    """A type whose messages are read: the fixed layouts of the bulk decoder, and /tf."""
+    return type_name in cdr.MESSAGE_TYPES or type_name == TF_TYPE
+
+
 def _supported(channel: Any, schema: Any) -> bool:
-    return schema is not None and _type_name(schema.name) in cdr.MESSAGE_TYPES
+    return schema is not None and _readable(_type_name(schema.name))
 
 
 def _decoder(numbered: dict[str, int]) -> Any:
@@ -94,6 +100,8 @@ def _decoder(numbered: dict[str, int]) -> Any:
         numbered[channel.topic] = first + len(log_time)
         if channel.message_encoding != topics.MESSAGE_ENCODING:
             return cdr.Batch(None)  # refused if it becomes a role (_decode_role)
+        if _type_name(schema.name) == TF_TYPE:
+            return decode_tf(payloads if isinstance(payloads, list) else [bytes(r) for r in payloads])
         return cdr.decode_batch(_type_name(schema.name), payloads, first)
 
     return transform
@@ -109,7 +117,7 @@ class _Topic:
     mixed: bool = False  # channels of several types or encodings: never a role
     count: int = 0
     log_time: list[np.ndarray] = field(default_factory=list)
-    parts: list[cdr.Batch] = field(default_factory=list)
+    parts: list[Any] = field(default_factory=list)  # cdr.Batch, or TfBatch for /tf
 
 
 @dataclass
@@ -193,9 +201,10 @@ def _add_file(found: dict[str, _Topic], contents: McapContents, name: str) -> No
         topic.count += sum(len(d.log_time) for d in parts)
         if topic.mixed:  # never a role: its messages are not kept
             topic.log_time, topic.parts = [], []
-        elif len(parts) == 1:
-            topic.log_time.append(parts[0].log_time)
-            topic.parts += parts[0].parts
+        elif len(parts) == 1 or topic.type == TF_TYPE:  # transforms are ordered by their stamps later
+            for d in parts:
+                topic.log_time.append(d.log_time)
+                topic.parts += d.parts
         else:
             # One topic on several channels of one file: their interleaving is lost, log time
             # is the best order there is.
@@ -242,7 +251,7 @@ def _read_with_rosbags(source: _Source, found: dict[str, _Topic], decode: Any) -
                 encoding = getattr(c.ext, "serialization_format", "cdr")
                 topic = found.setdefault(c.topic, _Topic(c.topic, type_name, encoding))
                 topic.mixed |= (topic.type, topic.message_encoding) != (type_name, encoding)
-                conns[c.id] = (c, type_name in cdr.MESSAGE_TYPES)
+                conns[c.id] = (c, _readable(type_name))
 
             def flush(cid: int) -> None:
                 times, data = pending.pop(cid)
@@ -300,8 +309,10 @@ def _check_map(name: str, topic_map: Any) -> dict[str, str]:
     return dict(topic_map)
 
 
-def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str]) -> dict[str, str]:
-    """role -> topic: the map's, then auto-detected (see the module docstring)."""
+def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str],
+                  pose_from_tf: bool = False) -> dict[str, str]:
+    """role -> topic: the map's, then auto-detected (see the module docstring); with
+    ``pose_from_tf`` the pose is not a topic's (it comes from /tf)."""
     roles: dict[str, str] = {}
     for role, topic in topic_map.items():
         if topic not in found:
@@ -320,7 +331,7 @@ def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str]
             )
         roles[role] = topic
     for role, tiers in AUTO_DETECT.items():
-        if role in roles:
+        if role in roles or (role == "ee_pose" and pose_from_tf):
             continue
         used = set(roles.values())
         for tier in tiers:
@@ -341,15 +352,17 @@ def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str]
                     )
                 break  # an ambiguous optional role is left out
     for role in REQUIRED_ROLES:
-        if role not in roles:
+        if role not in roles and not (role == "ee_pose" and pose_from_tf):
             kinds = [t for tier in AUTO_DETECT[role] for t in tier]
             empty = sorted(t for t, info in found.items() if info.type in kinds and not info.count)
             if empty:  # the topic is there, but was never published on
                 raise InputError(f"{name}: missing role '{role}': topic {', '.join(empty)} "
                                  f"({found[empty[0]].type}) has no messages")
+            tf_hint = ("; the pose may be in /tf: pass --tf PARENT:CHILD" if role == "ee_pose" and any(
+                info.type == TF_TYPE for info in found.values()) else "")
             raise InputError(
                 f"{name}: missing role '{role}': no {' or '.join(kinds)} topic (topics: {_listing(found)}); "
-                f"pass a topic map naming the '{role}' topic"
+                f"pass a topic map naming the '{role}' topic{tf_hint}"
             )
     return {role: roles[role] for role in ROLE_WIDTHS if role in roles}
 
@@ -390,6 +403,24 @@ def _decode_role(name: str, role: str, topic: _Topic) -> _Decoded:
     )
 
 
+def _tf_pose(name: str, found: dict[str, _Topic], frames: tuple[str, str]) -> tuple[_Decoded, str]:
+    """The pose of ``frames[1]`` in ``frames[0]`` from every TFMessage topic (/tf, /tf_static)."""
+    batches = [p for t in found.values() if t.type == TF_TYPE and not t.mixed for p in t.parts]
+    if not batches:
+        raise InputError(f"{name}: --tf {frames[0]}:{frames[1]}: the recording has no "
+                         f"{TF_TYPE} topic (topics: {_listing(found)})")
+    for b in batches:
+        if b.error:
+            raise InputError(f"{name}: /tf: undecodable {TF_TYPE} {b.error}")
+    try:
+        pose = TfTree.of(batches).pose(*frames)
+    except InputError as exc:
+        raise InputError(f"{name}: {exc}") from None
+    topics_used = sorted(t.name for t in found.values() if t.type == TF_TYPE)
+    return (_Decoded(pose, "header", [frames[0]], False),
+            f"{'+'.join(topics_used)} ({frames[0]} -> {frames[1]})")
+
+
 def _source_sha256(source: _Source, digests: list[str]) -> str:
     """The bare file's sha256, or for a bag the sha256 of its storage files' hex digests (in
     metadata.yaml order) followed by metadata.yaml's."""
@@ -400,7 +431,8 @@ def _source_sha256(source: _Source, digests: list[str]) -> str:
 
 
 def read_ros2(
-    path: PathLike, topic_map: dict[str, str] | None = None, *, object_name: str | None = None
+    path: PathLike, topic_map: dict[str, str] | None = None, *, object_name: str | None = None,
+    tf_frames: tuple[str, str] | None = None,
 ) -> TrialLog:
     """Read a ROS 2 recording (bare ``.mcap`` or rosbag2 folder with mcap storage) as a TrialLog.
 
@@ -409,6 +441,8 @@ def read_ros2(
         topic_map: canonical role -> topic name; roles not in it are detected by message type
             (see the module docstring).
         object_name: the object class, if known (else ``"unknown"``).
+        tf_frames: ``(parent, child)``: the pose is the child frame's in the parent frame, from
+            the /tf and /tf_static transforms (:mod:`cutlab.ingest.tf`).
 
     Returns:
         The log, ``source`` ``"real"``, with ``provenance``: ``format`` (``"ros2-mcap"`` or
@@ -439,8 +473,15 @@ def read_ros2(
             digests.append(contents.sha256)
             _add_file(found, contents, file_name)
             del contents
-        roles = _assign_roles(name, found, topic_map)
+        if tf_frames is not None and "ee_pose" in topic_map:
+            raise InputError(f"{name}: the pose comes from the topic map or from --tf, not both")
+        roles = _assign_roles(name, found, topic_map, pose_from_tf=tf_frames is not None)
         decoded = {role: _decode_role(name, role, found[topic]) for role, topic in roles.items()}
+        if tf_frames is not None:
+            decoded["ee_pose"], roles["ee_pose"] = _tf_pose(name, found, tf_frames)
+            order = list(ROLE_WIDTHS)
+            roles = dict(sorted(roles.items(), key=lambda kv: order.index(kv[0])))
+            decoded = dict(sorted(decoded.items(), key=lambda kv: order.index(kv[0])))
         metadata: dict[str, Any] = {
             "source": "real",
             "object": object_name or "unknown",

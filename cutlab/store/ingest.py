@@ -41,11 +41,14 @@ class IngestOptions:
         descriptions: run id ("06_05/12") -> description, for rostopic CSV runs.
         object_name: object class of inputs that do not say (CSV runs without a description,
             ROS 2 bags).
+        tf_frames: for ROS 2 recordings whose pose is only in /tf: the child frame's pose in the
+            parent frame (:mod:`cutlab.ingest.tf`).
     """
 
     topic_map: dict[str, str] | None = None
     descriptions: dict[str, Any] | None = None
     object_name: str | None = None
+    tf_frames: tuple[str, str] | None = None  # (parent, child): the pose from /tf
 
 
 @dataclass
@@ -159,7 +162,8 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
         elif kind in (KIND_MCAP, KIND_ROSBAG2):
             from cutlab.ingest.ros2 import read_ros2
 
-            log = read_ros2(path, options.topic_map, object_name=options.object_name)
+            log = read_ros2(path, options.topic_map, object_name=options.object_name,
+                            tf_frames=options.tf_frames)
             validate_log(log, shown)
             prov = log.metadata.get("provenance", {})
             src = prov.get("source_sha256") or (sha256_file(path) if path.is_file() else "")

@@ -500,3 +500,74 @@ def test_a_topic_with_no_messages_is_named_as_empty(tmp_path):
     with pytest.raises(InputError, match=r"missing role 'ee_pose': topic /tool/pose \(geometry_msgs/msg/"
                                          r"PoseStamped\) has no messages"):
         read_ros2(f)
+
+
+# -- a pose published only as /tf (issue 17, defect 2) -------------------------------------------------
+
+
+def _rz(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _tf_bag(path: Path, wrench: Signal, n: int = 120, storage=StoragePlugin.MCAP) -> tuple[Path, dict]:
+    """WrenchStamped + /tf (base -> flange, moving and turning about Z) + /tf_static (flange ->
+    knife, 0.1 m below, turned 90 degrees about X), written by rosbags; the expected values."""
+    t = TS.types
+    stamps = T0 + np.arange(n, dtype=np.int64) * 8_000_000  # 125 Hz
+    theta = 0.3 * np.sin(np.arange(n) / 20.0)
+    flange = np.column_stack([0.4 + 1e-3 * np.arange(n), 0.05 * np.cos(np.arange(n) / 10.0),
+                              0.3 - 5e-4 * np.arange(n)])
+
+    def transform(stamp: int, parent: str, child: str, xyz, quat):
+        return t["geometry_msgs/msg/TransformStamped"](
+            header=_header(stamp, parent), child_frame_id=child,
+            transform=t["geometry_msgs/msg/Transform"](
+                translation=_vector3(xyz),
+                rotation=t["geometry_msgs/msg/Quaternion"](x=quat[0], y=quat[1], z=quat[2], w=quat[3])))
+
+    tf_type = "tf2_msgs/msg/TFMessage"
+    knife_offset, half = np.array([0.0, 0.0, -0.1]), np.sqrt(0.5)
+    with Writer(path, version=9, storage_plugin=storage) as w:
+        cw = w.add_connection(wrench.topic, wrench.msgtype, typestore=TS)
+        ctf = w.add_connection("/tf", tf_type, typestore=TS)
+        cstatic = w.add_connection("/tf_static", tf_type, typestore=TS)
+        static = t[tf_type](transforms=[transform(int(stamps[0]), "flange", "knife", knife_offset,
+                                                  (half, 0.0, 0.0, half))])
+        w.write(cstatic, int(stamps[0]), TS.serialize_cdr(static, tf_type))
+        events = [(int(s) + LATENCY_NS, 0,
+                   TS.serialize_cdr(make_msg(wrench.msgtype, int(s), v), wrench.msgtype))
+                  for s, v in zip(wrench.stamps, wrench.values, strict=True)]
+        for i, s in enumerate(stamps):
+            q = (0.0, 0.0, np.sin(theta[i] / 2), np.cos(theta[i] / 2))
+            # Another arm's link in the same message: the pair is picked out of it.
+            msg = t[tf_type](transforms=[transform(int(s), "world", "base", (0.0, 0.0, 0.8), (0, 0, 0, 1)),
+                                         transform(int(s), "/base", "flange", flange[i], q)])
+            events.append((int(s) + LATENCY_NS, 1, TS.serialize_cdr(msg, tf_type)))
+        for at, k, data in sorted(events, key=lambda e: (e[0], e[1])):
+            w.write((cw, ctf)[k], at, data)
+    knife = np.array([flange[i] + _rz(theta[i]) @ knife_offset for i in range(n)])
+    return path, {"stamps": stamps, "flange": flange, "theta": theta, "knife": knife}
+
+
+@pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_a_pose_only_in_tf_is_composed_through_the_chain(tmp_path, robot_signals, storage):
+    bag, want = _tf_bag(tmp_path / "tf_bag", robot_signals[0], storage=storage)
+    with pytest.raises(InputError, match=r"missing role 'ee_pose'.*pass --tf PARENT:CHILD"):
+        read_ros2(bag)
+    direct = read_ros2(bag, tf_frames=("base", "flange"))
+    pose = direct.series["ee_pose"]
+    assert np.array_equal(pose.t_ns, want["stamps"])
+    np.testing.assert_allclose(pose.values[:, :3], want["flange"], atol=1e-12)
+    turned = 2 * np.arctan2(pose.values[:, 5], pose.values[:, 6])  # about Z
+    np.testing.assert_allclose(turned, want["theta"], atol=1e-12)
+    chain = read_ros2(bag, tf_frames=("base", "knife"))  # through the static link
+    np.testing.assert_allclose(chain.series["ee_pose"].values[:, :3], want["knife"], atol=1e-12)
+    assert chain.metadata["provenance"]["topics"]["ee_pose"] == "/tf+/tf_static (base -> knife)"
+    assert_series(chain.series["wrench"], robot_signals[0])
+    validate_log(chain, "tf bag")
+    # The inverse direction: the flange seen from the knife, back again to the identity.
+    back = read_ros2(bag, tf_frames=("knife", "flange")).series["ee_pose"].values
+    np.testing.assert_allclose(back[:, :3], np.tile([0.0, 0.1, 0.0], (len(back), 1)), atol=1e-12)
+    with pytest.raises(InputError, match=r"no chain of /tf transforms from 'base' to 'elbow'.*-> flange"):
+        read_ros2(bag, tf_frames=("base", "elbow"))
