@@ -53,6 +53,7 @@ OPTION_CASES = [  # (command args, text the message must hold)
     (["improve", "--run", "nope"], "no such run"),
     (["ingest", "x.mcap", "--tf", "base"], "--tf"),
     (["ingest", "x.mcap", "--tf", "base:base"], "--tf"),
+    (["ingest", "x.mcap", "--aux", "gripper"], "--aux"),
 ]
 
 

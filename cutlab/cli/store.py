@@ -83,22 +83,34 @@ def collect_command(
     emit(ctx, summary, human)
 
 
-def _load_topic_map(path: Path | None, flags: dict[str, str | None]) -> dict[str, str] | None:
+def _load_topic_map(path: Path | None, flags: dict[str, str | None], aux_items: list[str] | None = None
+                    ) -> tuple[dict[str, str] | None, dict[str, str] | None]:
+    """(role -> topic, aux name -> topic) from the topic map file (its ``[aux]`` table) and flags."""
     mapping: dict[str, str] = {}
+    aux: dict[str, str] = {}
     if path is not None:
         from cutlab.config import load_table
 
-        data = load_table(path)
+        data = dict(load_table(path))
         data = data.get("topics", data)
+        extra = data.pop("aux", {}) if isinstance(data, dict) else {}
+        if not isinstance(extra, dict) or not all(isinstance(v, str) for v in extra.values()):
+            raise InputError(f"{path}: [aux] must be a table of name = \"/topic\" entries")
+        aux.update(extra)
         if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
             raise InputError(f"{path}: expected a table of role = \"/topic\" entries")
         mapping.update(data)
+    for item in aux_items or []:
+        key, sep, topic = item.partition("=")
+        if not sep or not key.strip() or not topic.strip():
+            raise InputError(f"--aux {item!r}: expected NAME=TOPIC")
+        aux[key.strip()] = topic.strip()
     mapping.update({k: v for k, v in flags.items() if v})
     for role in mapping:
         if role not in ROLE_WIDTHS:
             raise InputError(f"{path if path is not None else 'topic map'}: unknown role {role!r} "
                              f"(roles: {', '.join(ROLE_WIDTHS)})")
-    return mapping or None
+    return mapping or None, aux or None
 
 
 def ingest_command(
@@ -118,15 +130,18 @@ def ingest_command(
     tf: Annotated[str | None, typer.Option(
         "--tf", help="PARENT:CHILD: take the pose from /tf, the CHILD frame (the knife edge) in PARENT.")
     ] = None,
+    aux: Annotated[list[str] | None, typer.Option(
+        "--aux", help="NAME=TOPIC: every numeric field of TOPIC (any message type) as aux series NAME_*.")
+    ] = None,
 ) -> None:
     """Validate and store trials: cutlab MCAP, ROS 2 bags / MCAP, rostopic CSV run folders."""
     from cutlab.store.ingest import IngestOptions, ingest
     from cutlab.store.trials import TrialStore
 
     try:
-        tmap = _load_topic_map(topic_map, {"wrench": wrench_topic, "ee_pose": pose_topic,
-                                           "reference_force": reference_force_topic,
-                                           "cmd_vel": cmd_vel_topic})
+        tmap, aux_map = _load_topic_map(topic_map, {"wrench": wrench_topic, "ee_pose": pose_topic,
+                                                    "reference_force": reference_force_topic,
+                                                    "cmd_vel": cmd_vel_topic}, aux)
         desc = None
         if descriptions is not None:
             from cutlab.ingest.rostopic_csv import read_descriptions
@@ -135,7 +150,7 @@ def ingest_command(
         from cutlab.ingest.tf import parse_frames
 
         options = IngestOptions(topic_map=tmap, descriptions=desc, object_name=object_name,
-                                tf_frames=parse_frames(tf) if tf is not None else None)
+                                tf_frames=parse_frames(tf) if tf is not None else None, aux_topics=aux_map)
         from cutlab.cli.evaluate import phase_ticker
 
         with TrialStore(_home(ctx)) as store, _progress(ctx) as bar:

@@ -43,6 +43,7 @@ import numpy as np
 import yaml
 
 from cutlab.errors import InputError
+from cutlab.ingest.generic import aux_series_name, decode_generic, join_generic
 from cutlab.ingest.tf import TF_TYPE, TfTree, decode_tf
 from cutlab.logs import cdr, topics
 from cutlab.logs.mcap_io import McapContents, input_errors, read_mcap
@@ -90,16 +91,22 @@ def _supported(channel: Any, schema: Any) -> bool:
     return schema is not None and _readable(_type_name(schema.name))
 
 
-def _decoder(numbered: dict[str, int]) -> Any:
+def _decoder(numbered: dict[str, int], aux_topics: frozenset[str] = frozenset()) -> Any:
     """The read transform: each batch of a supported channel decoded into a
-    :class:`~cutlab.logs.cdr.Batch`; ``numbered`` (topic -> messages so far) numbers messages in
-    errors over batches and files."""
+    :class:`~cutlab.logs.cdr.Batch` (a TfBatch for /tf, a GenericBatch for a topic mapped to aux
+    series); ``numbered`` (topic -> messages so far) numbers messages in errors over batches and
+    files."""
 
-    def transform(channel: Any, schema: Any, log_time: np.ndarray, payloads: Any) -> cdr.Batch:
+    def transform(channel: Any, schema: Any, log_time: np.ndarray, payloads: Any) -> Any:
         first = numbered.get(channel.topic, 0)
         numbered[channel.topic] = first + len(log_time)
         if channel.message_encoding != topics.MESSAGE_ENCODING:
             return cdr.Batch(None)  # refused if it becomes a role (_decode_role)
+        if channel.topic in aux_topics:
+            data = getattr(schema, "data", None)
+            text = data.decode("utf-8", "replace") if isinstance(data, bytes) else data
+            raw = payloads if isinstance(payloads, list) else [bytes(r) for r in payloads]
+            return decode_generic(_type_name(schema.name), text, raw)
         if _type_name(schema.name) == TF_TYPE:
             return decode_tf(payloads if isinstance(payloads, list) else [bytes(r) for r in payloads])
         return cdr.decode_batch(_type_name(schema.name), payloads, first)
@@ -235,7 +242,8 @@ def _file_sha256(path: Path) -> str:
 _ROSBAGS_BATCH = 1 << 16
 
 
-def _read_with_rosbags(source: _Source, found: dict[str, _Topic], decode: Any) -> None:
+def _read_with_rosbags(source: _Source, found: dict[str, _Topic], decode: Any,
+                       aux_topics: frozenset[str] = frozenset()) -> None:
     """Fill ``found`` from a bag that rosbags reads (sqlite3 storage, file or message compression):
     its reader yields each message's raw CDR bytes, in storage order, which are decoded in batches
     as the mcap path does (a long bag's payloads are never all held)."""
@@ -251,7 +259,7 @@ def _read_with_rosbags(source: _Source, found: dict[str, _Topic], decode: Any) -
                 encoding = getattr(c.ext, "serialization_format", "cdr")
                 topic = found.setdefault(c.topic, _Topic(c.topic, type_name, encoding))
                 topic.mixed |= (topic.type, topic.message_encoding) != (type_name, encoding)
-                conns[c.id] = (c, _readable(type_name))
+                conns[c.id] = (c, _readable(type_name) or c.topic in aux_topics)
 
             def flush(cid: int) -> None:
                 times, data = pending.pop(cid)
@@ -264,7 +272,9 @@ def _read_with_rosbags(source: _Source, found: dict[str, _Topic], decode: Any) -
                 # The transform takes mcap's records; these two fields are all it reads of them.
                 channel = SimpleNamespace(topic=conn.topic, message_encoding=topic.message_encoding)
                 topic.log_time.append(t)
-                topic.parts.append(decode(channel, SimpleNamespace(name=conn.msgtype), t, data))
+                definition = getattr(getattr(conn, "msgdef", None), "data", None)
+                schema = SimpleNamespace(name=conn.msgtype, data=definition)
+                topic.parts.append(decode(channel, schema, t, data))
 
             for conn, timestamp, raw in reader.messages():
                 if not conns[conn.id][1]:
@@ -403,6 +413,20 @@ def _decode_role(name: str, role: str, topic: _Topic) -> _Decoded:
     )
 
 
+def _check_aux(name: str, aux_topics: Any) -> dict[str, str]:
+    if not aux_topics:
+        return {}
+    if not isinstance(aux_topics, dict):
+        raise InputError(f"{name}: the aux map must map names to topic names")
+    for aux_name, topic in aux_topics.items():
+        if not isinstance(aux_name, str) or not topics.SIM_NAME_RE.fullmatch(aux_name):
+            raise InputError(f"{name}: aux name {aux_name!r}: use letters, digits and '_' "
+                             "(not a digit first)")
+        if not isinstance(topic, str) or not topic:
+            raise InputError(f"{name}: the aux map gives {topic!r} for '{aux_name}', not a topic name")
+    return dict(aux_topics)
+
+
 def _tf_pose(name: str, found: dict[str, _Topic], frames: tuple[str, str]) -> tuple[_Decoded, str]:
     """The pose of ``frames[1]`` in ``frames[0]`` from every TFMessage topic (/tf, /tf_static)."""
     batches = [p for t in found.values() if t.type == TF_TYPE and not t.mixed for p in t.parts]
@@ -432,7 +456,7 @@ def _source_sha256(source: _Source, digests: list[str]) -> str:
 
 def read_ros2(
     path: PathLike, topic_map: dict[str, str] | None = None, *, object_name: str | None = None,
-    tf_frames: tuple[str, str] | None = None,
+    tf_frames: tuple[str, str] | None = None, aux_topics: dict[str, str] | None = None,
 ) -> TrialLog:
     """Read a ROS 2 recording (bare ``.mcap`` or rosbag2 folder with mcap storage) as a TrialLog.
 
@@ -443,6 +467,8 @@ def read_ros2(
         object_name: the object class, if known (else ``"unknown"``).
         tf_frames: ``(parent, child)``: the pose is the child frame's in the parent frame, from
             the /tf and /tf_static transforms (:mod:`cutlab.ingest.tf`).
+        aux_topics: aux name -> topic of any message type: each numeric field becomes an aux
+            series (:mod:`cutlab.ingest.generic`).
 
     Returns:
         The log, ``source`` ``"real"``, with ``provenance``: ``format`` (``"ros2-mcap"`` or
@@ -463,16 +489,29 @@ def read_ros2(
         topic_map = _check_map(name, topic_map)
         found: dict[str, _Topic] = {}
         digests = []
-        decode = _decoder({})
+        aux_map = _check_aux(name, aux_topics)
+        wanted_aux = frozenset(aux_map.values())
+        decode = _decoder({}, wanted_aux)
+
+        def want(channel: Any, schema: Any) -> bool:
+            return _supported(channel, schema) or channel.topic in wanted_aux
+
         if source.rosbags_folder is not None:
             digests = [_file_sha256(file) for file, _ in source.files]
-            _read_with_rosbags(source, found, decode)
+            _read_with_rosbags(source, found, decode, wanted_aux)
         for file, file_name in source.files if source.rosbags_folder is None else ():
-            contents = read_mcap(file, want=_supported, side_records=False, digest=True, name=file_name,
+            contents = read_mcap(file, want=want, side_records=False, digest=True, name=file_name,
                                  transform=decode)
             digests.append(contents.sha256)
             _add_file(found, contents, file_name)
             del contents
+        for aux_name, topic in aux_map.items():
+            if topic not in found:
+                raise InputError(f"{name}: topic {topic} for aux '{aux_name}' is not in the recording "
+                                 f"(topics: {_listing(found)})")
+            if found[topic].type in cdr.MESSAGE_TYPES:
+                raise InputError(f"{name}: topic {topic} for aux '{aux_name}' is a {found[topic].type}, "
+                                 "a role's type: map it as a role (--topic-map)")
         if tf_frames is not None and "ee_pose" in topic_map:
             raise InputError(f"{name}: the pose comes from the topic map or from --tf, not both")
         roles = _assign_roles(name, found, topic_map, pose_from_tf=tf_frames is not None)
@@ -498,11 +537,23 @@ def read_ros2(
         for role, key in (("ee_pose", "pose_orientation"), ("desired_pose", "desired_pose_orientation")):
             if role in decoded and decoded[role].position_only:
                 metadata[key] = "not recorded"
+        aux: dict[str, Series] = {}
+        if aux_map:
+            metadata["provenance"]["aux_topics"] = aux_map
+            metadata["provenance"]["aux_time"] = {}
+            for aux_name, topic in aux_map.items():
+                info = found[topic]
+                log_time = np.concatenate(info.log_time) if info.log_time else np.empty(0, np.int64)
+                t, columns, clock = join_generic(name, topic, info.parts, log_time)
+                metadata["provenance"]["aux_time"][aux_name] = clock
+                for field_name, values in columns.items():
+                    aux[aux_series_name(aux_name, field_name)] = Series(t, values.reshape(-1, 1))
         attachments = {}
         if source.metadata_yaml is not None:
             attachments[METADATA_ATTACHMENT] = ("application/yaml", source.metadata_yaml)
         return TrialLog(
             series={role: d.series for role, d in decoded.items()},
+            aux=aux,
             metadata=metadata,
             attachments=attachments,
         )

@@ -49,6 +49,7 @@ class IngestOptions:
     descriptions: dict[str, Any] | None = None
     object_name: str | None = None
     tf_frames: tuple[str, str] | None = None  # (parent, child): the pose from /tf
+    aux_topics: dict[str, str] | None = None  # aux name -> topic of any type (cutlab.ingest.generic)
 
 
 @dataclass
@@ -163,7 +164,7 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
             from cutlab.ingest.ros2 import read_ros2
 
             log = read_ros2(path, options.topic_map, object_name=options.object_name,
-                            tf_frames=options.tf_frames)
+                            tf_frames=options.tf_frames, aux_topics=options.aux_topics)
             validate_log(log, shown)
             prov = log.metadata.get("provenance", {})
             src = prov.get("source_sha256") or (sha256_file(path) if path.is_file() else "")

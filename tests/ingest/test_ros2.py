@@ -571,3 +571,62 @@ def test_a_pose_only_in_tf_is_composed_through_the_chain(tmp_path, robot_signals
     np.testing.assert_allclose(back[:, :3], np.tile([0.0, 0.1, 0.0], (len(back), 1)), atol=1e-12)
     with pytest.raises(InputError, match=r"no chain of /tf transforms from 'base' to 'elbow'.*-> flange"):
         read_ros2(bag, tf_frames=("base", "elbow"))
+
+
+# -- any message type as aux series (issue 17, defect 2) -------------------------------------------
+
+
+@pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_an_unknown_message_type_becomes_aux_series(tmp_path, robot_signals, storage):
+    """A sensor_msgs/JointState topic (no fixed layout: names and arrays) mapped to aux 'gripper'
+    gives one series per numeric field, on its header stamps, with the written values."""
+    joint = TS.types["sensor_msgs/msg/JointState"]
+    n = 40
+    stamps = T0 + np.arange(n, dtype=np.int64) * 25_000_000  # 40 Hz
+    position = np.column_stack([np.linspace(0.0, 0.02, n), np.linspace(0.0, -0.02, n)])
+    effort = np.column_stack([np.sin(np.arange(n)), np.cos(np.arange(n))])
+    bag = tmp_path / "bag"
+    with Writer(bag, version=9, storage_plugin=storage) as w:
+        conns = [w.add_connection(s.topic, s.msgtype, typestore=TS) for s in robot_signals]
+        cj = w.add_connection("/gripper/joint_states", joint.__msgtype__, typestore=TS)
+        events = [(int(t) + LATENCY_NS, k, TS.serialize_cdr(make_msg(s.msgtype, int(t), v), s.msgtype))
+                  for k, s in enumerate(robot_signals) for t, v in zip(s.stamps, s.values, strict=True)]
+        for i, t in enumerate(stamps):
+            msg = joint(header=_header(int(t), "gripper"), name=["left", "right"], position=position[i],
+                        velocity=np.zeros(2), effort=effort[i])
+            events.append((int(t) + LATENCY_NS, 2, TS.serialize_cdr(msg, joint.__msgtype__)))
+        for t, k, data in sorted(events, key=lambda e: (e[0], e[1])):
+            w.write((*conns, cj)[k], t, data)
+    log = read_ros2(bag, aux_topics={"gripper": "/gripper/joint_states"})
+    assert sorted(log.aux) == ["gripper_effort_0", "gripper_effort_1", "gripper_position_0",
+                               "gripper_position_1", "gripper_velocity_0", "gripper_velocity_1"]
+    for j in range(2):
+        assert np.array_equal(log.aux[f"gripper_position_{j}"].values[:, 0], position[:, j])
+        assert np.array_equal(log.aux[f"gripper_effort_{j}"].values[:, 0], effort[:, j])
+        assert np.array_equal(log.aux[f"gripper_effort_{j}"].t_ns, stamps)
+    assert log.metadata["provenance"]["aux_time"] == {"gripper": "header"}
+    validate_log(log, "bag")
+    back = read_log(write_log(tmp_path / "stored.mcap", log) and tmp_path / "stored.mcap")
+    assert np.array_equal(back.aux["gripper_position_1"].values, log.aux["gripper_position_1"].values)
+    with pytest.raises(InputError, match="topic /nope for aux 'g' is not in the recording"):
+        read_ros2(bag, aux_topics={"g": "/nope"})
+    with pytest.raises(InputError, match="is a geometry_msgs/msg/WrenchStamped, a role's type"):
+        read_ros2(bag, aux_topics={"g": WRENCH_TOPIC})
+    # Through the CLI: an [aux] table in the topic map, or --aux NAME=TOPIC.
+    import json as _json
+
+    from typer.testing import CliRunner
+
+    from cutlab.cli import app
+
+
+    tmap = tmp_path / "topics.toml"
+    tmap.write_text('wrench = "/ft_sensor/wrench"\n[aux]\ngripper = "/gripper/joint_states"\n')
+    for extra in (["--topic-map", str(tmap)], ["--aux", "gripper=/gripper/joint_states"]):
+        home = tmp_path / f"home{len(extra[0])}"
+        res = CliRunner().invoke(app, ["--home", str(home), "--json", "ingest", str(bag),
+                                       "--object", "carrot", *extra])
+        assert res.exit_code == 0, res.output
+        trial = _json.loads(res.stdout)["files"][0]["trial_id"]
+        shown = CliRunner().invoke(app, ["--home", str(home), "--json", "trials", "show", trial[:10]])
+        assert "aux/gripper_position_0" in _json.loads(shown.stdout)["extra"]
