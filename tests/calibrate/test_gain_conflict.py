@@ -38,8 +38,10 @@ def home(tmp_path_factory):
     files = {f["path"][-8:]: f for f in json.loads(res.stdout)["files"]}
     assert "06_05/01" in (files["06_05/01"].get("warning") or ""), files
     assert "0.0001" in files["06_05/01"]["warning"]
-    assert files["06_05/02"].get("warning") is None  # no description: nothing to contradict
-    assert runner.invoke(app, ["--home", str(home), "dataset", "create", "mixed"]).exit_code == 0
+    # No description: no gain to contradict, only the missing object label is flagged.
+    assert "k_a" not in files["06_05/02"]["warning"] and "'unknown'" in files["06_05/02"]["warning"]
+    assert runner.invoke(app, ["--home", str(home), "dataset", "create", "mixed",
+                               "--include-unknown"]).exit_code == 0
     return home
 
 
