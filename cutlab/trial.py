@@ -14,6 +14,22 @@ import numpy as np
 
 
 @dataclass
+class Plans:
+    """The MPC's chosen plan at each planning step (``/cutlab/plan``).
+
+    Attributes:
+        t_ns: ``S`` int64 time of each plan (the trial's clock).
+        positions: ``S x P x 3`` float64 predicted edge positions (m, world frame; NaN for a step
+            that fell back).
+        step_ns: time between predicted positions (ns): position ``i`` is for ``t + (i+1) step``.
+    """
+
+    t_ns: np.ndarray
+    positions: np.ndarray
+    step_ns: int
+
+
+@dataclass
 class TrialRecord:
     """One trial's signals.
 
@@ -32,6 +48,7 @@ class TrialRecord:
         metadata: JSON-serialisable trial metadata (object, controller, seed, rates, outcome, ...).
         aux: controller diagnostics on their own clock, name -> :class:`Series` of width 1 or 3
             (for example the MPC's per-step ``mpc_latency_s``, one sample per MPC step).
+        plans: the MPC's chosen plans (:class:`Plans`), or None.
     """
 
     t_ns: np.ndarray
@@ -45,6 +62,7 @@ class TrialRecord:
     sim: dict[str, np.ndarray] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
     aux: dict[str, Series] = field(default_factory=dict)
+    plans: Plans | None = None
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
@@ -106,6 +124,7 @@ class TrialLog:
             (``/cutlab/aux/<name>``; e.g. the desired sawing position of a real run).
         metadata: JSON-serialisable trial metadata (``cutlab.trial`` record).
         attachments: name -> (media type, bytes); e.g. the MJCF, or a foreign log's original files.
+        plans: the MPC's chosen plans (``/cutlab/plan``), or None.
     """
 
     series: dict[str, Series]
@@ -113,6 +132,7 @@ class TrialLog:
     aux: dict[str, Series] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
     attachments: dict[str, tuple[str, bytes]] = field(default_factory=dict)
+    plans: Plans | None = None
 
     @property
     def duration_s(self) -> float:
@@ -147,4 +167,4 @@ def record_to_log(record: TrialRecord, mjcf: str | None = None) -> TrialLog:
     sim = {k: Series(t, v.reshape(len(record), -1)) for k, v in record.sim.items()}
     attachments = {"rig.xml": ("application/xml", mjcf.encode())} if mjcf is not None else {}
     return TrialLog(series=series, sim=sim, aux=dict(record.aux), metadata=dict(record.metadata),
-                    attachments=attachments)
+                    attachments=attachments, plans=record.plans)

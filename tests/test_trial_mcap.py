@@ -93,6 +93,7 @@ def expected_topics(r: TrialRecord) -> dict[str, tuple[str, np.ndarray]]:
         topics.REFERENCE_FORCE: (topics.VECTOR3_STAMPED, r.reference_force),
         topics.CMD_VEL: (topics.TWIST_STAMPED, np.hstack([r.cmd_vel, np.zeros((N, 3))])),
         topics.DESIRED_POSE: (topics.POSE_STAMPED, np.hstack([r.desired_position, identity])),
+        topics.TF: (topics.TF_MESSAGE, np.hstack([r.position, r.orientation])),
         "/cutlab/sim/cut_depth": (topics.FLOAT64, r.sim["cut_depth"][:, None]),
         "/cutlab/sim/blade_velocity": (topics.VECTOR3_STAMPED, r.sim["blade_velocity"]),
     }
@@ -102,6 +103,12 @@ def ros_values(schema_name: str, m) -> tuple[int | None, str | None, list[float]
     """(stamp ns, frame_id, float fields) of a message decoded by mcap_ros2."""
     if schema_name == topics.FLOAT64:
         return None, None, [m.data]
+    if schema_name == topics.TF_MESSAGE:  # the knife frame in the world frame
+        (t,) = m.transforms
+        v, q = t.transform.translation, t.transform.rotation
+        assert t.child_frame_id == topics.KNIFE_FRAME
+        return (t.header.stamp.sec * 1_000_000_000 + t.header.stamp.nanosec, t.header.frame_id,
+                [v.x, v.y, v.z, q.x, q.y, q.z, q.w])
     stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
     if schema_name == topics.POSE_STAMPED:
         p, q = m.pose.position, m.pose.orientation
@@ -226,7 +233,7 @@ def test_optional_arrays_none_give_no_topics(tmp_path):
         reader = make_reader(f)
         found = {c.topic for c in reader.get_summary().channels.values()}
         assert list(reader.iter_attachments()) == []
-    assert found == {topics.EE_POSE, topics.WRENCH}
+    assert found == {topics.EE_POSE, topics.WRENCH, topics.TF}  # /tf: the knife frame for viewers
     got, attachments = read_trial(path)
     assert_records_equal(got, r)
     assert attachments == {}
@@ -294,6 +301,8 @@ def test_bulk_decoder_equals_mcap_ros2_decoder(log):
         for schema, channel, message in reader.iter_messages():
             raw.setdefault(channel.topic, [schema, []])[1].append(message.data)
     for topic, (schema, payloads) in raw.items():
+        if topic == topics.TF:  # a viewer topic, not one the bulk decoder reads
+            continue
         decode_one = factory.decoder_for("cdr", schema)
         reference = [ros_values(schema.name, decode_one(p)) for p in payloads]
         bulk = cdr.decode(schema.name, payloads)
@@ -535,6 +544,8 @@ def log_topics(log: TrialLog) -> dict[str, tuple[str, Series]]:
     """Topic -> (schema, series), in the writer's fixed topic order."""
     out = {topics.ROLE_TOPICS[r]: (topics.TOPIC_SCHEMAS[topics.ROLE_TOPICS[r]], log.series[r])
            for r in topics.ROLE_TOPICS if r in log.series}
+    if "ee_pose" in log.series:
+        out[topics.TF] = (topics.TF_MESSAGE, log.series["ee_pose"])
     for prefix, named in ((topics.SIM_PREFIX, log.sim), (topics.AUX_PREFIX, log.aux)):
         for name in sorted(named):
             out[prefix + name] = (topics.SERIES_SCHEMAS[named[name].values.shape[1]], named[name])

@@ -18,6 +18,9 @@ _POINT = "float64 x\nfloat64 y\nfloat64 z\n"
 _QUATERNION = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
 _POSE = "Point position\nQuaternion orientation\n"
 _WRENCH = "Vector3 force\nVector3 torque\n"
+_POSE_STAMPED = "std_msgs/Header header\nPose pose\n"
+_TRANSFORM_STAMPED = "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"
+_TRANSFORM = "Vector3 translation\nQuaternion rotation\n"
 _TWIST = "Vector3 linear\nVector3 angular\n"
 
 
@@ -59,6 +62,22 @@ MSGDEFS: dict[str, str] = {
         "std_msgs/Header header\nPoint point\n",
         ("std_msgs/Header", _HEADER),
         ("geometry_msgs/Point", _POINT),
+    ),
+    topics.TF_MESSAGE: _msgdef(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        ("geometry_msgs/TransformStamped", _TRANSFORM_STAMPED),
+        ("std_msgs/Header", _HEADER),
+        ("geometry_msgs/Transform", _TRANSFORM),
+        ("geometry_msgs/Vector3", _VECTOR3),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    topics.PATH: _msgdef(
+        "std_msgs/Header header\ngeometry_msgs/PoseStamped[] poses\n",
+        ("std_msgs/Header", _HEADER),
+        ("geometry_msgs/PoseStamped", _POSE_STAMPED),
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
     ),
 }
 

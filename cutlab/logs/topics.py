@@ -9,10 +9,12 @@ from __future__ import annotations
 import re
 
 #: Version of the trial log layout, stored in the metadata record under ``META_FORMAT_KEY``.
-#: "1": every topic on one clock; "2": each topic on its own clock, plus ``/cutlab/aux/*``.
-LOG_FORMAT_VERSION = "2"
-#: Versions this cutlab reads ("1" files are "2" files whose topics happen to share a clock).
-READABLE_FORMAT_VERSIONS = ("1", "2")
+#: "1": every topic on one clock; "2": each topic on its own clock, plus ``/cutlab/aux/*``;
+#: "3": plus ``/tf`` (the knife frame) and ``/cutlab/plan`` (the MPC's plans) for viewers.
+LOG_FORMAT_VERSION = "3"
+#: Versions this cutlab reads ("1" files are "2" files whose topics happen to share a clock; "2"
+#: files are "3" files without the viewer topics).
+READABLE_FORMAT_VERSIONS = ("1", "2", "3")
 
 #: MCAP profile and encodings (ROS 2 message definitions, CDR payloads).
 PROFILE = "ros2"
@@ -30,6 +32,9 @@ TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
 FLOAT64 = "std_msgs/msg/Float64"
 #: Read from foreign logs only (a position without orientation).
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+#: Written for viewers (Foxglove, RViz): the knife frame over time and the MPC's chosen plans.
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+PATH = "nav_msgs/msg/Path"
 
 #: Knife edge centre pose in the world frame (position m, orientation quaternion x, y, z, w).
 EE_POSE = "/cutlab/ee_pose"
@@ -41,6 +46,13 @@ REFERENCE_FORCE = "/cutlab/reference_force"
 CMD_VEL = "/cutlab/cmd_vel"
 #: ``p_d`` (m) as ``pose.position``; ``pose.orientation`` is the identity.
 DESIRED_POSE = "/cutlab/desired_pose"
+#: ``world -> knife_edge`` at every ``ee_pose`` sample (TFMessage), for 3D viewers; a reader takes
+#: the pose from ``/cutlab/ee_pose`` and ignores it.
+TF = "/tf"
+#: The MPC's chosen plan at each planning step (nav_msgs/Path of the predicted edge positions).
+PLAN = "/cutlab/plan"
+#: Frames of the ``/tf`` transform.
+WORLD_FRAME, KNIFE_FRAME = "world", "knife_edge"
 #: Prefix of simulator-only ground-truth topics, ``/cutlab/sim/<name>``.
 SIM_PREFIX = "/cutlab/sim/"
 #: Prefix of other recorded signals that are not canonical roles, ``/cutlab/aux/<name>``.

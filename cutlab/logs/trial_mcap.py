@@ -26,7 +26,7 @@ from mcap.records import Attachment, Metadata
 
 from cutlab import __version__
 from cutlab.errors import InputError
-from cutlab.logs import cdr, msgdefs, topics
+from cutlab.logs import cdr, layouts, msgdefs, topics
 from cutlab.logs.mcap_io import (
     AttachmentData,
     ChannelData,
@@ -37,7 +37,7 @@ from cutlab.logs.mcap_io import (
     read_mcap,
     write_atomic,
 )
-from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Series, TrialLog, TrialRecord, record_to_log
+from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Plans, Series, TrialLog, TrialRecord, record_to_log
 
 _LIBRARY = f"cutlab/{__version__}"
 
@@ -71,10 +71,37 @@ class _Payloads:
 
     @property
     def shape(self) -> tuple[int, int]:
+        if self.schema == topics.TF_MESSAGE:
+            return (len(self.t_ns), layouts.tf_layout(topics.WORLD_FRAME, topics.KNIFE_FRAME).size)
         return (len(self.t_ns), cdr.payload_size(self.schema))
 
     def __getitem__(self, rows: slice) -> np.ndarray:
+        if self.schema == topics.TF_MESSAGE:
+            return layouts.encode_tf(self.t_ns[rows], self.values[rows], topics.WORLD_FRAME,
+                                     topics.KNIFE_FRAME)
         return cdr.encode(self.schema, self.values[rows], self.t_ns[rows])
+
+
+def _viewer_streams(log: TrialLog) -> list[Stream]:
+    """``/tf`` (the knife frame at every pose sample) and ``/cutlab/plan`` (the MPC's plans): what
+    Foxglove or RViz draw in 3D; readers of the log take neither (the pose is ``/cutlab/ee_pose``)."""
+    out = []
+    pose = log.series.get("ee_pose")
+    if pose is not None and len(pose):
+        t = _times("TrialLog.series['ee_pose']", pose.t_ns)
+        values = np.ascontiguousarray(pose.values, dtype=np.float64)
+        out.append(Stream(topics.TF, topics.TF_MESSAGE, msgdefs.schema_data(topics.TF_MESSAGE), t,
+                          _Payloads(topics.TF_MESSAGE, values, t)))
+    plans = log.plans
+    if plans is not None and len(plans.t_ns):
+        t = _times("TrialLog.plans", plans.t_ns)
+        positions = np.asarray(plans.positions, dtype=np.float64)
+        if positions.ndim != 3 or positions.shape[0] != len(t) or positions.shape[2] != 3:
+            raise ValueError(f"TrialLog.plans.positions must be ({len(t)}, P, 3), got {positions.shape}")
+        offsets = (np.arange(positions.shape[1], dtype=np.int64) + 1) * int(plans.step_ns)
+        rows = layouts.encode_path(t, positions, topics.WORLD_FRAME, offsets)
+        out.append(Stream(topics.PLAN, topics.PATH, msgdefs.schema_data(topics.PATH), t, rows))
+    return out
 
 
 def _stream(label: str, topic: str, schema: str, series: Series) -> Stream:
@@ -120,6 +147,7 @@ def _log_streams(log: TrialLog) -> list[Stream]:
         for role, topic in topics.ROLE_TOPICS.items()
         if role in log.series
     ]
+    out += _viewer_streams(log)
     out += _named_streams("sim", topics.SIM_PREFIX, log.sim)
     return out + _named_streams("aux", topics.AUX_PREFIX, log.aux)
 
@@ -296,6 +324,8 @@ def _canonical_decoder() -> Any:
         numbered[channel.id] = first + len(log_time)
         if not channel.topic.startswith("/cutlab/"):
             return cdr.Batch(None, error="not a cutlab topic")
+        if channel.topic == topics.PLAN:  # variable-length Paths: decoded whole by _plans
+            return payloads
         if schema is None or channel.message_encoding != topics.MESSAGE_ENCODING:
             return cdr.Batch(None, error="not CDR")  # _series names the encoding or schema first
         return cdr.decode_batch(schema.name, payloads, first)
@@ -357,7 +387,34 @@ def _log_from(path: PathLike, contents: McapContents) -> TrialLog:
         aux=_named_series(path, by_topic, topics.AUX_PREFIX),
         metadata=metadata,
         attachments=_attachments(path, contents.attachments),
+        plans=_plans(path, by_topic.get(topics.PLAN)),
     )
+
+
+def _plans(path: PathLike, data: ChannelData | None) -> Plans | None:
+    """The ``/cutlab/plan`` Paths as :class:`~cutlab.trial.Plans` (every plan has the same count)."""
+    if data is None or not len(data.log_time):
+        return None
+    if data.schema is None or data.schema.name != topics.PATH:
+        raise InputError(f"{path}: {topics.PLAN}: schema {data.schema.name if data.schema else None!r}, "
+                         f"expected {topics.PATH!r}")
+    parts = [p for p in data.parts if len(p)]
+    if not all(isinstance(p, np.ndarray) for p in parts) or len({p.shape[1] for p in parts}) > 1:
+        raise InputError(f"{path}: {topics.PLAN}: plans of different sizes")
+    rows = np.concatenate(parts)
+    n = layouts.path_poses(rows[0])
+    try:
+        positions = layouts.decode_path(rows, topics.WORLD_FRAME, n)
+    except ValueError as exc:
+        raise InputError(f"{path}: {topics.PLAN}: {exc}") from None
+    lay = layouts.path_layout(topics.WORLD_FRAME, n)
+
+    def stamp(prefix: str) -> int:
+        return int(lay.decode(rows[:1], prefix + "sec")[0]) * 1_000_000_000 + int(
+            lay.decode(rows[:1], prefix + "nanosec")[0])
+
+    step = stamp("p0_") - stamp("") if n else 0  # pose 0 is one step after its plan
+    return Plans(data.log_time.astype(np.int64), positions, step)
 
 
 def read_log(path: PathLike) -> TrialLog:
@@ -426,6 +483,7 @@ def read_trial(path: PathLike) -> tuple[TrialRecord, dict[str, bytes]]:
         sim=sim,
         metadata=log.metadata,
         aux=dict(log.aux),
+        plans=log.plans,
     )
     return record, {name: data for name, (_, data) in log.attachments.items()}
 

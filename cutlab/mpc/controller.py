@@ -40,7 +40,7 @@ from cutlab.rig.controllers import (
     Observation,
     TaskContext,
 )
-from cutlab.trial import Series
+from cutlab.trial import Plans, Series
 
 OPTIMIZERS = ("shooting", "cem", "mppi")
 
@@ -324,6 +324,14 @@ class MpcController:
                 "mpc_fallback": col([float(s.fallback) for s in self.steps]),
                 "mpc_stall": col([float(s.stall) for s in self.steps]),
                 "mpc_escape": col([float(s.escape) for s in self.steps])}
+
+    def plans(self) -> Plans | None:
+        """The chosen plans for the trial log's ``/cutlab/plan`` (None before the first plan)."""
+        if not self.steps:
+            return None
+        t = np.round(np.array([s.t for s in self.steps]) * 1e9).astype(np.int64)
+        positions = np.array([s.predicted for s in self.steps]).reshape(len(self.steps), -1, 3)
+        return Plans(t, positions, round(1e9 / self.predictor.rate_hz))
 
     def sidecar(self) -> dict[str, np.ndarray]:
         """Arrays of the ``.mpc.npz`` sidecar (see the evaluation contract): per MPC step."""

@@ -162,6 +162,8 @@ def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
             "controller": {"name": controller.name, "params": controller.params()},
             "seed": seed,
             "rates": {"physics_hz": config.physics_rate, "control_hz": config.control_rate},
+            # Stamps are the simulation's: t = 0 at the first control step, not a wall clock.
+            "clock": "simulated: 0 ns at the first control step",
             "rig": to_table(config),
             "rig_version": RIG_VERSION,
             "cutlab_version": __version__,
@@ -174,6 +176,9 @@ def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
     aux_series = getattr(controller, "aux_series", None)
     if aux_series is not None:
         record.aux = aux_series()
+    plans = getattr(controller, "plans", None)  # the MPC's chosen plans, for viewers (/cutlab/plan)
+    if plans is not None:
+        record.plans = plans()
     result = TrialResult(outcome=outcome, record=record, mjcf=physics.mjcf)
     if log_path is not None:
         from cutlab.logs.trial_mcap import write_trial

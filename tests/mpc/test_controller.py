@@ -244,3 +244,44 @@ def test_a_soft_contact_is_taken_over_by_depth_below_the_nominal_top():
     assert by_depth.contact_index == 200 and by_depth.takeover_index == 200 and by_depth.steps
     with pytest.raises(Exception, match="takeover_depth"):
         MpcConfig(takeover_depth=-0.001).validate()
+
+
+def test_an_mpc_trial_log_shows_its_plans_and_the_knife_frame_to_ros_readers(tmp_path):
+    """(issue 17, defect 5) The trial MCAP carries the chosen plan at every MPC step as a
+    nav_msgs/Path on /cutlab/plan and the knife frame as /tf, which mcap + mcap_ros2 decode; the
+    plans read back as they were planned."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from cutlab.logs import topics
+    from cutlab.logs.trial_mcap import read_log
+
+    ctrl = MpcController(tiny_net(), tiny_meta(), MpcConfig(samples=32, horizon_blocks=2, seed=0))
+    path = tmp_path / "t.mcap"
+    res = run_trial(get_object("zucchini"), ctrl, seed=7, config=RigConfig(time_limit=4.0), log_path=path)
+    plans = ctrl.plans()
+    assert plans is not None and len(plans.t_ns) == len(ctrl.steps) > 3
+    got: dict[str, list] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, msg in reader.iter_decoded_messages(topics=[topics.PLAN, topics.TF]):
+            got.setdefault(channel.topic, []).append((schema.name, message.log_time, msg))
+    path_msgs = got[topics.PLAN]
+    assert {s for s, _, _ in path_msgs} == {"nav_msgs/msg/Path"} and len(path_msgs) == len(ctrl.steps)
+    for (_, t, msg), step in zip(path_msgs, ctrl.steps, strict=True):
+        assert t == round(step.t * 1e9) and msg.header.frame_id == "world"
+        xyz = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in msg.poses])
+        np.testing.assert_array_equal(xyz, step.predicted)
+        first = msg.poses[0].header.stamp
+        assert first.sec * 10**9 + first.nanosec == t + 10_000_000  # one control step ahead
+    tf_msgs = got[topics.TF]
+    assert len(tf_msgs) == len(res.record)
+    _, t, msg = tf_msgs[-1]
+    (tr,) = msg.transforms
+    assert (tr.header.frame_id, tr.child_frame_id) == ("world", "knife_edge")
+    np.testing.assert_array_equal([tr.transform.translation.x, tr.transform.translation.y,
+                                   tr.transform.translation.z], res.record.position[-1])
+    back = read_log(path).plans
+    assert back.step_ns == 10_000_000 and np.array_equal(back.t_ns, plans.t_ns)
+    np.testing.assert_array_equal(back.positions, plans.positions)
+    assert read_log(path).metadata["clock"].startswith("simulated")
