@@ -133,8 +133,10 @@ def main() -> None:
 
         factory = DecoderFactory()
         decoders = {t: factory.decoder_for("cdr", s) for t, (s, _, _) in raw.items()}
-        t_bulk = median_s(lambda: [cdr.decode(s.name, p) for s, _, p in raw.values()], args.repeats)
-        t_each = median_s(lambda: [list(map(decoders[t], p)) for t, (_, _, p) in raw.items()], 3)
+        # The topics the bulk decoder reads (not the viewer topics /tf and /cutlab/plan).
+        fixed = {t: v for t, v in raw.items() if v[0].name in cdr.MESSAGE_TYPES}
+        t_bulk = median_s(lambda: [cdr.decode(s.name, p) for s, _, p in fixed.values()], args.repeats)
+        t_each = median_s(lambda: [list(map(decoders[t], p)) for t, (_, _, p) in fixed.items()], 3)
         size = path.stat().st_size
 
         log = per_topic_clocks(record)

@@ -82,13 +82,10 @@ def _type_name(schema_name: str) -> str:
     return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else schema_name
 
 
-def _readable(type_name: str) -> bool:
-    """A type whose messages are read: the fixed layouts of the bulk decoder, and /tf."""
-    return type_name in cdr.MESSAGE_TYPES or type_name == TF_TYPE
-
-
-def _supported(channel: Any, schema: Any) -> bool:
-    return schema is not None and _readable(_type_name(schema.name))
+def _readable(type_name: str, tf: bool = False) -> bool:
+    """A type whose messages are read: the fixed layouts of the bulk decoder, and /tf when the
+    pose comes from it (decoding every TFMessage of a recording that has a pose topic is waste)."""
+    return type_name in cdr.MESSAGE_TYPES or (tf and type_name == TF_TYPE)
 
 
 def _decoder(numbered: dict[str, int], aux_topics: frozenset[str] = frozenset()) -> Any:
@@ -243,7 +240,7 @@ _ROSBAGS_BATCH = 1 << 16
 
 
 def _read_with_rosbags(source: _Source, found: dict[str, _Topic], decode: Any,
-                       aux_topics: frozenset[str] = frozenset()) -> None:
+                       aux_topics: frozenset[str] = frozenset(), tf: bool = False) -> None:
     """Fill ``found`` from a bag that rosbags reads (sqlite3 storage, file or message compression):
     its reader yields each message's raw CDR bytes, in storage order, which are decoded in batches
     as the mcap path does (a long bag's payloads are never all held)."""
@@ -259,7 +256,7 @@ def _read_with_rosbags(source: _Source, found: dict[str, _Topic], decode: Any,
                 encoding = getattr(c.ext, "serialization_format", "cdr")
                 topic = found.setdefault(c.topic, _Topic(c.topic, type_name, encoding))
                 topic.mixed |= (topic.type, topic.message_encoding) != (type_name, encoding)
-                conns[c.id] = (c, _readable(type_name) or c.topic in aux_topics)
+                conns[c.id] = (c, _readable(type_name, tf) or c.topic in aux_topics)
 
             def flush(cid: int) -> None:
                 times, data = pending.pop(cid)
@@ -493,12 +490,15 @@ def read_ros2(
         wanted_aux = frozenset(aux_map.values())
         decode = _decoder({}, wanted_aux)
 
+        tf = tf_frames is not None
+
         def want(channel: Any, schema: Any) -> bool:
-            return _supported(channel, schema) or channel.topic in wanted_aux
+            readable = schema is not None and _readable(_type_name(schema.name), tf)
+            return readable or channel.topic in wanted_aux
 
         if source.rosbags_folder is not None:
             digests = [_file_sha256(file) for file, _ in source.files]
-            _read_with_rosbags(source, found, decode, wanted_aux)
+            _read_with_rosbags(source, found, decode, wanted_aux, tf)
         for file, file_name in source.files if source.rosbags_folder is None else ():
             contents = read_mcap(file, want=want, side_records=False, digest=True, name=file_name,
                                  transform=decode)

@@ -193,34 +193,35 @@ def _records(streams: Sequence[Stream], order: _Order, a: int, b: int, done: lis
 
     ``done[s]`` counts the messages of stream ``s`` before ``a`` and is advanced: a stream's
     messages in the window are the next ones of that stream, so its payloads are asked for by one
-    slice (a lazy stream encodes only those). Each message is placed in a row of a
-    ``n x (longest record)`` array, then the rows' used bytes are packed by a boolean mask.
+    slice (a lazy stream encodes only those). Each stream's records (all of one width) are written
+    straight to their offsets in the chunk: one strided scatter of its heads and payloads.
     """
     channel = order.channel[a:b]
-    n = b - a
-    record_len = order.widths[channel.astype(np.intp) - 1]
-    head = np.empty(n, _MESSAGE_HEAD)
-    head["opcode"] = Opcode.MESSAGE
-    head["length"] = record_len - 9
-    head["channel_id"] = channel
-    head["log_time"] = order.log_time[a:b]
-    head["publish_time"] = head["log_time"]
-    sequence = np.empty(n, np.int64)
-    row_width = int(order.widths.max())
-    rows = np.empty((n, row_width), np.uint8)
+    starts = order.offset[a:b] - order.offset[a]
+    out = np.empty(int(order.offset[b] - order.offset[a]), np.uint8)
+    log_time = order.log_time[a:b]
     for s, (stream, width) in enumerate(zip(streams, order.widths.tolist(), strict=True)):
-        mine = channel == s + 1
-        k = int(np.count_nonzero(mine))
-        if k:
-            rows[mine, _MESSAGE_HEAD_SIZE:width] = stream.payloads[done[s] : done[s] + k]
-            sequence[mine] = np.arange(done[s], done[s] + k)
-            done[s] += k
-    head["sequence"] = sequence.astype(np.uint32)  # the index in its stream (wraps)
-    rows[:, :_MESSAGE_HEAD_SIZE] = head.view(np.uint8).reshape(n, _MESSAGE_HEAD_SIZE)
-    if np.all(record_len == row_width):
-        return rows.reshape(-1)
-    used = np.arange(row_width) < order.widths[:, None]  # per channel: the bytes of its records
-    return rows[np.take(used, channel.astype(np.intp) - 1, axis=0)]
+        mine = np.flatnonzero(channel == s + 1)
+        k = len(mine)
+        if not k:
+            continue
+        rec = np.empty((k, width), np.uint8)
+        head = np.empty(k, _MESSAGE_HEAD)
+        head["opcode"] = Opcode.MESSAGE
+        head["length"] = width - 9
+        head["channel_id"] = s + 1
+        head["sequence"] = np.arange(done[s], done[s] + k).astype(np.uint32)  # its index (wraps)
+        head["log_time"] = log_time[mine]
+        head["publish_time"] = head["log_time"]
+        rec[:, :_MESSAGE_HEAD_SIZE] = head.view(np.uint8).reshape(k, _MESSAGE_HEAD_SIZE)
+        rec[:, _MESSAGE_HEAD_SIZE:] = stream.payloads[done[s] : done[s] + k]
+        done[s] += k
+        at = starts[mine]
+        if k > 1 and np.all(np.diff(at) == width):  # contiguous (a stream alone in the window)
+            out[at[0] : at[0] + k * width] = rec.reshape(-1)
+        else:
+            out[at[:, None] + np.arange(width)] = rec
+    return out
 
 
 def _message_index(channel_id: int, times: np.ndarray, offsets: np.ndarray) -> bytes:
