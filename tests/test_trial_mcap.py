@@ -812,3 +812,19 @@ def _fail_at(index: int):
         if hit.size:
             raise ValueError(f"{schema_name}: message {idx[hit[0]]}: encapsulation header is bad")
     return check
+
+
+def test_tf_is_written_at_about_100_hz_whatever_the_pose_rate(tmp_path):
+    """/tf is a frame for viewers: every pose sample at 100 Hz, every 10th at 1 kHz."""
+    from mcap.reader import make_reader
+
+    for rate, every in ((100, 1), (1000, 10)):
+        n = 2000
+        t = np.arange(n, dtype=np.int64) * (10**9 // rate)
+        pose = np.hstack([np.random.default_rng(0).normal(size=(n, 3)), np.tile([0, 0, 0, 1.0], (n, 1))])
+        log = TrialLog(series={"ee_pose": Series(t, pose), "wrench": Series(t, np.zeros((n, 6)))})
+        path = tmp_path / f"{rate}.mcap"
+        write_log(path, log)
+        with open(path, "rb") as f:
+            times = [m.log_time for _, _, m in make_reader(f).iter_messages(topics=[topics.TF])]
+        assert times == t[::every].tolist()

@@ -40,6 +40,8 @@ from cutlab.logs.mcap_io import (
 from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Plans, Series, TrialLog, TrialRecord, record_to_log
 
 _LIBRARY = f"cutlab/{__version__}"
+#: Rate (Hz) ``/tf`` is written at, at most about: every pose sample up to 1.5x this rate.
+_TF_RATE_HZ = 100.0
 
 PathLike = str | os.PathLike
 
@@ -88,8 +90,11 @@ def _viewer_streams(log: TrialLog) -> list[Stream]:
     out = []
     pose = log.series.get("ee_pose")
     if pose is not None and len(pose):
-        t = _times("TrialLog.series['ee_pose']", pose.t_ns)
-        values = np.ascontiguousarray(pose.values, dtype=np.float64)
+        # At most about _TF_RATE_HZ: a frame for a viewer, not a signal (a 1 kHz arm's every pose
+        # would double a long log's messages for nothing).
+        step = max(1, round(pose.rate_hz / _TF_RATE_HZ)) if len(pose) > 1 else 1
+        t = _times("TrialLog.series['ee_pose']", pose.t_ns)[::step]
+        values = np.ascontiguousarray(pose.values[::step], dtype=np.float64)
         out.append(Stream(topics.TF, topics.TF_MESSAGE, msgdefs.schema_data(topics.TF_MESSAGE), t,
                           _Payloads(topics.TF_MESSAGE, values, t)))
     plans = log.plans
