@@ -125,6 +125,8 @@ class TrialLog:
         metadata: JSON-serialisable trial metadata (``cutlab.trial`` record).
         attachments: name -> (media type, bytes); e.g. the MJCF, or a foreign log's original files.
         plans: the MPC's chosen plans (``/cutlab/plan``), or None.
+        frames: role -> the frame its messages were recorded in, where not ``world`` (a ROS 2 bag's
+            ``base`` or ``ft_sensor``); the values are as recorded, no transform applied.
     """
 
     series: dict[str, Series]
@@ -133,6 +135,7 @@ class TrialLog:
     metadata: dict[str, Any] = field(default_factory=dict)
     attachments: dict[str, tuple[str, bytes]] = field(default_factory=dict)
     plans: Plans | None = None
+    frames: dict[str, str] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:

@@ -70,18 +70,26 @@ class _Payloads:
     schema: str
     values: np.ndarray  # n x k float64
     t_ns: np.ndarray  # n int64, also the header stamps
+    frame: str = topics.FRAME_ID  # header.frame_id (for /tf, the parent frame)
 
     @property
     def shape(self) -> tuple[int, int]:
         if self.schema == topics.TF_MESSAGE:
-            return (len(self.t_ns), layouts.tf_layout(topics.WORLD_FRAME, topics.KNIFE_FRAME).size)
-        return (len(self.t_ns), cdr.payload_size(self.schema))
+            return (len(self.t_ns), layouts.tf_layout(self.frame, topics.KNIFE_FRAME).size)
+        return (len(self.t_ns), cdr.payload_size(self.schema, self.frame))
 
     def __getitem__(self, rows: slice) -> np.ndarray:
         if self.schema == topics.TF_MESSAGE:
-            return layouts.encode_tf(self.t_ns[rows], self.values[rows], topics.WORLD_FRAME,
-                                     topics.KNIFE_FRAME)
-        return cdr.encode(self.schema, self.values[rows], self.t_ns[rows])
+            return layouts.encode_tf(self.t_ns[rows], self.values[rows], self.frame, topics.KNIFE_FRAME)
+        return cdr.encode(self.schema, self.values[rows], self.t_ns[rows], self.frame)
+
+
+def _frame(log: TrialLog, role: str) -> str:
+    """A role's header.frame_id: the recorded one (TrialLog.frames), else ``world``."""
+    frame = log.frames.get(role, topics.FRAME_ID)
+    if not isinstance(frame, str) or not frame or "\x00" in frame or len(frame.encode()) > 255:
+        raise ValueError(f"TrialLog.frames[{role!r}] = {frame!r}: not a frame name")
+    return frame
 
 
 def _viewer_streams(log: TrialLog) -> list[Stream]:
@@ -96,7 +104,7 @@ def _viewer_streams(log: TrialLog) -> list[Stream]:
         t = _times("TrialLog.series['ee_pose']", pose.t_ns)[::step]
         values = np.ascontiguousarray(pose.values[::step], dtype=np.float64)
         out.append(Stream(topics.TF, topics.TF_MESSAGE, msgdefs.schema_data(topics.TF_MESSAGE), t,
-                          _Payloads(topics.TF_MESSAGE, values, t)))
+                          _Payloads(topics.TF_MESSAGE, values, t, _frame(log, "ee_pose"))))
     plans = log.plans
     if plans is not None and len(plans.t_ns):
         t = _times("TrialLog.plans", plans.t_ns)
@@ -109,7 +117,7 @@ def _viewer_streams(log: TrialLog) -> list[Stream]:
     return out
 
 
-def _stream(label: str, topic: str, schema: str, series: Series) -> Stream:
+def _stream(label: str, topic: str, schema: str, series: Series, frame: str = topics.FRAME_ID) -> Stream:
     """Check one series; its payloads are encoded when written."""
     if not isinstance(series, Series):
         raise ValueError(f"{label} must be a Series, got {type(series).__name__}")
@@ -123,7 +131,7 @@ def _stream(label: str, topic: str, schema: str, series: Series) -> Stream:
             cdr.split_stamps(t[[0, -1]] if len(t) else t)  # sorted: the ends bound every stamp
         except ValueError as exc:
             raise ValueError(f"{label}.t_ns: {exc}") from None
-    return Stream(topic, schema, msgdefs.schema_data(schema), t, _Payloads(schema, values, t))
+    return Stream(topic, schema, msgdefs.schema_data(schema), t, _Payloads(schema, values, t, frame))
 
 
 def _named_streams(kind: str, prefix: str, named: dict[str, Series]) -> list[Stream]:
@@ -148,7 +156,8 @@ def _log_streams(log: TrialLog) -> list[Stream]:
     if unknown:
         raise ValueError(f"TrialLog.series has unknown roles {unknown} (roles: {list(ROLE_WIDTHS)})")
     out = [
-        _stream(f"TrialLog.series[{role!r}]", topic, topics.TOPIC_SCHEMAS[topic], log.series[role])
+        _stream(f"TrialLog.series[{role!r}]", topic, topics.TOPIC_SCHEMAS[topic], log.series[role],
+                _frame(log, role))
         for role, topic in topics.ROLE_TOPICS.items()
         if role in log.series
     ]
@@ -293,8 +302,9 @@ def _decode_metadata(path: PathLike, records: list[Metadata]) -> dict[str, Any]:
     return out
 
 
-def _series(path: PathLike, data: ChannelData, expected: str) -> Series:
-    """Check a canonical topic's encodings and schema, then bulk-decode it into a Series."""
+def _series(path: PathLike, data: ChannelData, expected: str) -> tuple[Series, list[str]]:
+    """Check a canonical topic's encodings and schema, then bulk-decode it into a Series; with the
+    frame_ids its messages carry."""
     topic = data.channel.topic
     if data.channel.message_encoding != topics.MESSAGE_ENCODING:
         raise InputError(
@@ -312,10 +322,10 @@ def _series(path: PathLike, data: ChannelData, expected: str) -> Series:
     for batch in data.parts:
         if batch.values is None:
             raise InputError(f"{path}: {topic}: {batch.error}")
-    values, stamps, _ = cdr.join_batches(data.parts)
+    values, stamps, frames = cdr.join_batches(data.parts)
     if not len(values):
         values = np.empty((0, cdr.message_type(expected).n_values))
-    return Series(data.log_time if stamps is None else stamps, values)
+    return Series(data.log_time if stamps is None else stamps, values), frames
 
 
 def _canonical_decoder() -> Any:
@@ -357,7 +367,7 @@ def _named_series(path: PathLike, by_topic: dict[str, ChannelData], prefix: str)
                 f"{path}: {topic}: schema {schema.name if schema else None!r}, expected "
                 f"{topics.SIM_SCHEMA_SCALAR} or {topics.SIM_SCHEMA_VECTOR3}"
             )
-        out[name] = _series(path, by_topic[topic], actual)
+        out[name] = _series(path, by_topic[topic], actual)[0]
     return out
 
 
@@ -380,10 +390,14 @@ def _log_from(path: PathLike, contents: McapContents) -> TrialLog:
         if data.channel.topic in by_topic:
             raise InputError(f"{path}: topic {data.channel.topic} is on more than one channel")
         by_topic[data.channel.topic] = data
-    series = {}
+    series, frames = {}, {}
     for role, topic in topics.ROLE_TOPICS.items():
         if topic in by_topic:
-            series[role] = _series(path, by_topic[topic], topics.TOPIC_SCHEMAS[topic])
+            series[role], seen = _series(path, by_topic[topic], topics.TOPIC_SCHEMAS[topic])
+            if len(seen) > 1:
+                raise InputError(f"{path}: {topic}: messages in several frames ({', '.join(seen)})")
+            if seen and seen[0] != topics.FRAME_ID:
+                frames[role] = seen[0]
         elif role in REQUIRED_ROLES:
             raise InputError(f"{path}: no {topic} topic (not a cutlab trial log)")
     return TrialLog(
@@ -393,6 +407,7 @@ def _log_from(path: PathLike, contents: McapContents) -> TrialLog:
         metadata=metadata,
         attachments=_attachments(path, contents.attachments),
         plans=_plans(path, by_topic.get(topics.PLAN)),
+        frames=frames,
     )
 
 

@@ -187,6 +187,8 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
             reason = reason[len(shown) + 2:]
         return IngestResult(shown, kind, "rejected", reason=reason)
     warning = _gain_warning(log, stored.row.source_name)
+    if stored.added:  # said once, when the trial is stored
+        warning = "; ".join(filter(None, [warning, _frame_warning(log)])) or None
     if not stored.added:
         warning = _relabel_warning(store, stored.trial_id, log) or warning
     elif stored.row.object == "unknown":
@@ -198,6 +200,21 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
                         trial_id=stored.trial_id, object=stored.row.object,
                         samples=stored.row.samples, duration_s=round(stored.row.duration_s, 3),
                         warning=warning)
+
+
+def _frame_warning(log: TrialLog) -> str | None:
+    """Forces and positions recorded in different frames, or a role in several: cutlab uses the
+    values as recorded, in one frame, so say so."""
+    frames = {r: log.frames.get(r, "world") for r in ("ee_pose", "wrench") if r in log.series}
+    several = [r for r, f in ((log.metadata.get("provenance") or {}).get("frame_ids") or {}).items()
+               if isinstance(f, list) and len(f) > 1]
+    notes = []
+    if len(set(frames.values())) > 1:
+        notes.append(f"forces are in frame '{frames['wrench']}', positions in '{frames['ee_pose']}': "
+                     "cutlab uses them as recorded, as if in one frame (no transform is applied)")
+    if several:
+        notes.append(f"{', '.join(several)} recorded in several frames (kept in the provenance)")
+    return "; ".join(notes) or None
 
 
 def _relabel_warning(store: TrialStore, trial_id: str, log: TrialLog) -> str | None:

@@ -630,3 +630,30 @@ def test_an_unknown_message_type_becomes_aux_series(tmp_path, robot_signals, sto
         trial = _json.loads(res.stdout)["files"][0]["trial_id"]
         shown = CliRunner().invoke(app, ["--home", str(home), "--json", "trials", "show", trial[:10]])
         assert "aux/gripper_position_0" in _json.loads(shown.stdout)["extra"]
+
+
+def test_frames_are_kept_as_recorded(tmp_path, robot_signals):
+    """(issue 17, defect 3) A bag's frames (wrench in 'ft_sensor', pose in 'base') stay in the
+    canonical log's headers (and /tf's parent), values untouched; world is written only for what
+    was recorded in it (or in several frames)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    w, p = robot_signals
+    framed = [Signal(w.topic, w.msgtype, w.stamps, w.values, ["ft_sensor"] * len(w.stamps)),
+              Signal(p.topic, p.msgtype, p.stamps, p.values, ["base"] * len(p.stamps))]
+    log = read_ros2(write_bag(tmp_path / "bag", framed))
+    assert log.frames == {"wrench": "ft_sensor", "ee_pose": "base"}
+    out = tmp_path / "canonical.mcap"
+    write_log(out, log)
+    frames: dict[str, set] = {}
+    with open(out, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages():
+            frame = msg.transforms[0].header.frame_id if channel.topic == "/tf" else msg.header.frame_id
+            frames.setdefault(channel.topic, set()).add(frame)
+    assert frames == {"/cutlab/wrench": {"ft_sensor"}, "/cutlab/ee_pose": {"base"}, "/tf": {"base"}}
+    back = read_log(out)
+    assert back.frames == log.frames
+    assert_series(back.series["wrench"], w)
+    assert_series(back.series["ee_pose"], p)

@@ -240,3 +240,13 @@ def test_unlabelled_trials_are_flagged_and_left_out_of_versions_unless_asked(tmp
     assert cli(home, "dataset", "create", "all", "--include-unknown")["objects"] == {"cake": 1, "unknown": 1}
     assert cli(home, "dataset", "create", "odd", "--object", "unknown")["trial_ids"] == [robot["trial_id"]]
     assert cli(home, "dataset", "create", "one", "--trials", robot["trial_id"][:8])["n_trials"] == 1
+
+
+def test_forces_and_positions_in_different_frames_are_flagged_once(tmp_path, inputs):
+    home = tmp_path / "home"
+    robot = str(inputs[1])  # wrench in 'tool0', pose in 'base'
+    first = cli(home, "ingest", robot, "--object", "apple")["files"][0]
+    assert "forces are in frame 'tool0', positions in 'base'" in first["warning"]
+    assert "no transform is applied" in first["warning"]
+    again = cli(home, "ingest", robot, "--object", "apple")["files"][0]
+    assert again["status"] == "duplicate" and "warning" not in again
