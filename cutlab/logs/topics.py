@@ -49,6 +49,9 @@ DESIRED_POSE = "/cutlab/desired_pose"
 #: ``world -> knife_edge`` at every ``ee_pose`` sample (TFMessage), for 3D viewers; a reader takes
 #: the pose from ``/cutlab/ee_pose`` and ignores it.
 TF = "/tf"
+#: ``world -> object`` once (TFMessage): the object's centre, for a simulated trial that knows it.
+TF_STATIC = "/tf_static"
+OBJECT_FRAME = "object"
 #: The MPC's chosen plan at each planning step (nav_msgs/Path of the predicted edge positions).
 PLAN = "/cutlab/plan"
 #: Frames of the ``/tf`` transform.

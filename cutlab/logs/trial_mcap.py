@@ -92,6 +92,20 @@ def _frame(log: TrialLog, role: str) -> str:
     return frame
 
 
+def _object_centre(metadata: dict[str, Any]) -> tuple[float, float, float] | None:
+    """The centre of a simulated trial's object (m, world frame): on the table, at its Y offset."""
+    inst = metadata.get("object_instance")
+    rig = metadata.get("rig")
+    if not (isinstance(inst, dict) and isinstance(rig, dict)):
+        return None
+    shape = (inst.get("instance") or {}).get("shape") if isinstance(inst.get("instance"), dict) else None
+    try:
+        height = float(shape["height"])
+        return 0.0, float(inst.get("y_offset_m", 0.0)), float(rig.get("table_height", 0.0)) + 0.5 * height
+    except (TypeError, KeyError, ValueError):
+        return None
+
+
 def _viewer_streams(log: TrialLog) -> list[Stream]:
     """``/tf`` (the knife frame at every pose sample) and ``/cutlab/plan`` (the MPC's plans): what
     Foxglove or RViz draw in 3D; readers of the log take neither (the pose is ``/cutlab/ee_pose``)."""
@@ -105,6 +119,13 @@ def _viewer_streams(log: TrialLog) -> list[Stream]:
         values = np.ascontiguousarray(pose.values[::step], dtype=np.float64)
         out.append(Stream(topics.TF, topics.TF_MESSAGE, msgdefs.schema_data(topics.TF_MESSAGE), t,
                           _Payloads(topics.TF_MESSAGE, values, t, _frame(log, "ee_pose"))))
+    centre = _object_centre(log.metadata)
+    if centre is not None and pose is not None and len(pose):
+        t0 = np.asarray(pose.t_ns[:1], dtype=np.int64)
+        rows = layouts.encode_tf(t0, np.array([[*centre, 0.0, 0.0, 0.0, 1.0]]), _frame(log, "ee_pose"),
+                                 topics.OBJECT_FRAME)
+        out.append(Stream(topics.TF_STATIC, topics.TF_MESSAGE, msgdefs.schema_data(topics.TF_MESSAGE),
+                          t0, rows))
     plans = log.plans
     if plans is not None and len(plans.t_ns):
         t = _times("TrialLog.plans", plans.t_ns)

@@ -281,6 +281,16 @@ def test_an_mpc_trial_log_shows_its_plans_and_the_knife_frame_to_ros_readers(tmp
     assert (tr.header.frame_id, tr.child_frame_id) == ("world", "knife_edge")
     np.testing.assert_array_equal([tr.transform.translation.x, tr.transform.translation.y,
                                    tr.transform.translation.z], res.record.position[-1])
+    # The object's frame, once, on /tf_static: its centre on the table at its Y offset.
+    with open(path, "rb") as f:
+        (static,) = [m for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()])
+                     .iter_decoded_messages(topics=["/tf_static"])]
+    (obj,) = static.transforms
+    inst = res.record.metadata["object_instance"]
+    height = inst["instance"]["shape"]["height"]
+    assert (obj.header.frame_id, obj.child_frame_id) == ("world", "object")
+    assert (obj.transform.translation.y, obj.transform.translation.z) == pytest.approx(
+        (inst["y_offset_m"], res.record.metadata["rig"]["table_height"] + height / 2))
     back = read_log(path).plans
     assert back.step_ns == 10_000_000 and np.array_equal(back.t_ns, plans.t_ns)
     np.testing.assert_array_equal(back.positions, plans.positions)
