@@ -15,7 +15,7 @@ import numpy as np
 from cutlab import __version__
 from cutlab.config import to_table
 from cutlab.rig.config import RigConfig
-from cutlab.rig.controllers import Controller, Observation
+from cutlab.rig.controllers import Action, Controller, Observation
 from cutlab.rig.objects import ObjectClass, sample_instance
 from cutlab.rig.physics import RigPhysics
 from cutlab.rig.sensor import ForceTorqueSensor
@@ -79,110 +79,146 @@ def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
         config: rig configuration (defaults if None).
         log_path: if given, the trial is written there as a canonical MCAP log.
     """
-    config = config or RigConfig()
-    inst_rng, sensor_rng = _seed_streams(seed)
-    instance = sample_instance(object_class, inst_rng, seed, config.instance_draw)
-    physics = RigPhysics(config, instance)
-    # The trial loop's wall time (logging included) starts once the model is built.
-    wall0 = time.perf_counter()
-    task = CuttingTask(config, instance)
-    substeps = config.substeps
-    dt = 1.0 / config.control_rate
-    sensor = ForceTorqueSensor(config.sensor, sensor_rng, dt)
-
-    physics.place_edge(task.initial_edge_position(controller.start_offset()))
-    # Tare in free air, holding still: what the sensor reads then is the knife's weight.
-    n_tare = config.sensor.tare_samples
-    tare_f, tare_t = np.zeros((n_tare, 3)), np.zeros((n_tare, 3))
-    for i in range(n_tare):
-        physics.step(substeps)
-        tare_f[i], tare_t[i] = physics.wrench_on_knife()
-    sensor.tare(tare_f, tare_t)
-    t_offset = physics.time
-
-    n_max = round(config.time_limit * config.control_rate) + 1
-    pos = np.zeros((n_max, 3))
-    force = np.zeros((n_max, 3))
-    torque = np.zeros((n_max, 3))
-    f_ref = np.zeros((n_max, 3))
-    u_log = np.zeros((n_max, 3))
-    p_d = np.zeros((n_max, 3))
-    cut_depth = np.zeros(n_max)
-    cut_force = np.zeros((n_max, 3))
-    fk_edge = np.zeros((n_max, 3))
-    has_pd = False
-    ctx = task.context()
-    k = 0
+    session = TrialSession(object_class, seed, config, controller.start_offset())
     while True:
-        t = k * dt
-        raw_f, raw_t = physics.wrench_on_knife()
-        f, tq = sensor.read(raw_f, raw_t)
-        p = physics.edge_position()
-        obs = Observation(t=t, position=p, force=f, torque=tq)
-        if k == 0:
-            controller.reset(obs, ctx)
-        action = controller.act(obs)
+        obs = session.observe()
+        if session.steps == 0:
+            controller.reset(obs, session.context)
+        if session.apply(controller.act(obs)):
+            break
+    return session.finish(controller.name, controller.params(), controller, log_path)
+
+
+class TrialSession:
+    """One trial, a control step at a time: :meth:`observe`, then :meth:`apply` an action, until
+    it says the task ended; then :meth:`finish`. :func:`run_trial` drives it with a controller;
+    :mod:`cutlab.envs` with an agent's actions (the same trial, step for step).
+
+    Args:
+        object_class, seed, config: as :func:`run_trial`.
+        start_offset: where the knife starts relative to the task's nominal start (m, 3): the
+            controller's ``start_offset()``.
+    """
+
+    def __init__(self, object_class: ObjectClass, seed: int, config: RigConfig | None,
+                 start_offset: np.ndarray):
+        self.object_class, self.seed = object_class, seed
+        self.config = config = config or RigConfig()
+        inst_rng, sensor_rng = _seed_streams(seed)
+        self.instance = instance = sample_instance(object_class, inst_rng, seed, config.instance_draw)
+        self.physics = physics = RigPhysics(config, instance)
+        # The trial loop's wall time (logging included) starts once the model is built.
+        self.wall0 = time.perf_counter()
+        self.task = CuttingTask(config, instance)
+        self.substeps = config.substeps
+        self.dt = 1.0 / config.control_rate
+        self.sensor = ForceTorqueSensor(config.sensor, sensor_rng, self.dt)
+
+        physics.place_edge(self.task.initial_edge_position(start_offset))
+        # Tare in free air, holding still: what the sensor reads then is the knife's weight.
+        n_tare = config.sensor.tare_samples
+        tare_f, tare_t = np.zeros((n_tare, 3)), np.zeros((n_tare, 3))
+        for i in range(n_tare):
+            physics.step(self.substeps)
+            tare_f[i], tare_t[i] = physics.wrench_on_knife()
+        self.sensor.tare(tare_f, tare_t)
+        self.t_offset = physics.time
+
+        self.n_max = n_max = round(config.time_limit * config.control_rate) + 1
+        self.pos = np.zeros((n_max, 3))
+        self.force = np.zeros((n_max, 3))
+        self.torque = np.zeros((n_max, 3))
+        self.f_ref = np.zeros((n_max, 3))
+        self.u_log = np.zeros((n_max, 3))
+        self.p_d = np.zeros((n_max, 3))
+        self.cut_depth = np.zeros(n_max)
+        self.cut_force = np.zeros((n_max, 3))
+        self.fk_edge = np.zeros((n_max, 3))
+        self.has_pd = False
+        self.context = self.task.context()
+        self.steps = 0  # control steps applied
+        self._obs: Observation | None = None
+
+    def observe(self) -> Observation:
+        """What the controller sees now (the sensor is read once per control step)."""
+        if self._obs is None:
+            raw_f, raw_t = self.physics.wrench_on_knife()
+            f, tq = self.sensor.read(raw_f, raw_t)
+            self._obs = Observation(t=self.steps * self.dt, position=self.physics.edge_position(), force=f,
+                                    torque=tq)
+        return self._obs
+
+    def apply(self, action: Action) -> bool:
+        """Log this step with ``action`` and, unless the task ended, advance the physics one
+        control period under it; returns whether the trial is over."""
+        obs, k, physics = self.observe(), self.steps, self.physics
         u = np.asarray(action.cmd_vel, dtype=float)
         if not math.isfinite(u[0] + u[1] + u[2]):
             u = np.zeros(3)  # never send a NaN (or an infinity) to the robot: hold still
-        pos[k], force[k], torque[k] = p, f, tq
-        f_ref[k], u_log[k] = action.reference_force, u
+        self.pos[k], self.force[k], self.torque[k] = obs.position, obs.force, obs.torque
+        self.f_ref[k], self.u_log[k] = action.reference_force, u
         if action.desired_position is not None:
-            p_d[k] = action.desired_position
-            has_pd = True
-        cut_depth[k] = physics.cut.cut_depth()
-        cut_force[k] = physics.applied_cutting_force()
-        fk_edge[k] = physics.kinematic_edge_position()
-        k += 1
-        if task.after_step(physics, t, f) is not None or k >= n_max:
-            if task.outcome is None:
-                task._end("time_limit", t)
-            break
+            self.p_d[k] = action.desired_position
+            self.has_pd = True
+        self.cut_depth[k] = physics.cut.cut_depth()
+        self.cut_force[k] = physics.applied_cutting_force()
+        self.fk_edge[k] = physics.kinematic_edge_position()
+        self.steps = k + 1
+        self._obs = None
+        if self.task.after_step(physics, obs.t, obs.force) is not None or self.steps >= self.n_max:
+            if self.task.outcome is None:
+                self.task._end("time_limit", obs.t)
+            return True
         physics.set_velocity_command(u)
-        physics.step(substeps)
+        physics.step(self.substeps)
+        return False
 
-    outcome = {"object": object_class.name, "seed": seed, **task.results(physics)}
-    outcome.update(_progress_metrics(outcome, cut_depth[:k], f_ref[:k], dt))
-    outcome["sim_time_s"] = (k - 1) * dt
-    record = TrialRecord(
-        t_ns=np.round(np.arange(k) * dt * 1e9).astype(np.int64),
-        position=pos[:k],
-        orientation=np.tile([0.0, 0.0, 0.0, 1.0], (k, 1)),
-        force=force[:k],
-        torque=torque[:k],
-        reference_force=f_ref[:k],
-        cmd_vel=u_log[:k],
-        desired_position=p_d[:k] if has_pd else None,
-        sim={"cut_depth": cut_depth[:k], "cutting_force": cut_force[:k],
-             "fk_edge_position": fk_edge[:k]},
-        metadata={
-            "source": "sim",
-            "object": object_class.name,
-            "object_instance": instance.metadata(),
-            "controller": {"name": controller.name, "params": controller.params()},
-            "seed": seed,
-            "rates": {"physics_hz": config.physics_rate, "control_hz": config.control_rate},
-            # Stamps are the simulation's: t = 0 at the first control step, not a wall clock.
-            "clock": "simulated: 0 ns at the first control step",
-            "rig": to_table(config),
-            "rig_version": RIG_VERSION,
-            "cutlab_version": __version__,
-            "tare_time_s": t_offset,
-            "outcome": dict(outcome),
-        },
-    )
-    # Controllers with per-step diagnostics (the MPC's latency, cost, fallbacks) log them as aux
-    # series on their own clock.
-    aux_series = getattr(controller, "aux_series", None)
-    if aux_series is not None:
-        record.aux = aux_series()
-    plans = getattr(controller, "plans", None)  # the MPC's chosen plans, for viewers (/cutlab/plan)
-    if plans is not None:
-        record.plans = plans()
-    result = TrialResult(outcome=outcome, record=record, mjcf=physics.mjcf)
-    if log_path is not None:
-        from cutlab.logs.trial_mcap import write_trial
+    def finish(self, controller_name: str, controller_params: dict[str, Any], controller: Any = None,
+               log_path: str | Path | None = None) -> TrialResult:
+        """The trial's outcome and record (and log): call once :meth:`apply` has returned True."""
+        k, dt, config, physics = self.steps, self.dt, self.config, self.physics
+        outcome = {"object": self.object_class.name, "seed": self.seed, **self.task.results(physics)}
+        outcome.update(_progress_metrics(outcome, self.cut_depth[:k], self.f_ref[:k], dt))
+        outcome["sim_time_s"] = (k - 1) * dt
+        record = TrialRecord(
+            t_ns=np.round(np.arange(k) * dt * 1e9).astype(np.int64),
+            position=self.pos[:k],
+            orientation=np.tile([0.0, 0.0, 0.0, 1.0], (k, 1)),
+            force=self.force[:k],
+            torque=self.torque[:k],
+            reference_force=self.f_ref[:k],
+            cmd_vel=self.u_log[:k],
+            desired_position=self.p_d[:k] if self.has_pd else None,
+            sim={"cut_depth": self.cut_depth[:k], "cutting_force": self.cut_force[:k],
+                 "fk_edge_position": self.fk_edge[:k]},
+            metadata={
+                "source": "sim",
+                "object": self.object_class.name,
+                "object_instance": self.instance.metadata(),
+                "controller": {"name": controller_name, "params": controller_params},
+                "seed": self.seed,
+                "rates": {"physics_hz": config.physics_rate, "control_hz": config.control_rate},
+                # Stamps are the simulation's: t = 0 at the first control step, not a wall clock.
+                "clock": "simulated: 0 ns at the first control step",
+                "rig": to_table(config),
+                "rig_version": RIG_VERSION,
+                "cutlab_version": __version__,
+                "tare_time_s": self.t_offset,
+                "outcome": dict(outcome),
+            },
+        )
+        # Controllers with per-step diagnostics (the MPC's latency, cost, fallbacks) log them as aux
+        # series on their own clock, and the MPC its plans (/cutlab/plan, for viewers).
+        aux_series = getattr(controller, "aux_series", None)
+        if aux_series is not None:
+            record.aux = aux_series()
+        plans = getattr(controller, "plans", None)
+        if plans is not None:
+            record.plans = plans()
+        result = TrialResult(outcome=outcome, record=record, mjcf=physics.mjcf)
+        if log_path is not None:
+            from cutlab.logs.trial_mcap import write_trial
 
-        result.log_sha256 = write_trial(log_path, record, mjcf=physics.mjcf)
-    outcome["wall_time_s"] = time.perf_counter() - wall0
-    return result
+            result.log_sha256 = write_trial(log_path, record, mjcf=physics.mjcf)
+        outcome["wall_time_s"] = time.perf_counter() - self.wall0
+        return result
