@@ -26,8 +26,9 @@ from cutlab.trial import TrialRecord
 
 runner = CliRunner()
 
-ENV_CHECKS = ["python", "torch", "mujoco", "rerun-sdk", "mcap", "mcap-ros2-support", "numpy", "pandas",
-              "pyarrow", "typer", "rerun-cli", "mujoco-headless", "home", "home-writable", "free-disk"]
+ENV_CHECKS = ["python", "torch", "mujoco", "rerun-sdk", "mcap", "numpy", "pandas", "pyarrow", "typer",
+              "rosbags", "mcap-ros2-support", "gymnasium", "ray", "rerun-cli", "mujoco-headless", "home",
+              "home-writable", "free-disk"]
 
 
 def _app() -> typer.Typer:
@@ -256,3 +257,20 @@ def test_killed_evaluations_leftovers_are_reported(tmp_path):
     assert check["status"] == "warn" and "1 leftover temporary" in check["detail"]
     assert "eval-0123456789/trials/.cake-mpc-s1" in check["detail"] and str(left) in check["fix"]
     assert left.exists()  # doctor only looks
+
+
+def test_an_optional_package_missing_is_a_note_not_a_failure(monkeypatch):
+    """(issue 18) mcap-ros2-support, gymnasium and ray are extras: absent, doctor says what for."""
+    from cutlab.doctor import environment
+
+    real = importlib.metadata.version
+
+    def version(name):
+        if name == "gymnasium":
+            raise importlib.metadata.PackageNotFoundError(name)
+        return real(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", version)
+    check = next(c for c in environment.check_packages() if c.name == "gymnasium")
+    assert check.status == "ok" and "optional, not installed" in check.detail and "gym extra" in check.detail
+

@@ -15,7 +15,8 @@ from cutlab.rig.objects import ObjectClass
 if TYPE_CHECKING:
     from cutlab.calibrate.run import CalibrationDoc, RunRatios
 
-_LABELS = {"descent_rate": "descent rate", "peak_fz": "peak |F_z|", "peak_fy": "peak |F_y|",
+# Pipes escaped: these are Markdown table headers (an unescaped | splits the cell).
+_LABELS = {"descent_rate": "descent rate", "peak_fz": "peak \\|F_z\\|", "peak_fy": "peak \\|F_y\\|",
            "y_amplitude": "Y amplitude"}
 
 

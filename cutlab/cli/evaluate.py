@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
@@ -116,7 +117,8 @@ def result_lines(summary: Any) -> list[str]:
     lines = [f"{'object':<12} {'controller':<10} {'done':>5} {'rate mm/s':>14}"]
     for r in summary.summary:
         lines.append(f"{r.object:<12} {r.controller:<10} {r.completed:>2}/{r.trials:<2} "
-                     f"{r.rate_mean:>7.3f} ± {r.rate_std or 0:.3f}")
+                     f"{r.rate_mean:>7.3f} " + (f"± {r.rate_std:.3f}" if r.rate_std is not None and
+                                                math.isfinite(r.rate_std) else "(1 trial)"))
     lines.append("faster: " + ", ".join(f"{o} {c if c is not None else 'neither (a tie)'}"
                                         for o, c in summary.faster.items()))
     lines += [f"report: {summary.report_html}", f"        {summary.report_md}",

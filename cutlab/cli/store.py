@@ -119,10 +119,16 @@ def ingest_command(
     topic_map: Annotated[Path | None, typer.Option(
         "--topic-map", help="TOML/JSON file mapping roles (wrench, ee_pose, reference_force, "
                             "cmd_vel, desired_pose) to topics.")] = None,
-    wrench_topic: Annotated[str | None, typer.Option("--wrench-topic")] = None,
-    pose_topic: Annotated[str | None, typer.Option("--pose-topic")] = None,
-    reference_force_topic: Annotated[str | None, typer.Option("--reference-force-topic")] = None,
-    cmd_vel_topic: Annotated[str | None, typer.Option("--cmd-vel-topic")] = None,
+    wrench_topic: Annotated[str | None, typer.Option(
+        "--wrench-topic", help="The WrenchStamped topic of the wrist F/T sensor (role wrench).")] = None,
+    pose_topic: Annotated[str | None, typer.Option(
+        "--pose-topic", help="The knife edge's PoseStamped / Vector3Stamped / PointStamped topic "
+                             "(role ee_pose).")] = None,
+    reference_force_topic: Annotated[str | None, typer.Option(
+        "--reference-force-topic", help="The Vector3Stamped topic of the commanded reference force "
+                                        "(role reference_force).")] = None,
+    cmd_vel_topic: Annotated[str | None, typer.Option(
+        "--cmd-vel-topic", help="The TwistStamped topic of the velocity command (role cmd_vel).")] = None,
     descriptions: Annotated[Path | None, typer.Option(
         "--descriptions", help="descriptions.csv of rostopic CSV runs (object and gains).")] = None,
     object_name: Annotated[str | None, typer.Option(

@@ -27,7 +27,7 @@ def train_command(
     resume: Annotated[str | None, typer.Option(
         "--resume", help="Continue this run id from its last checkpoints (other options ignored).")] = None,
     cv: Annotated[bool, typer.Option(
-        "--cv", "--folds", help="Cross-validate a k-fold preprocessing: one model per held-out fold "
+        "--cv", help="Cross-validate a k-fold preprocessing: one model per held-out fold "
         "(runs/<run-id>/folds/<k>/, mean table in cv.json).")] = False,
     threads: Annotated[int | None, typer.Option(
         "--threads", help="Torch threads while training (default 1: fastest for this network; "

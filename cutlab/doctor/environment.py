@@ -24,9 +24,14 @@ from cutlab.doctor.requirements import requirements, requires_python, satisfies
 
 #: Distributions checked against cutlab's requirements, and the module each one installs.
 PACKAGES: dict[str, str] = {
-    "torch": "torch", "mujoco": "mujoco", "rerun-sdk": "rerun", "mcap": "mcap",
-    "mcap-ros2-support": "mcap_ros2", "numpy": "numpy", "pandas": "pandas", "pyarrow": "pyarrow",
-    "typer": "typer",
+    "torch": "torch", "mujoco": "mujoco", "rerun-sdk": "rerun", "mcap": "mcap", "numpy": "numpy",
+    "pandas": "pandas", "pyarrow": "pyarrow", "typer": "typer", "rosbags": "rosbags",
+}
+#: Optional distributions: reported when installed, a note (not a failure) when not.
+OPTIONAL: dict[str, tuple[str, str]] = {
+    "mcap-ros2-support": ("mcap_ros2", "the ROS 2 decoder the tests and benchmarks compare against"),
+    "gymnasium": ("gymnasium", "cutlab.envs (the gym extra)"),
+    "ray": ("ray", "--backend ray (the ray extra)"),
 }
 
 
@@ -81,8 +86,16 @@ def check_package(dist: str, module: str, spec: str) -> Check:
 
 def check_packages() -> list[Check]:
     reqs = requirements()
-    return [check_package(dist, module, reqs.get(canonicalize_name(dist), ""))
-            for dist, module in PACKAGES.items()]
+    out = [check_package(dist, module, reqs.get(canonicalize_name(dist), ""))
+           for dist, module in PACKAGES.items()]
+    for dist, (module, used_by) in OPTIONAL.items():
+        try:
+            importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out.append(Check(dist, OK, f"optional, not installed (for {used_by})"))
+            continue
+        out.append(check_package(dist, module, ""))
+    return out
 
 
 def check_rerun_cli() -> Check:

@@ -1,0 +1,44 @@
+"""Rough edges a first-time user hit (issue 18, item 4): each fixed, each checked here."""
+
+from __future__ import annotations
+
+import re
+from types import SimpleNamespace
+
+from typer.testing import CliRunner
+
+from cutlab.cli import app
+
+runner = CliRunner()
+
+
+def test_every_topic_flag_of_ingest_says_what_it_is():
+    res = runner.invoke(app, ["ingest", "--help"], env={"COLUMNS": "200", "TERM": "dumb"})
+    assert res.exit_code == 0
+    text = re.sub(r"\s+", " ", res.output)
+    for flag, words in (("--wrench-topic", "F/T sensor"), ("--pose-topic", "knife edge"),
+                        ("--reference-force-topic", "reference force"), ("--cmd-vel-topic", "velocity")):
+        assert flag in text and words in text, flag
+
+
+def test_train_has_one_meaning_per_flag_name():
+    """``--folds K`` is preprocess's fold count; train's cross-validation is ``--cv`` alone."""
+    res = runner.invoke(app, ["train", "--dataset", "d@v1", "--folds", "5"])
+    assert res.exit_code == 2 and "No such option" in res.output
+
+
+def test_one_trial_prints_no_spread():
+    from cutlab.cli.evaluate import result_lines
+
+    row = SimpleNamespace(object="plum", controller="mpc", completed=1, trials=1, rate_mean=2.5,
+                          rate_std=None)
+    summary = SimpleNamespace(summary=[row], faster={"plum": "mpc"}, report_html="r.html", report_md="r.md",
+                              recording="c.rrd", warnings=())
+    line = result_lines(summary)[1]
+    assert "2.500 (1 trial)" in line and "±" not in line
+
+
+def test_calibration_tables_escape_the_bars_of_their_headers():
+    from cutlab.calibrate.report import _LABELS
+
+    assert all("|" not in label.replace("\\|", "") for label in _LABELS.values())
