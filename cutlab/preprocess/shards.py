@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +20,24 @@ def _fixed_list(values: np.ndarray) -> pa.FixedSizeListArray:
     return pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1)), flat.shape[1])
 
 
+def _layout_metadata(cols: dict[str, np.ndarray]) -> dict[bytes, bytes]:
+    """The fixed-size list columns' shape and channel names, in the Arrow schema (``cutlab.columns``):
+    a reader need not take them from prose."""
+    state_shape = list(np.shape(cols["state"])[1:]) or [0]
+    input_shape = list(np.shape(cols["input"])[1:]) or [0]
+    state, inputs = list(CHANNELS[:6]), list(CHANNELS[6:])
+    doc = {"state": {"shape": state_shape, "channels": state, "normalised": True},
+           "input": {"shape": input_shape, "channels": inputs, "normalised": True},
+           "state_raw": {"shape": state_shape, "channels": state, "units": "m, N"},
+           "input_raw": {"shape": input_shape, "channels": inputs, "units": "N"},
+           "layout": "row-major: block step, then channel"}
+    return {b"cutlab.columns": json.dumps(doc, sort_keys=True).encode()}
+
+
 def block_table(cols: dict[str, np.ndarray]) -> pa.Table:
     """One row per block: trial_id, block_index, start_time_ns, object, split, fold and the fixed-size
-    list columns ``state``/``input`` (normalised) and ``state_raw``/``input_raw`` (physical units)."""
+    list columns ``state``/``input`` (normalised) and ``state_raw``/``input_raw`` (physical units);
+    their shapes and channel names are in the schema metadata (``cutlab.columns``)."""
     return pa.table({
         "trial_id": pa.array(cols["trial_id"], pa.string()),
         "block_index": pa.array(cols["block_index"], pa.int32()),
@@ -33,7 +49,7 @@ def block_table(cols: dict[str, np.ndarray]) -> pa.Table:
         "input": _fixed_list(cols["input"]),
         "state_raw": _fixed_list(cols["state_raw"]),
         "input_raw": _fixed_list(cols["input_raw"]),
-    })
+    }).replace_schema_metadata(_layout_metadata(cols))
 
 
 def write_shards(folder: Path, split: str, table: pa.Table, max_rows: int) -> list[Shard]:

@@ -62,6 +62,11 @@ def test_layout_manifest_and_stats(done):
         assert pq.ParquetFile(folder / s["file"]).metadata.row_group(0).column(0).compression == "ZSTD"
     schema = pq.read_schema(folder / man["shards"][0]["file"])
     assert schema.field("state").type.list_size == 60 and schema.field("input").type.list_size == 30
+    # The flat lists' shape and channel names are in the schema itself (issue 18).
+    layout = json.loads(schema.metadata[b"cutlab.columns"])
+    assert layout["state"]["shape"] == [10, 6] and layout["input_raw"]["shape"] == [10, 3]
+    assert layout["state"]["channels"] == ["pos_x", "pos_y", "pos_z", "force_x", "force_y", "force_z"]
+    assert layout["input"]["channels"] == ["input_x", "input_y", "input_z"]
     stats = json.loads((folder / "stats.json").read_text())
     ch = stats["channels"]["force_z"]
     assert set(ch) == {"mean", "std", "count", "min", "max", "quantiles"}
