@@ -42,3 +42,17 @@ def test_calibration_tables_escape_the_bars_of_their_headers():
     from cutlab.calibrate.report import _LABELS
 
     assert all("|" not in label.replace("\\|", "") for label in _LABELS.values())
+
+
+def test_a_split_that_cannot_follow_its_fractions_is_said():
+    from cutlab.preprocess.splits import assign_splits, split_warning
+
+    fractions = {"train": 0.8, "val": 0.1, "test": 0.1}
+    small = {f"{i:064x}": ("cake", "cucumber")[i % 2] for i in range(6)}  # 3 a class: 1/1/1 each
+    split = assign_splits(small, fractions, seed=0)
+    warning = split_warning(split, fractions)
+    counts = {s: sum(v == s for v in split.values()) for s in fractions}
+    assert counts == {"train": 2, "val": 2, "test": 2} and warning is not None
+    assert f"train {counts['train']}, val {counts['val']}, test {counts['test']} of 6 trials" in warning
+    large = {f"{i:064x}": "cake" for i in range(20)}
+    assert split_warning(assign_splits(large, fractions, seed=0), fractions) is None

@@ -45,6 +45,8 @@ def preprocess_command(
     except CutlabError as exc:
         fail(ctx, exc)
     parts = ", ".join(f"{s} {d['blocks']} blocks ({d['trials']} trials)" for s, d in summary.splits.items())
+    if summary.warning is not None:
+        stderr.print(f"[yellow]warning:[/yellow] {summary.warning}", markup=True)
     if summary.stale is not None:
         why = ("was damaged" if summary.stale.name.startswith(".damaged-")
                else "held blocks of other trials (the version was re-created)")

@@ -77,6 +77,7 @@ class PreprocessResult:
     status: str
     splits: dict[str, dict[str, int]] = field(default_factory=dict)  # split -> trials, blocks
     stale: Path | None = None
+    warning: str | None = None  # the trials could not follow the split's fractions
 
 
 def _set_aside_if_stale(final: Path, ids: list[str]) -> tuple[bool, Path | None]:
@@ -167,12 +168,15 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
     rows = {t: store.catalog.trial(t) for t in ids}
     objects = store.catalog.version_objects(name, version)  # labels as the version was made
     config, split_of, fold_of = _assignment(cfg, dataset, objects)
+    warning = (splits_mod.split_warning(split_of, config.split)
+               if config.split is not None and cfg.folds is None and cfg.split_file is None else None)
     digest = config.digest()
     vdir = store.home.version_dir(name, version)
     final = folder_of(vdir, digest)
     reusable, stale = _set_aside_if_stale(final, ids)
     if reusable:
-        return PreprocessResult(dataset, final, digest[:12], "exists", Manifest.load(final).counts())
+        return PreprocessResult(dataset, final, digest[:12], "exists", Manifest.load(final).counts(),
+                                warning=warning)
 
     m, rate = cfg.block_size, cfg.rate_hz
     logs, resampled = {}, {}
@@ -254,11 +258,11 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
         except OSError:
             if not Manifest.exists_in(final):
                 raise
-            return PreprocessResult(dataset, final, digest[:12], "exists", manifest.counts(), stale)
+            return PreprocessResult(dataset, final, digest[:12], "exists", manifest.counts(), stale, warning)
     finally:
         with contextlib.suppress(OSError):
             shutil.rmtree(tmp, ignore_errors=True)
-    return PreprocessResult(dataset, final, digest[:12], "created", manifest.counts(), stale)
+    return PreprocessResult(dataset, final, digest[:12], "created", manifest.counts(), stale, warning)
 
 
 def _columns(sids: list[str], blocks: dict[str, TrialBlocks], objects: dict[str, str], split: str,

@@ -123,3 +123,27 @@ def read_split_file(path: Path, trial_ids: list[str]) -> dict[str, str]:
     if "train" not in data.values():
         raise ConfigError("preprocess.split_file", f" = {path}: no trial in train (the scalers fit on train)")
     return dict(sorted(data.items()))
+
+
+#: How far (as a share of all trials) a split may end up from its fraction before it is said.
+SPLIT_TOLERANCE = 0.15
+
+
+def split_warning(split_of: dict[str, str], fractions: dict[str, float]) -> str | None:
+    """A sentence when the trials could not follow the fractions (few trials per class: each class
+    is split on its own, so 80/10/10 of two trials a class is 1/1/0): a split that ended up more than
+    :data:`SPLIT_TOLERANCE` away from its share, or a held-out split larger than train."""
+    n = len(split_of)
+    if not n:
+        return None
+    got = {name: sum(1 for s in split_of.values() if s == name) for name in fractions}
+    off = [name for name, want in fractions.items() if abs(got[name] / n - want) > SPLIT_TOLERANCE]
+    bigger = [name for name in got if name != "train" and got[name] > got.get("train", 0)]
+    if not off and not bigger:
+        return None
+    asked = "/".join(f"{round(100 * f)}" for f in fractions.values())
+    have = ", ".join(f"{name} {c}" for name, c in got.items())
+    return (f"the split could not follow {'/'.join(fractions)} = {asked} %: {have} of {n} trials "
+            "(each object class is split on its own; with few trials a class, use --split-file or "
+            "--folds K)")
+
