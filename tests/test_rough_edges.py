@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from types import SimpleNamespace
 
 from typer.testing import CliRunner
@@ -56,3 +57,19 @@ def test_a_split_that_cannot_follow_its_fractions_is_said():
     assert f"train {counts['train']}, val {counts['val']}, test {counts['test']} of 6 trials" in warning
     large = {f"{i:064x}": "cake" for i in range(20)}
     assert split_warning(assign_splits(large, fractions, seed=0), fractions) is None
+
+
+def test_a_constant_channel_shows_its_real_std_and_the_convention(tmp_path):
+    """On the rig X is held exactly: pos_x is 0 in every block. stats.json keeps the scaler's 1 as
+    ``std`` (what normalisation divides by) and the real 0 as ``measured_std``; blocks show says so."""
+    import json
+
+    from tests.preprocess.helpers import home_with, make_sim_logs, preprocess
+
+    home = home_with(tmp_path / "home", make_sim_logs(tmp_path / "logs"))
+    folder = preprocess(home)["folder"]
+    stats = json.loads((Path(folder) / "stats.json").read_text())["channels"]
+    assert stats["pos_x"]["std"] == 1.0 and stats["pos_x"]["measured_std"] == 0.0
+    assert "measured_std" not in stats["force_z"]
+    res = runner.invoke(app, ["--home", str(home), "blocks", "show", "d@v1"])
+    assert res.exit_code == 0 and "* constant (pos_x" in res.output and "divides by 1" in res.output

@@ -99,11 +99,18 @@ def blocks_show(
     lines.append(f"channel statistics (fitted on {stats.fitted_on}):")
     lines.append(f"  {'channel':<8} {'mean':>11} {'std':>11} {'min':>11} {'q01':>11} {'q50':>11} "
                  f"{'q99':>11} {'max':>11}")
+    constant = []
     for c in stats.order:
         d = stats.channels[c]
         q = d.quantiles
-        lines.append(f"  {c:<8} " + " ".join(f"{v:11.4g}" for v in (d.mean, d.std, d.min, q["q01"],
-                                                                        q["q50"], q["q99"], d.max)))
+        flat = d.min == d.max
+        shown_std = f"{0.0:10.4g}*" if flat else f"{d.std:11.4g}"
+        constant += [c] if flat else []
+        lines.append(f"  {c:<8} {d.mean:11.4g} {shown_std} " + " ".join(
+            f"{v:11.4g}" for v in (d.min, q["q01"], q["q50"], q["q99"], d.max)))
+    if constant:
+        lines.append(f"  * constant ({', '.join(constant)}): std 0; the normalisation divides by 1 "
+                     "(scikit-learn's convention), as stats.json's std says")
     lines.append(f"shards: {len(manifest.shards)} ("
                  + ", ".join(f"{s.file} {s.rows} rows" for s in manifest.shards) + ")")
     lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in manifest.versions.items()))

@@ -132,6 +132,9 @@ class ChannelStats:
     min: float
     max: float
     quantiles: dict[str, float]
+    # The channel's own std where it is not ``std``: 0.0 for a constant channel, which the scaler
+    # divides by 1 instead (absent in files written before it was kept).
+    measured_std: float | None = None
 
 
 @dataclass(frozen=True)

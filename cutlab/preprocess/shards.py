@@ -72,8 +72,9 @@ def channel_stats(values: np.ndarray, mean: np.ndarray, std: np.ndarray) -> dict
     q = np.quantile(values, QUANTILES, axis=0) if len(values) else np.full((len(QUANTILES), 9), np.nan)
     out = {}
     for c, name in enumerate(CHANNELS):
+        lo, hi = float(values[:, c].min()), float(values[:, c].max())
         out[name] = ChannelStats(
-            mean=float(mean[c]), std=float(std[c]), count=int(values.shape[0]),
-            min=float(values[:, c].min()), max=float(values[:, c].max()),
-            quantiles={f"q{round(p * 100):02d}": float(q[i, c]) for i, p in enumerate(QUANTILES)})
+            mean=float(mean[c]), std=float(std[c]), count=int(values.shape[0]), min=lo, max=hi,
+            quantiles={f"q{round(p * 100):02d}": float(q[i, c]) for i, p in enumerate(QUANTILES)},
+            measured_std=0.0 if lo == hi else None)
     return out
