@@ -73,3 +73,12 @@ def test_a_constant_channel_shows_its_real_std_and_the_convention(tmp_path):
     assert "measured_std" not in stats["force_z"]
     res = runner.invoke(app, ["--home", str(home), "blocks", "show", "d@v1"])
     assert res.exit_code == 0 and "* constant (pos_x" in res.output and "divides by 1" in res.output
+
+
+def test_help_shows_no_value_for_a_flag_and_the_element_of_a_repeatable_option():
+    res = runner.invoke(app, ["eval", "--help"], env={"COLUMNS": "200", "TERM": "dumb"})
+    assert res.exit_code == 0
+    assert "<bool>" not in res.output and "<list[" not in res.output
+    assert re.search(r"--mpc\s+<str>\.\.\.", res.output)
+    res = runner.invoke(app, ["train", "--help"], env={"COLUMNS": "200", "TERM": "dumb"})
+    assert re.search(r"--cv\s+Cross-validate", res.output)

@@ -17,6 +17,7 @@ from typer.core import TyperGroup
 
 from cutlab import __version__
 from cutlab.cli import (
+    _help,
     blocks,
     calibrate,
     demo,
@@ -52,6 +53,7 @@ class _CutlabGroup(TyperGroup):
         raise typer.Exit(code=1)
 
 
+_help.install()
 app = typer.Typer(
     cls=_CutlabGroup,
     name="cutlab",
