@@ -65,7 +65,8 @@ def calibrate_command(
     try:
         with TrialStore(Home(state(ctx).home)) as store, Progress(
                 TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                TimeRemainingColumn(), TextColumn("loss {task.fields[loss]}"), console=stderr) as bar:
+                TimeRemainingColumn(), TextColumn("loss {task.fields[loss]}"), console=stderr,
+                disable=check_only) as bar:  # --check-only replays once: nothing to follow
             task = bar.add_task("calibrating", total=budget, loss="-")
 
             def tick(done: int, total: int, loss: float) -> None:

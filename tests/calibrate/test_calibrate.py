@@ -119,6 +119,7 @@ def test_check_only_json_shape(real_home):
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
     assert list(out["classes"]) == ["potato"] and out["mode"] == "check-only"
+    assert "calibrating" not in res.stderr  # no fitting progress bar for a check (issue 18)
     assert {r["run"] for r in out["runs"]} == set(POTATO_RUNS)
     for r in out["runs"]:
         for k in ("split", "descent_rate_ratio", "peak_fz_ratio", "peak_fy_ratio", "y_amplitude_ratio",
