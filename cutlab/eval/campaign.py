@@ -427,7 +427,8 @@ def write_campaign_recording(out: Path, results: pd.DataFrame) -> Path:
         # Several model runs: each MPC trial's entity path names its run.
         model = r.run if several and isinstance(r.run, str) and r.run else None
         entries.append(TrialEntry(label=f"{r.object}/{r.controller}{f'/{model}' if model else ''}/s{r.seed}",
-                                  mcap=mcap, sidecar=side if side.exists() else None, model=model))
+                                  mcap=mcap, sidecar=side if side.exists() else None, model=model,
+                                  controller=r.controller))  # the results' name (baseline), not "fixed"
     return write_recording(out / RECORDING, entries, recording_name=out.name)
 
 

@@ -81,6 +81,7 @@ class TrialEntry:
     mcap: Path
     sidecar: Path | None = None
     model: str | None = None
+    controller: str | None = None  # the name the entity root uses (default: the log's controller)
 
 
 def entry_for(mcap: Path, sidecar: Path | None = None) -> TrialEntry:
@@ -102,11 +103,12 @@ def _part(value: Any, fallback: str) -> str:
     return text or fallback
 
 
-def trial_root(metadata: dict[str, Any]) -> str:
-    """The entity root of a trial, ``/trials/<object>/<controller>/s<seed>``, from its metadata; a
-    trial without a seed (a real run) ends in its run id or source name instead."""
+def trial_root(metadata: dict[str, Any], controller_name: str | None = None) -> str:
+    """The entity root of a trial, ``/trials/<object>/<controller>/s<seed>``, from its metadata
+    (``controller_name``: the name a campaign gives the controller, e.g. ``baseline`` for the rig's
+    ``fixed``); a trial without a seed (a real run) ends in its run id or source name instead."""
     controller = metadata.get("controller")
-    name = controller.get("name") if isinstance(controller, dict) else controller
+    name = controller_name or (controller.get("name") if isinstance(controller, dict) else controller)
     seed = metadata.get("seed")
     if seed is not None:
         last = f"s{_part(seed, 'unknown')}"
@@ -397,7 +399,7 @@ def write_recording(out: Path, trials: list[TrialEntry], *, application_id: str 
             seen: dict[str, TrialEntry] = {}
             for entry in trials:
                 trial = _Trial.of(read_log(entry.mcap))
-                root = trial_root(trial.metadata)
+                root = trial_root(trial.metadata, entry.controller)
                 if entry.model is not None:
                     head, _, tail = root.rpartition("/")
                     root = f"{head}/{_part(entry.model, 'model')}/{tail}"

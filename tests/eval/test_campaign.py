@@ -76,6 +76,12 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
     assert "data:image/png;base64" in html and "carrot" in html
     assert (folder / "figures" / "cutting-rate.png").exists()
     verify_recording(folder / "campaign.rrd")
+    import rerun as rr
+
+    roots = {"/".join(c.entity_path.split("/")[:4]) for c in rr.chunk.RrdReader(folder / "campaign.rrd")
+             .stream().to_chunks() if c.entity_path.startswith("/trials/")}
+    # The baseline is "baseline" in the recording too, as in the results (the rig calls it "fixed").
+    assert any("/baseline" in r for r in roots) and not any("/fixed" in r for r in roots)
 
     # Tuning is cached: a second campaign (another name) reuses it and runs only its own trials.
     again = run_campaign(_cfg(run, name="again", objects=("zucchini",), trials=1), home)
