@@ -165,7 +165,12 @@ def runs_show(ctx: typer.Context, run: Annotated[str, typer.Argument(help="Run i
     lines.append("model: " + ", ".join(f"{k}={v}" for k, v in table["model"].items()))
     lines.append("train: " + ", ".join(f"{k}={v}" for k, v in table["train"].items()))
     lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in doc.versions.items()))
+    from cutlab.model.train import CURVES
+
     out = doc.to_dict()
+    if (run_dir / CURVES).exists():
+        lines.append(f"training curves: {run_dir / CURVES}")
+        out["training_curves"] = str(run_dir / CURVES)
     if ev:
         lines += _eval_lines(ev)
         out["evaluation"] = ev.to_dict()

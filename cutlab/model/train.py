@@ -45,6 +45,40 @@ def _write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink)
     write_bytes_atomic(run_dir / "metrics.parquet", sink.getvalue().to_pybytes())
+    if rows:
+        write_bytes_atomic(run_dir / CURVES, training_curves_png(rows))
+
+
+#: The training curves of a run, beside metrics.parquet.
+CURVES = "training_curves.png"
+
+
+def training_curves_png(rows: list[dict[str, Any]]) -> bytes:
+    """PNG of the loss (normalised MSE, log scale) per epoch, train and val, one panel per stage."""
+    import io
+
+    from matplotlib.figure import Figure  # no pyplot: renders with Agg, no display needed
+
+    stages = list(dict.fromkeys(r["stage"] for r in rows))
+    fig = Figure(figsize=(3.2 * len(stages), 3.0), dpi=100)
+    for i, stage in enumerate(stages):
+        ax = fig.add_subplot(1, len(stages), i + 1)
+        for split in ("train", "val"):
+            pts = sorted((r["epoch"], r["value"]) for r in rows
+                         if r["stage"] == stage and r["split"] == split and r["metric"] == "mse")
+            if pts:
+                ax.plot([e for e, _ in pts], [v for _, v in pts], marker=".", label=split)
+        ax.set_title(stage, fontsize=9)
+        ax.set_xlabel("epoch")
+        if i == 0:
+            ax.set_ylabel("loss (normalised MSE)")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", metadata={"Software": None})
+    return buf.getvalue()
 
 
 def train_run(home: Home, run_dir: Path, hook: EpochHook | None = None,

@@ -103,6 +103,9 @@ def test_stages_reduce_loss_and_chain_by_value(home: Home):
     for s in STAGES:
         tr = m[(m.stage == s) & (m.split == "train")].sort_values("epoch").value.to_numpy()
         assert len(tr) == FAST[f"{s}_epochs"] and tr[-1] < tr[0], (s, tr)
+    # The curves as a picture beside the numbers (issue 18): a PNG, one panel per stage.
+    png = (run / "training_curves.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 5000
     ae, single, full = (_ck(run, s) for s in STAGES)
     for k, w in ae["best_model"].items():
         if k.startswith("encoder."):
