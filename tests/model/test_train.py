@@ -220,8 +220,8 @@ def test_cli_train_runs_and_no_absolute_paths(sim_home: Path, tmp_path: Path):
     assert res.exit_code == 0, res.output
     run_id = json.loads(res.stdout)["run_id"]
     run = sim_home / "runs" / run_id
-    assert {p.name for p in run.iterdir()} == {"run.json", "metrics.parquet", "stages", "model",
-                                               "evaluation.json", "error_vs_horizon.png"}
+    assert {p.name for p in run.iterdir()} == {"run.json", "metrics.parquet", "training_curves.png", "stages",
+                                               "model", "evaluation.json", "error_vs_horizon.png"}
     ev = json.loads((run / "evaluation.json").read_text())
     assert set(ev) >= {"run_id", "dataset", "split", "horizon_rmse_mm"} and ev["split"] == "test"
     assert ev["run_id"] == run_id and ev["dataset"] == "d@v1"
