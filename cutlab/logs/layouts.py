@@ -16,7 +16,7 @@ import numpy as np
 
 from cutlab.logs.cdr import ENCAPSULATION_LE, split_stamps
 
-_SIZES = {"i4": 4, "u4": 4, "f8": 8}
+_SIZES = {"u1": 1, "i4": 4, "u4": 4, "f8": 8}
 
 
 class Layout:
@@ -145,3 +145,9 @@ def path_poses(row: np.ndarray) -> int:
     at = 16 + frame_len
     at += (-(at - 4)) % 4
     return int(np.frombuffer(bytes(row[at : at + 4]), "<u4")[0])
+
+
+def bool_layout() -> Layout:
+    """``std_msgs/msg/Bool``: one byte, 0 or 1."""
+    return Layout().field("data", "u1")
+

@@ -58,6 +58,7 @@ MSGDEFS: dict[str, str] = {
         ("geometry_msgs/Vector3", _VECTOR3),
     ),
     topics.FLOAT64: "float64 data\n",
+    topics.BOOL: "bool data\n",
     topics.POINT_STAMPED: _msgdef(
         "std_msgs/Header header\nPoint point\n",
         ("std_msgs/Header", _HEADER),

@@ -35,6 +35,9 @@ POINT_STAMPED = "geometry_msgs/msg/PointStamped"
 #: Written for viewers (Foxglove, RViz): the knife frame over time and the MPC's chosen plans.
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 PATH = "nav_msgs/msg/Path"
+#: The MPC's per-step flags: aux series of 0/1 written as std_msgs/msg/Bool (read back as 0.0/1.0).
+BOOL = "std_msgs/msg/Bool"
+FLAG_SERIES = ("mpc_fallback", "mpc_stall", "mpc_escape")
 
 #: Knife edge centre pose in the world frame (position m, orientation quaternion x, y, z, w).
 EE_POSE = "/cutlab/ee_pose"

@@ -167,8 +167,21 @@ def _named_streams(kind: str, prefix: str, named: dict[str, Series]) -> list[Str
         width = np.shape(named[name].values)[1:]
         if width not in ((1,), (3,)):
             raise ValueError(f"{label} must have width 1 or 3, got shape {np.shape(named[name].values)}")
+        if prefix == topics.AUX_PREFIX and name in topics.FLAG_SERIES and width == (1,):
+            out.append(_flag_stream(label, prefix + name, named[name]))
+            continue
         out.append(_stream(label, prefix + name, topics.SERIES_SCHEMAS[width[0]], named[name]))
     return out
+
+
+def _flag_stream(label: str, topic: str, series: Series) -> Stream:
+    """A 0/1 series as std_msgs/msg/Bool (a flag, not a number, for viewers and ROS tools)."""
+    t = _times(label, series.t_ns)
+    v = np.asarray(series.values, dtype=np.float64).reshape(-1)
+    if v.shape != t.shape or not np.all((v == 0.0) | (v == 1.0)):
+        raise ValueError(f"{label}: a flag series holds 0 and 1 only")
+    rows = layouts.bool_layout().encode(len(t), {"data": v.astype(np.uint8)})
+    return Stream(topic, topics.BOOL, msgdefs.schema_data(topics.BOOL), t, rows)
 
 
 def _log_streams(log: TrialLog) -> list[Stream]:
@@ -360,8 +373,8 @@ def _canonical_decoder() -> Any:
         numbered[channel.id] = first + len(log_time)
         if not channel.topic.startswith("/cutlab/"):
             return cdr.Batch(None, error="not a cutlab topic")
-        if channel.topic == topics.PLAN:  # variable-length Paths: decoded whole by _plans
-            return payloads
+        if channel.topic == topics.PLAN or (schema is not None and schema.name == topics.BOOL):
+            return payloads  # variable-length Paths (decoded whole by _plans), or Bool flags (_flags)
         if schema is None or channel.message_encoding != topics.MESSAGE_ENCODING:
             return cdr.Batch(None, error="not CDR")  # _series names the encoding or schema first
         return cdr.decode_batch(schema.name, payloads, first)
@@ -379,6 +392,9 @@ def _named_series(path: PathLike, by_topic: dict[str, ChannelData], prefix: str)
         if not topics.SIM_NAME_RE.fullmatch(name):
             raise InputError(f"{path}: {topic}: {name!r} is not a valid series name")
         schema = by_topic[topic].schema
+        if schema is not None and schema.name == topics.BOOL:
+            out[name] = _flags(path, topic, by_topic[topic])
+            continue
         try:
             actual = cdr.message_type(schema.name).schema_name if schema else ""
         except ValueError:
@@ -390,6 +406,19 @@ def _named_series(path: PathLike, by_topic: dict[str, ChannelData], prefix: str)
             )
         out[name] = _series(path, by_topic[topic], actual)[0]
     return out
+
+
+def _flags(path: PathLike, topic: str, data: ChannelData) -> Series:
+    """A Bool topic as a width-1 series of 0.0 and 1.0 on its log times."""
+    parts = [p for p in data.parts if len(p)]
+    lay = layouts.bool_layout()
+    if not all(isinstance(p, np.ndarray) and p.ndim == 2 and p.shape[1] == lay.size for p in parts):
+        raise InputError(f"{path}: {topic}: not std_msgs/msg/Bool messages of {lay.size} bytes")
+    rows = np.concatenate(parts) if parts else np.empty((0, lay.size), np.uint8)
+    if not lay.matches(rows) and len(rows):
+        raise InputError(f"{path}: {topic}: not little-endian CDR Bool messages")
+    values = lay.decode(rows, "data").astype(np.float64) if len(rows) else np.empty(0)
+    return Series(data.log_time.astype(np.int64), (values != 0).astype(np.float64).reshape(-1, 1))
 
 
 def _attachments(path: PathLike, records: list[Attachment]) -> dict[str, tuple[str, bytes]]:

@@ -291,6 +291,13 @@ def test_an_mpc_trial_log_shows_its_plans_and_the_knife_frame_to_ros_readers(tmp
     assert (obj.header.frame_id, obj.child_frame_id) == ("world", "object")
     assert (obj.transform.translation.y, obj.transform.translation.z) == pytest.approx(
         (inst["y_offset_m"], res.record.metadata["rig"]["table_height"] + height / 2))
+    # The per-step flags are std_msgs/msg/Bool for ROS tools, and read back as 0.0/1.0.
+    with open(path, "rb") as f:
+        flags = [(s.name, m.data) for s, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()])
+                 .iter_decoded_messages(topics=["/cutlab/aux/mpc_fallback"])]
+    assert {n for n, _ in flags} == {"std_msgs/msg/Bool"}
+    assert [d for _, d in flags] == [s.fallback for s in ctrl.steps]
+    assert np.array_equal(read_log(path).aux["mpc_stall"].values[:, 0], [float(s.stall) for s in ctrl.steps])
     back = read_log(path).plans
     assert back.step_ns == 10_000_000 and np.array_equal(back.t_ns, plans.t_ns)
     np.testing.assert_array_equal(back.positions, plans.positions)
