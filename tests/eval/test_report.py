@@ -251,3 +251,10 @@ def test_stall_onset_closed_form():
     # A stall in the middle, then progress: the middle window is the last one.
     mid = 1e-3 * np.where(t < 5, t, np.where(t < 12, 5.0, 5.0 + (t - 12)))
     assert stall_onset(t, mid) == pytest.approx(4.5, abs=0.011)
+    # The approach before contact is no stall (issue 18): 8 s at depth 0, then 0.7 mm/s.
+    approach = 1e-3 * np.maximum(0.0, 0.7 * (t - 8.0))
+    assert stall_onset(t, approach) is None
+    assert stall_onset(t, np.zeros_like(t)) is None  # never touched
+    # A stall after contact is still found, timed from the trial's start.
+    late = 1e-3 * np.clip(t - 8.0, 0.0, 3.0)  # cuts 3 mm from 8 s to 11 s, then stuck
+    assert stall_onset(t, late) == pytest.approx(10.5, abs=0.011)

@@ -19,7 +19,8 @@ STALL_ADVANCE_M = 0.5e-3
 def stall_onset(t_s: np.ndarray, depth_m: np.ndarray, window_s: float = STALL_WINDOW_S,
                 advance_m: float = STALL_ADVANCE_M) -> float | None:
     """Start (s) of the last window of at least ``window_s`` in which the cut depth advanced by
-    less than ``advance_m``; None when the cut never stalled that long.
+    less than ``advance_m``; None when the cut never stalled that long. Only time after the cut
+    began counts: the approach before contact (depth 0) is no stall, however long it takes.
 
     Args:
         t_s: ``N`` increasing sample times (s).
@@ -29,6 +30,11 @@ def stall_onset(t_s: np.ndarray, depth_m: np.ndarray, window_s: float = STALL_WI
     d = np.asarray(depth_m, dtype=np.float64)
     keep = np.isfinite(t) & np.isfinite(d)
     t, d = t[keep], d[keep]
+    began = np.flatnonzero(d > 0)
+    if not began.size:
+        return None  # never entered the object: nothing stalled
+    start = max(int(began[0]) - 1, 0)  # the last sample at depth 0: where cutting starts
+    t, d = t[start:], d[start:]
     if t.size < 2:
         return None
     reached = np.maximum.accumulate(d)
