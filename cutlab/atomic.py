@@ -41,6 +41,12 @@ def write_durable(path: Path, parts: bytes | Iterable[bytes]) -> str:
     return digest.hexdigest()
 
 
+def sha256_file(path: Path | str) -> str:
+    """Hex sha256 of a file's bytes, streamed (never the whole file in memory)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
 def temporary_beside(path: Path) -> Path:
     """The temporary a write of ``path`` goes through (its pid tells whether its writer still runs)."""
     return path.with_name(f".{path.name}.{os.getpid()}.part")

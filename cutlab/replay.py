@@ -19,14 +19,13 @@ sidecar (``plans.mpc.npz``) and ``replay.rrd``, the log with the plans in the Re
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cutlab.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
+from cutlab.atomic import sha256_file, write_bytes_atomic, write_json_atomic, write_text_atomic
 from cutlab.errors import InputError
 from cutlab.model.evaluate import Evaluation, evaluate_windows, format_table
 from cutlab.mpc.controller import MpcConfig
@@ -125,14 +124,13 @@ def replay(home: Home, cfg: ReplayConfig) -> ReplayResult:
 
     run_dir = run_dir_of(home, cfg.run)
     doc = RunDoc.load(run_dir)
-    _, package = load_model(run_dir / "model")
+    net, package = load_model(run_dir / "model")
     log = read_log(cfg.log)
     h = int(cfg.horizon or package.horizon)
     states, inputs = log_windows(log, package.block_size, package.rate_hz, package.input, h)
-    ev: Evaluation = evaluate_windows(run_dir / "model", states, inputs, doc.blocks_folder(home),
+    ev: Evaluation = evaluate_windows(net, package, states, inputs, doc.blocks_folder(home),
                                       doc.dataset.fold)
-    with open(cfg.log, "rb") as f:
-        trial = hashlib.file_digest(f, "sha256").hexdigest()[:12]
+    trial = sha256_file(cfg.log)[:12]
     out = home.reports / f"replay-{cfg.run}-{trial}"
     out.mkdir(parents=True, exist_ok=True)
     plans, p50, p99, context, recording = 0, None, None, None, None

@@ -25,17 +25,14 @@ def replay_command(
 ) -> None:
     """Per-horizon prediction error of a run's model on one log, and the plans its MPC would have
     chosen there; a report and a Rerun recording under reports/replay-<run>-<trial>/."""
-    from cutlab.cli.view import _TRIAL_REF, _stored_trial
     from cutlab.model.evaluate import format_table
     from cutlab.mpc.controller import MpcConfig
     from cutlab.replay import ReplayConfig, replay
+    from cutlab.store.trials import trial_log
 
     home = Home(state(ctx).home)
     try:
-        if not log.is_file() and _TRIAL_REF.fullmatch(str(log)):
-            log = _stored_trial(home, str(log))
-        if not log.is_file():
-            raise InputError(f"{log}: no such file (nor a stored trial's id)")
+        log = trial_log(home, log)
         if horizon < 0:
             raise InputError(f"--horizon {horizon}: must be >= 0")
         cfg = ReplayConfig(run=run, log=log, horizon=horizon, plans=plans,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -17,6 +16,7 @@ from cutlab.atomic import atomic_path
 from cutlab.cli._state import emit, fail, state, stderr
 from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home
+from cutlab.store.trials import trial_log
 from cutlab.viz.recording import (
     check_rrd_header,
     entry_for,
@@ -30,18 +30,6 @@ def _has_display() -> bool:
     if sys.platform in ("darwin", "win32"):
         return True
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-#: A trial id or id prefix, as `cutlab trials list` shows them.
-_TRIAL_REF = re.compile(r"[0-9a-f]{6,64}")
-
-
-def _stored_trial(home: Home, ref: str) -> Path:
-    """The stored log of the trial ``ref`` (id or prefix) in ``home``'s store."""
-    from cutlab.store.trials import TrialStore, require_store
-
-    with TrialStore(require_store(home), read_only=True) as store:
-        return store.path_of(store.resolve(ref).id)
 
 
 def _copy_atomic(src: Path, dst: Path) -> None:
@@ -64,10 +52,7 @@ def view_command(
 ) -> None:
     """Show a trial in the Rerun viewer: the rig in 3D, forces, motion and the MPC's plans."""
     try:
-        if not path.is_file() and _TRIAL_REF.fullmatch(str(path)):
-            path = _stored_trial(Home(state(ctx).home), str(path))
-        if not path.is_file():
-            raise InputError(f"{path}: no such file (nor a stored trial's id)")
+        path = trial_log(Home(state(ctx).home), path)
         if save is None and not _has_display():
             raise InputError(f"{path}: no display ($DISPLAY and $WAYLAND_DISPLAY are unset) to open "
                              "the viewer on; use --save OUT.rrd and open that file elsewhere")

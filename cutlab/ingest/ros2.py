@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cutlab.atomic import sha256_file
 from cutlab.errors import InputError
 from cutlab.ingest.generic import aux_series_name, decode_generic, join_generic
 from cutlab.ingest.tf import TF_TYPE, TfTree, decode_tf
@@ -228,11 +229,6 @@ def _reordered(parts: list[cdr.Batch], order: np.ndarray) -> cdr.Batch:
     stamps = None if any(p.stamp_ns is None for p in parts) else np.concatenate([p.stamp_ns for p in parts])
     return cdr.Batch(np.concatenate([p.values for p in parts])[order],
                  None if stamps is None else stamps[order], frozenset().union(*(p.frames for p in parts)))
-
-
-def _file_sha256(path: Path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 #: Messages per topic gathered from rosbags' reader before they are decoded as one batch.
@@ -497,7 +493,7 @@ def read_ros2(
             return readable or channel.topic in wanted_aux
 
         if source.rosbags_folder is not None:
-            digests = [_file_sha256(file) for file, _ in source.files]
+            digests = [sha256_file(file) for file, _ in source.files]
             _read_with_rosbags(source, found, decode, wanted_aux, tf)
         for file, file_name in source.files if source.rosbags_folder is None else ():
             contents = read_mcap(file, want=want, side_records=False, digest=True, name=file_name,

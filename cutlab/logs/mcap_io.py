@@ -569,13 +569,6 @@ def join_payloads(parts: Sequence[np.ndarray | list[bytes]]) -> np.ndarray | lis
     return out
 
 
-def take_payloads(payloads: np.ndarray | list[bytes], order: np.ndarray) -> np.ndarray | list[bytes]:
-    """Reorder payloads."""
-    if isinstance(payloads, np.ndarray):
-        return payloads[order]
-    return [payloads[i] for i in order]
-
-
 _Want = Callable[[Channel, Schema | None], bool]
 #: ``(channel, schema, log_time n, payloads) -> part``: applied to each batch of a wanted
 #: channel's messages as they are read (a chunk's worth, or :data:`_LINEAR_BATCH` messages).

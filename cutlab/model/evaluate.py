@@ -22,6 +22,7 @@ from cutlab.atomic import write_bytes_atomic
 from cutlab.data.blocks import BlockDataset
 from cutlab.documents import Document
 from cutlab.errors import InputError
+from cutlab.model.network import DynamicsNet
 from cutlab.model.package import ModelPackage, load_model
 from cutlab.model.runs import EvaluationRef, RunDoc
 from cutlab.preprocess.manifest import Manifest
@@ -112,7 +113,7 @@ def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | 
     pairs of the train split of ``train_folder`` (the run's own training data: default ``folder``)
     with ``train_fold`` (default ``fold``). With ``fold`` (a k-fold folder) the split is that
     held-out test fold."""
-    _, package = load_model(model_dir)
+    net, package = load_model(model_dir)
     _check_blocks(package, folder)
     h = int(horizon or package.horizon)
     if fold is not None:
@@ -121,18 +122,17 @@ def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | 
         train_folder = folder
         train_fold = fold if train_fold is None else train_fold
     states, inputs = raw_windows(folder, split, h, fold)
-    return evaluate_windows(model_dir, states, inputs, train_folder, train_fold, split, fold)
+    return evaluate_windows(net, package, states, inputs, train_folder, train_fold, split, fold)
 
 
-def evaluate_windows(model_dir: Path, states: np.ndarray, inputs: np.ndarray, train_folder: Path,
-                     train_fold: int | None = None, split: str = "all", fold: int | None = None
-                     ) -> Evaluation:
+def evaluate_windows(net: DynamicsNet, package: ModelPackage, states: np.ndarray, inputs: np.ndarray,
+                     train_folder: Path, train_fold: int | None = None, split: str = "all",
+                     fold: int | None = None) -> Evaluation:
     """RMSE tables on given windows (physical units: states (N, H+1, M, 6) in m and N, inputs
     (N, H+1, M, 3) in N; H is the horizon), the linear ARX fitted on ``train_folder``'s train split.
     What :func:`evaluate` computes on a folder's windows, and ``cutlab replay`` on one log's."""
     from sklearn.linear_model import Ridge
 
-    net, package = load_model(model_dir)
     _check_blocks(package, train_folder)
     h = states.shape[1] - 1
     mean, std = package.stats.mean(), package.stats.std()

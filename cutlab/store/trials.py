@@ -9,31 +9,20 @@ yet committed, which the next ingest of the same content adopts and ``verify`` r
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
+import re
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cutlab.atomic import pid_alive, rename_into_place
+from cutlab.atomic import pid_alive, rename_into_place, sha256_file
 from cutlab.errors import InputError
 from cutlab.paths import Home, is_trial_id
 from cutlab.store.catalog import Catalog, TrialRow
 from cutlab.timestamps import utc_now
 from cutlab.trial import TrialLog
-
-_HASH_BLOCK = 1 << 20
-
-
-def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(_HASH_BLOCK):
-            h.update(block)
-    return h.hexdigest()
 
 
 def require_store(home: Home) -> Home:
@@ -43,6 +32,21 @@ def require_store(home: Home) -> Home:
         raise InputError(f"{home.root}: no trial store here (no {home.catalog.relative_to(home.root)}); "
                          "check --home (`cutlab ingest` makes one)")
     return home
+
+
+def trial_log(home: Home, ref: Path) -> Path:
+    """``ref`` itself when it is a file, else the stored log of the trial whose id (or prefix of at
+    least 6 hex digits) it is, in ``home``'s store.
+
+    Raises:
+        InputError: no such file, and not a stored trial's id (or no store there).
+    """
+    if ref.is_file() or not re.fullmatch(r"[0-9a-f]{6,64}", str(ref)):
+        if not ref.is_file():
+            raise InputError(f"{ref}: no such file (nor a stored trial's id)")
+        return ref
+    with TrialStore(require_store(home), read_only=True) as store:
+        return store.path_of(store.resolve(str(ref)).id)
 
 
 @dataclass(frozen=True)
