@@ -20,6 +20,7 @@ from cutlab.cli import (
     _help,
     blocks,
     calibrate,
+    campaigns,
     demo,
     doctor,
     evaluate,
@@ -75,6 +76,7 @@ app.add_typer(blocks.blocks_app, name="blocks", help="Preprocessed blocks: show.
 app.command("train")(train.train_command)
 app.add_typer(train.runs_app, name="runs", help="Training runs: list, show, evaluate.")
 app.command("eval")(evaluate.eval_command)
+app.add_typer(campaigns.app, name="campaigns", help="Evaluation campaigns: list, show, compare.")
 app.command("improve")(improve.improve_command)
 app.command("demo")(demo.demo_command)
 app.command("doctor")(doctor.doctor_command)

@@ -111,16 +111,22 @@ def phase_ticker(bar: Progress, prefix: str = "") -> Callable[[str, int, int], N
     return tick
 
 
-def result_lines(summary: Any) -> list[str]:
-    """The campaign's rate table, who was faster, and where the report and recording are (of a
-    :class:`~cutlab.eval.campaign.CampaignResult` or the demo's result)."""
+def rate_table_lines(summary: Any, faster: dict[str, str | None]) -> list[str]:
+    """The rate table of a campaign's :class:`~cutlab.eval.campaign.SummaryRow` rows and who was faster."""
     lines = [f"{'object':<12} {'controller':<10} {'done':>5} {'rate mm/s':>14}"]
-    for r in summary.summary:
+    for r in summary:
         lines.append(f"{r.object:<12} {r.controller:<10} {r.completed:>2}/{r.trials:<2} "
                      f"{r.rate_mean:>7.3f} " + (f"± {r.rate_std:.3f}" if r.rate_std is not None and
                                                 math.isfinite(r.rate_std) else "(1 trial)"))
-    lines.append("faster: " + ", ".join(f"{o} {c if c is not None else 'neither (a tie)'}"
-                                        for o, c in summary.faster.items()))
-    lines += [f"report: {summary.report_html}", f"        {summary.report_md}",
-              f"rerun:  {summary.recording}  (cutlab view {summary.recording})"]
+    if faster:
+        lines.append("faster: " + ", ".join(f"{o} {c if c is not None else 'neither (a tie)'}"
+                                            for o, c in faster.items()))
     return lines
+
+
+def result_lines(summary: Any) -> list[str]:
+    """The campaign's rate table, who was faster, and where the report and recording are (of a
+    :class:`~cutlab.eval.campaign.CampaignResult` or the demo's result)."""
+    return [*rate_table_lines(summary.summary, summary.faster),
+            f"report: {summary.report_html}", f"        {summary.report_md}",
+            f"rerun:  {summary.recording}  (cutlab view {summary.recording})"]

@@ -51,11 +51,12 @@ from cutlab.versions import library_versions
 EVAL_SEED_BASE = 10_000
 #: Layout of campaign.json and of the protocol its id hashes.
 CAMPAIGN_FORMAT = 3
-RESULT_COLUMNS = ("object", "controller", "seed", "completed", "outcome", "cutting_rate_mm_s", "cut_time_s",
-                  "cut_depth_mm", "object_height_mm", "peak_force_n", "critical_time_s", "protective_stops",
-                  "contact_time_s", "mpc_latency_p50_ms", "mpc_latency_p99_ms", "mpc_steps", "mpc_fallbacks",
-                  "mpc_stalls", "mpc_escapes", "seen", "trial_file", "sim_time_s", "wall_time_s",
-                  "stopped_early_s", "depth_fraction", "time_to_90_s", "reference_force_p95_n", "run")
+RESULT_COLUMNS = (
+    "campaign_id", "object", "controller", "seed", "completed", "outcome", "cutting_rate_mm_s", "cut_time_s",
+    "cut_depth_mm", "object_height_mm", "peak_force_n", "critical_time_s", "protective_stops",
+    "contact_time_s", "mpc_latency_p50_ms", "mpc_latency_p99_ms", "mpc_steps", "mpc_fallbacks", "mpc_stalls",
+    "mpc_escapes", "seen", "trial_file", "sim_time_s", "wall_time_s", "stopped_early_s", "depth_fraction",
+    "time_to_90_s", "reference_force_p95_n", "run_id")
 RESULTS = "results.parquet"
 RECORDING = "campaign.rrd"
 TRIALS = "trials"
@@ -316,7 +317,7 @@ def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
         row["seen"] = row["object"] in seen
         row["trial_file"] = f"{TRIALS}/{row['key']}.mcap"
         row["controller_sha"] = sha_of[row["key"]]
-        row["run"] = run_of[row["key"]]
+        row["run_id"] = run_of[row["key"]]
         write_text_atomic(trials_dir / f"{row['key']}.json", json.dumps(row, default=float) + "\n")
         done += 1
         tell(progress, "trials", done, total)
@@ -325,9 +326,19 @@ def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
     return total, len(jobs)
 
 
-def _results(cfg: CampaignConfig, trials_dir: Path) -> pd.DataFrame:
-    rows = [json.loads((trials_dir / f"{trial_stem(o, u.key, seed)}.json").read_text(encoding="utf-8"))
-            for o in cfg.objects for seed in cfg.seeds() for u in cfg.units()]
+def _results(cfg: CampaignConfig, trials_dir: Path, cid: str) -> pd.DataFrame:
+    """One row per trial of the campaign (:data:`RESULT_COLUMNS`), in object, seed, unit order;
+    ``campaign_id`` and ``run_id`` (the MPC's training run; None for the baseline) tie each row to
+    ``campaigns show`` and ``runs show`` when results of several campaigns are concatenated."""
+    rows = []
+    for o in cfg.objects:
+        for seed in cfg.seeds():
+            for u in cfg.units():
+                path = trials_dir / f"{trial_stem(o, u.key, seed)}.json"
+                row = json.loads(path.read_text(encoding="utf-8"))
+                if "run" in row:  # a row written before the column was named run_id
+                    row["run_id"] = row.pop("run")
+                rows.append({**row, "campaign_id": cid})
     results = pd.DataFrame(rows)
     for col in RESULT_COLUMNS:
         if col not in results:
@@ -389,7 +400,7 @@ def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Prot
         seen=tuple(sorted(seen)), rig=cfg.rig, versions=library_versions("torch", "mujoco"))
     campaign.save(out)
     total, ran = _run_trials(cfg, specs, trials_dir, seen, progress)
-    results = _results(cfg, trials_dir)
+    results = _results(cfg, trials_dir, cid)
     write_bytes_atomic(out / RESULTS, results.to_parquet(index=False))
     tell(progress, "report", 0, 2)
     mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
@@ -420,12 +431,12 @@ def write_campaign_recording(out: Path, results: pd.DataFrame) -> Path:
     from cutlab.viz.recording import TrialEntry, write_recording
 
     entries = []
-    several = results["run"].nunique() > 1 if "run" in results.columns else False
+    several = results["run_id"].nunique() > 1 if "run_id" in results.columns else False
     for r in results.itertuples():
         mcap = out / r.trial_file
         side = sidecar_path(mcap)
         # Several model runs: each MPC trial's entity path names its run.
-        model = r.run if several and isinstance(r.run, str) and r.run else None
+        model = r.run_id if several and isinstance(r.run_id, str) and r.run_id else None
         entries.append(TrialEntry(label=f"{r.object}/{r.controller}{f'/{model}' if model else ''}/s{r.seed}",
                                   mcap=mcap, sidecar=side if side.exists() else None, model=model,
                                   controller=r.controller))  # the results' name (baseline), not "fixed"

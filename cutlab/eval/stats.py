@@ -173,14 +173,44 @@ def nested_paired_difference(a: pd.DataFrame, b: pd.Series, *, n_boot: int = 100
                             _better(mean, labels, higher_is_better))
 
 
+def model_runs(results: pd.DataFrame, controller: str) -> list[Any]:
+    """The model runs (``run_id``) of a controller's trials, in order; ``[None]`` when the results
+    have no runs (the baseline, or results without the column)."""
+    if "run_id" not in results.columns:
+        return [None]
+    return list(dict.fromkeys(results.loc[results["controller"] == controller, "run_id"].tolist())) or [None]
+
+
+def controller_comparisons(results: pd.DataFrame, objects: Sequence[str], primary: str, baseline: str
+                           ) -> dict[str, PairedComparison]:
+    """Per class of ``objects`` with trials of both: ``primary``'s cutting rate (mm/s) against
+    ``baseline``'s, paired by seed; with several model runs of ``primary``, over runs x seeds
+    (:func:`nested_paired_difference`). ``PairedComparison.better`` names the faster controller."""
+    out = {}
+    nested = len(model_runs(results, primary)) > 1
+    labels = (primary, baseline)
+    for obj in objects:
+        here = results[results["object"] == obj]
+        mine = here[here["controller"] == primary]
+        b = here[here["controller"] == baseline].set_index("seed")["cutting_rate_mm_s"]
+        if not (len(mine) and len(b)):
+            continue
+        if nested:
+            a = mine.pivot(index="run_id", columns="seed", values="cutting_rate_mm_s")
+            out[obj] = nested_paired_difference(a, b, labels=labels)
+        else:
+            out[obj] = paired_difference(mine.set_index("seed")["cutting_rate_mm_s"], b, labels=labels)
+    return out
+
+
 def model_spread(results: pd.DataFrame, controller: str) -> pd.DataFrame:
     """Per class, how much ``controller``'s mean rate differs between its model runs (the
-    ``run`` column): one row per object with ``runs``, the lowest and highest per-run mean rate
+    ``run_id`` column): one row per object with ``runs``, the lowest and highest per-run mean rate
     (mm/s), their ratio (highest / lowest; inf when the lowest is 0) and the per-run means."""
     here = results[results["controller"] == controller]
     rows = []
     for obj, g in here.groupby("object", sort=False):
-        means = g.groupby("run", sort=False)["cutting_rate_mm_s"].mean()
+        means = g.groupby("run_id", sort=False)["cutting_rate_mm_s"].mean()
         lo, hi = float(means.min()), float(means.max())
         rows.append({"object": obj, "runs": int(means.size), "rate_min_mm_s": lo, "rate_max_mm_s": hi,
                      "ratio": hi / lo if lo > 0 else math.inf,

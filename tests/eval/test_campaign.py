@@ -70,8 +70,8 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
                                                                baseline_candidates(cfg.tuning)]
 
     assert campaign["runs"] == [run] and campaign["controllers"] == ["mpc", "baseline"]
-    assert set(results[results.controller == "mpc"]["run"]) == {run}
-    assert results[results.controller == "baseline"]["run"].isna().all()
+    assert set(results[results.controller == "mpc"]["run_id"]) == {run}
+    assert results[results.controller == "baseline"]["run_id"].isna().all()
     html = (folder / "report.html").read_text()
     assert "data:image/png;base64" in html and "carrot" in html
     assert (folder / "figures" / "cutting-rate.png").exists()
@@ -178,9 +178,9 @@ def test_a_campaign_over_several_model_runs_pools_and_compares_them(tmp_path):
                            for s in (10_000, 10_001))
     results = pd.read_parquet(summary.results)
     mpc = results[results.controller == "mpc"]
-    assert sorted(mpc["run"]) == sorted(runs * 2)
+    assert sorted(mpc["run_id"]) == sorted(runs * 2)
     # The report's comparison is the hand computation over runs x seeds.
-    a = mpc.pivot(index="run", columns="seed", values="cutting_rate_mm_s")
+    a = mpc.pivot(index="run_id", columns="seed", values="cutting_rate_mm_s")
     b = results[results.controller == "baseline"].set_index("seed")["cutting_rate_mm_s"]
     d = a.to_numpy() - b[a.columns].to_numpy()[None, :]
     hand = nested_paired_difference(a, b, labels=("mpc", "baseline"))

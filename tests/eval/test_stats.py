@@ -159,9 +159,9 @@ def test_nested_pairing_over_model_runs_matches_a_hand_computation():
     assert one.n == 4 and one.mean_diff == pytest.approx(np.mean([2.0, 2.0, -2.0, 4.0]))
 
     rates = {"r0": [2.0, 4.0], "r1": [6.0, 6.0]}
-    rows = [{"object": "cake", "controller": "mpc", "run": r, "seed": s, "cutting_rate_mm_s": v}
+    rows = [{"object": "cake", "controller": "mpc", "run_id": r, "seed": s, "cutting_rate_mm_s": v}
             for r, vals in rates.items() for s, v in zip((1, 2), vals, strict=True)]
-    rows.append({"object": "cake", "controller": "baseline", "run": None, "seed": 1,
+    rows.append({"object": "cake", "controller": "baseline", "run_id": None, "seed": 1,
                  "cutting_rate_mm_s": 9.0})
     spread = model_spread(pd.DataFrame(rows), "mpc").iloc[0]
     assert (spread.runs, spread.rate_min_mm_s, spread.rate_max_mm_s, spread.ratio) == (2, 3.0, 6.0, 2.0)

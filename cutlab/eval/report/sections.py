@@ -11,7 +11,7 @@ import pandas as pd
 
 from cutlab.eval.report.document import Block, Figure, compact, num, p_value, short
 from cutlab.eval.report.figures import rate_chart
-from cutlab.eval.stats import PairedComparison, model_spread, nested_paired_difference, paired_difference
+from cutlab.eval.stats import PairedComparison, controller_comparisons, model_runs, model_spread
 
 
 @dataclass(frozen=True)
@@ -67,31 +67,12 @@ def label(ctx: Context, obj: str) -> str:
 
 def _runs_of(ctx: Context, controller: str) -> list[Any]:
     """The model runs of a controller's trials (one, None, when the results have no runs)."""
-    res = ctx.results
-    if "run" not in res.columns:
-        return [None]
-    return list(dict.fromkeys(res.loc[res["controller"] == controller, "run"].tolist())) or [None]
+    return model_runs(ctx.results, controller)
 
 
 def paired_comparisons(ctx: Context) -> dict[str, PairedComparison]:
-    """Primary vs baseline cutting rate per class, paired by seed; with several model runs of the
-    primary, over runs x seeds (:func:`~cutlab.eval.stats.nested_paired_difference`)."""
-    out = {}
-    res = ctx.results
-    nested = len(_runs_of(ctx, ctx.primary)) > 1
-    for obj in ctx.objects:
-        here = res[res["object"] == obj]
-        mine = here[here["controller"] == ctx.primary]
-        b = here[here["controller"] == ctx.baseline].set_index("seed")["cutting_rate_mm_s"]
-        if not (len(mine) and len(b)):
-            continue
-        labels = (ctx.primary, ctx.baseline)
-        if nested:
-            a = mine.pivot(index="run", columns="seed", values="cutting_rate_mm_s")
-            out[obj] = nested_paired_difference(a, b, labels=labels)
-        else:
-            out[obj] = paired_difference(mine.set_index("seed")["cutting_rate_mm_s"], b, labels=labels)
-    return out
+    """Primary vs baseline cutting rate per class (:func:`~cutlab.eval.stats.controller_comparisons`)."""
+    return controller_comparisons(ctx.results, ctx.objects, ctx.primary, ctx.baseline)
 
 
 def model_runs_section(ctx: Context) -> list[Block]:

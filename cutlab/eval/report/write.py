@@ -54,12 +54,14 @@ def _check(results: pd.DataFrame) -> pd.DataFrame:
     missing = [c for c in _COLUMNS if c not in results.columns]
     if missing:
         raise InputError(f"results: missing columns {missing}")
+    if "run" in results.columns and "run_id" not in results.columns:  # results of cutlab <= 0.1
+        results = results.rename(columns={"run": "run_id"})
     # With several model runs a controller has one trial per run and seed.
-    keys = ["object", "controller", "seed", *(["run"] if "run" in results.columns else [])]
+    keys = ["object", "controller", "seed", *(["run_id"] if "run_id" in results.columns else [])]
     dup = results.duplicated(keys)
     if dup.any():
         first = results[dup].iloc[0]
-        run = f", run {first['run']}" if "run" in keys else ""
+        run = f", run {first['run_id']}" if "run_id" in keys else ""
         raise InputError(f"results: more than one trial of ({first['object']}, {first['controller']}, "
                          f"seed {first['seed']}{run})")
     out = results.copy()
