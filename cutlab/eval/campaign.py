@@ -366,7 +366,7 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
                               f"{runs[0].run_id}; a campaign's runs share their seen classes")
     specs, tuned_baseline, tuned_mpc = _tune(cfg, home, run_dirs, runs, seen, progress)
     with _no_empty_folder_on_failure(out):
-        return _run_trials_and_report(cfg, out, cid, proto, runs, specs, seen, tuned_baseline,
+        return _run_trials_and_report(cfg, out, cid, proto, run_dirs, runs, specs, seen, tuned_baseline,
                                       tuned_mpc, progress)
 
 
@@ -386,11 +386,13 @@ def _no_empty_folder_on_failure(out: Path) -> Iterator[None]:
         raise
 
 
-def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Protocol, runs: list[RunDoc],
-                           specs: Specs, seen: set[str], tuned_baseline: dict[str, TuningSummary],
-                           tuned_mpc: dict[str, TuningSummary], progress: Progress | None) -> CampaignResult:
+def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Protocol, run_dirs: list[Path],
+                           runs: list[RunDoc], specs: Specs, seen: set[str],
+                           tuned_baseline: dict[str, TuningSummary], tuned_mpc: dict[str, TuningSummary],
+                           progress: Progress | None) -> CampaignResult:
     """The campaign after tuning: its document, the missing trials, results, report, recording."""
     from cutlab.eval.report import write_report
+    from cutlab.eval.report.model_section import model_quality
 
     trials_dir = out / TRIALS
     campaign = CampaignDoc(
@@ -405,7 +407,8 @@ def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Prot
     tell(progress, "report", 0, 2)
     mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
     report = write_report(out, results, campaign.to_dict(), baseline=BASELINE,
-                          primary=next(iter(mpc_names), cfg.controllers[0]))
+                          primary=next(iter(mpc_names), cfg.controllers[0]),
+                          models=[model_quality(d) for d in run_dirs] if mpc_names else [])
     tell(progress, "report", 1, 2)
     rrd = write_campaign_recording(out, results)
     tell(progress, "report", 2, 2)

@@ -258,3 +258,66 @@ def test_stall_onset_closed_form():
     # A stall after contact is still found, timed from the trial's start.
     late = 1e-3 * np.clip(t - 8.0, 0.0, 3.0)  # cuts 3 mm from 8 s to 11 s, then stuck
     assert stall_onset(t, late) == pytest.approx(10.5, abs=0.011)
+
+
+def test_protocol_and_tuning_tables_and_model_quality(tmp_path):
+    """Rough edge of issue 18: the protocol and tuned parameters were inline dicts cut off at 400
+    characters; they are tables now, complete, and the report has the model's quality."""
+    from cutlab.config import to_table
+    from cutlab.eval.report.model_section import model_quality
+    from cutlab.model.evaluate import PLOT, EvaluationDoc
+    from cutlab.model.train import CURVES
+    from cutlab.mpc.controller import MpcConfig
+    from cutlab.rig.config import RigConfig
+    from tests.eval.campaign_helpers import tiny_run
+
+    folder = tmp_path / "campaign"
+    results, campaign = _campaign(folder, PLAN)
+    mpc = to_table(MpcConfig())
+    tuned_mpc = {**mpc, "k_a": 0.0031, "weights": {**mpc["weights"], "c_saw": 2.5}}
+    summary = {"candidate": 4, "candidates": 8, "method": "halving", "mean_rate_mm_s": 3.25,
+               "default_mean_rate_mm_s": 2.5, "completed": 3, "trials": 3}
+    campaign["protocol"] = {"runs": ["run-7"], "model_manifests": ["ab" * 32], "mpc": mpc,
+                            "rig": to_table(RigConfig()), "tuning": {"candidates": 8, "method": "halving"}}
+    campaign["tuning"] = {
+        "baseline": {o: {**summary, "params": {"k_a": 0.002 if o == "carrot" else 0.005, "kp_y": 1.0}}
+                     for o in ("cucumber", "carrot")},
+        "mpc": {"mpc": {**summary, "params": tuned_mpc}}}
+    run_dir = tmp_path / "runs" / tiny_run(tmp_path)
+    table = {"model": (0.1, 0.2), "zero": (1.0, 2.0), "constant_velocity": (0.5, 0.9), "linear": (0.2, 0.4)}
+    EvaluationDoc(run_id="tiny", dataset="x@v1", pre="pre-tiny", split="test", horizon=2, windows=42,
+                  horizon_rmse_mm=table).save(run_dir)
+    png = b"\x89PNG\r\n\x1a\n" + b"curves"
+    (run_dir / CURVES).write_bytes(png)
+    (run_dir / PLOT).write_bytes(png + b"error")
+    out = write_report(folder, results, campaign, models=[model_quality(run_dir)])
+    md = out["markdown"].read_text()
+    assert "…" not in md
+    protocol = {r[0]: r[1] for r in _table(md, "settings")[1:]}
+    assert set(protocol) == {"`campaign`", "`mpc`", "`rig`", "`rig.robot`", "`rig.knife`", "`rig.sensor`",
+                             "`tuning`"}
+    for key in ("samples", "weights.c_cut", "mppi_iterations", "carry_hidden"):  # nothing cut off
+        assert f"`{key}` " in protocol["`mpc`"]
+    assert "`model_manifests` abababababab," not in protocol["`campaign`"]  # a sha256 by its prefix
+    assert "`model_manifests` abababababab" in protocol["`campaign`"]
+    baseline = _table(md, "`cucumber`")
+    assert baseline[0][1:] == ["`cucumber`", "`carrot`"]
+    rows = {r[0]: r[1:] for r in baseline[1:]}
+    assert rows["`k_a`"] == ["0.005", "0.002"] and rows["chosen candidate"] == ["4", "4"]
+    assert rows["rate on tuning seeds (mm/s)"] == ["3.25", "3.25"]
+    mpc_rows = {r[0]: r[1:] for r in _table(md, "|  | `mpc` |")[1:]}
+    # Only what the tuning changed from the protocol's table: K_a and one weight.
+    assert {k for k in mpc_rows if k.startswith("`")} == {"`k_a`", "`weights.c_saw`"}
+    assert mpc_rows["`weights.c_saw`"] == ["2.5"]
+
+    assert "## Model quality" in md
+    quality = _table(md, "| run | dataset")
+    assert quality[1][0] == "`tiny`" and quality[1][1] == "`x@v1`"
+    errors = {r[0]: r[1:] for r in _table(md, "block 1")[1:]}
+    assert list(errors) == ["`model`", "`zero`", "`constant_velocity`", "`linear`"]
+    assert errors["`model`"] == ["0.100", "0.200"] and "(test, 42 windows)" in md
+    assert (folder / "figures" / "model-tiny-curves.png").read_bytes() == png
+    assert (folder / "figures" / "model-tiny-error.png").read_bytes() == png + b"error"
+    # A later report without the models drops their figures (no stale files).
+    write_report(folder, results, campaign)
+    assert not list((folder / "figures").glob("model-*.png"))

@@ -6,7 +6,8 @@ of blocks, so they always say the same thing. Trial logs that are missing or unr
 in the report instead of failing it: a campaign whose MCAPs were pruned still gets its tables.
 
 Modules: ``document`` (blocks, Markdown and HTML), ``trials`` (trial logs, stall onset),
-``figures`` (matplotlib), ``sections`` and ``trial_sections`` (the report's parts), ``write``.
+``figures`` (matplotlib), ``sections``, ``model_section`` and ``trial_sections`` (the report's parts),
+``write``.
 """
 
 from cutlab.eval.report.trial_sections import FORCE_CRITICAL_CLASS, POTATO_CLASS

@@ -33,6 +33,35 @@ class Context:
     control_rate: float
 
 
+#: Protocol keys the header's list already shows.
+_LISTED = ("runs", "objects", "seeds", "controllers")
+#: Tuning outcomes shown above the parameters, with their labels.
+_TUNING_ROWS = (("candidate", "chosen candidate"), ("candidates", "candidates"), ("method", "search"),
+                ("mean_rate_mm_s", "rate on tuning seeds (mm/s)"),
+                ("default_mean_rate_mm_s", "default's rate (mm/s)"), ("completed", "completed"),
+                ("trials", "tuning trials"))
+
+
+def flat_table(value: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested JSON table as dotted keys (``mpc.weights.c_cut``) -> leaf values."""
+    if not isinstance(value, dict):
+        return {prefix: value}
+    out: dict[str, Any] = {}
+    for k, v in value.items():
+        out.update(flat_table(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdef" for c in v):
+        return f"`{v[:12]}`"  # a sha256: its prefix names it
+    if isinstance(v, list | tuple):
+        return short(", ".join(_value(x).strip("`") for x in v), 200) or "–"
+    if isinstance(v, float):
+        return num(v, ".4g")
+    return "–" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
+
+
 def header(ctx: Context, campaign: dict[str, Any]) -> list[Block]:
     runs = campaign.get("runs")
     if runs is None and campaign.get("run") is not None:  # a campaign.json of format 2
@@ -47,18 +76,60 @@ def header(ctx: Context, campaign: dict[str, Any]) -> list[Block]:
              "Controllers: " + ", ".join(f"`{c}`" for c in ctx.controllers)
              + f" (primary `{ctx.primary}`, baseline `{ctx.baseline}`)",
              f"Trials: {len(ctx.results)}"]
-    for key in ("protocol", "versions"):
-        if campaign.get(key):
-            items.append(f"{key.capitalize()}: " + short(compact(campaign[key])))
-    blocks: list[Block] = [("ul", items), ("h3", "Tuned parameters")]
+    if isinstance(campaign.get("versions"), dict) and campaign["versions"]:
+        items.append("Versions: " + ", ".join(f"{k} {v}" for k, v in campaign["versions"].items()))
+    blocks: list[Block] = [("ul", items)]
+    proto = campaign.get("protocol")
+    if isinstance(proto, dict) and proto:
+        blocks += [("h3", "Protocol"), ("table", ["part", "settings"], _protocol_rows(proto))]
+    blocks.append(("h3", "Tuned parameters"))
     tuning = campaign.get("tuning")
     if isinstance(tuning, dict) and tuning:
-        blocks.append(("ul", [f"`{k}`: " + short(compact(v)) for k, v in tuning.items()]))
+        given = proto.get("mpc") if isinstance(proto, dict) else None
+        for group, per_key in tuning.items():
+            blocks += _tuning_table(str(group), per_key, given if group == "mpc" else None)
     elif tuning:
         blocks.append(("p", short(compact(tuning))))
     else:
         blocks.append(("p", "None recorded."))
     return blocks
+
+
+def _protocol_rows(proto: dict[str, Any]) -> list[list[str]]:
+    """The protocol as one row per part (``tuning``, ``mpc``, ``rig``, ``rig.robot``, ...; loose
+    settings under ``campaign``), every setting of it in the row: nothing is cut off."""
+    parts: dict[str, list[str]] = {}
+    for key, value in flat_table({k: v for k, v in proto.items() if k not in _LISTED}).items():
+        head, _, name = key.rpartition(".")
+        part = head.split(".")[0] if head.startswith("mpc") else head  # mpc.weights.* within mpc
+        if part == "mpc" and head != "mpc":
+            name = key[len("mpc."):]
+        parts.setdefault(part or "campaign", []).append(f"`{name}` {_value(value)}")
+    return [[f"`{part}`", ", ".join(items)] for part, items in parts.items()]
+
+
+def _tuning_table(group: str, per_key: Any, given: Any = None) -> list[Block]:
+    """One tuning group (``baseline``: per class; ``mpc``: per variant) as a table: a column per
+    class or variant, a row per outcome and per parameter; with ``given`` (the MPC table the
+    tuning started from, in the protocol) only the parameters whose tuned value differs from it."""
+    if not (isinstance(per_key, dict) and per_key and all(
+            isinstance(v, dict) and isinstance(v.get("params"), dict) for v in per_key.values())):
+        return [("p", f"`{group}`: " + (short(compact(per_key)) if per_key else "not tuned"))]
+    keys = list(per_key)
+    params = {k: flat_table(v["params"]) for k, v in per_key.items()}
+    names = list(dict.fromkeys(n for p in params.values() for n in p))
+    note = ""
+    if isinstance(given, dict):
+        start = flat_table(given)
+        # The variant's optimizer is its own, not a tuned value: it stays out of the comparison.
+        names = [n for n in names if n != "optimizer" and any(params[k].get(n) != start.get(n) for k in keys)]
+        note = (" (parameters that differ from the protocol's `mpc` table; the others are as there)"
+                if names else " (every parameter as in the protocol's `mpc` table)")
+    rows = [[label, *(_value(per_key[k].get(field)) for k in keys)]
+            for field, label in _TUNING_ROWS if any(field in per_key[k] for k in keys)]
+    rows += [[f"`{n}`", *(_value(params[k].get(n)) for k in keys)] for n in names]
+    return [("p", f"`{group}`, tuned per {'class' if group == 'baseline' else 'variant'}{note}:"),
+            ("table", ["", *(f"`{k}`" for k in keys)], rows)]
 
 
 def label(ctx: Context, obj: str) -> str:

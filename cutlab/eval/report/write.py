@@ -12,6 +12,7 @@ import pandas as pd
 from cutlab.atomic import write_bytes_atomic, write_text_atomic
 from cutlab.errors import InputError
 from cutlab.eval.report.document import Figure, render_html, render_markdown
+from cutlab.eval.report.model_section import MODEL_FIGURES, ModelQuality, model_section
 from cutlab.eval.report.sections import (
     Context,
     details,
@@ -27,7 +28,7 @@ from cutlab.rig.config import RigConfig
 
 _COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_mm_s")
 _PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
-_OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.png")
+_OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.png", *MODEL_FIGURES)
 #: Where ``campaign["rig"]`` does not give a threshold, the rig's own default holds.
 _RIG_DEFAULTS = RigConfig()
 
@@ -82,7 +83,8 @@ def _rig_value(campaign: dict[str, Any], key: str) -> float:
 
 
 def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: dict[str, Any], *,
-                 baseline: str = "baseline", primary: str = "mpc") -> dict[str, Any]:
+                 baseline: str = "baseline", primary: str = "mpc", models: Sequence[ModelQuality] = ()
+                 ) -> dict[str, Any]:
     """Write ``report.md``, ``report.html`` and ``figures/*.png`` of a campaign, atomically.
 
     Args:
@@ -94,6 +96,7 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: dict[str, 
             ``table_height``, ``control_rate``), ``protocol``, ``versions``; all optional.
         baseline, primary: the two controllers of the paired comparison (cutting rate,
             ``primary - baseline``, paired by seed).
+        models: the MPC's training runs, for the model-quality section (none: no section).
 
     Returns:
         ``{"markdown": Path, "html": Path, "figures": [Path], "faster": {object: controller or
@@ -137,9 +140,10 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: dict[str, 
         rate_blocks, rate_fig = rate_section(ctx, comparisons)
         critical_blocks, critical_figs = critical_section(ctx)
         potato_blocks, potato_figs = potato_section(ctx)
-        blocks += (rate_blocks + model_runs_section(ctx) + details(ctx) + seen_section(ctx) + critical_blocks
-                   + potato_blocks)
-        figures = [rate_fig, *critical_figs, *potato_figs]
+        quality_blocks, quality_figs = model_section(models)
+        blocks += (rate_blocks + model_runs_section(ctx) + details(ctx) + seen_section(ctx) + quality_blocks
+                   + critical_blocks + potato_blocks)
+        figures = [rate_fig, *quality_figs, *critical_figs, *potato_figs]
 
     folder = campaign_dir / "figures"
     written = []
