@@ -57,7 +57,8 @@ _FLAGS = {"preprocess.rate_hz": "--rate", "preprocess.input_kind": "--input",
           "tuning.candidates": "--tuning-candidates", "tuning.seeds": "--tuning-seeds",
           "tuning.method": "--tuning-method", "tuning.eta": "--tuning-eta",
           "train.stages": "--stages", "dataset.source": "--source", "preprocessing": "--pre HASH",
-          "campaign.runs": "--run", "backend": "--backend", "workers": "--workers", "address": "--address"}
+          "campaign.runs": "--run", "tracking.backend": "--track",
+          "backend": "--backend", "workers": "--workers", "address": "--address"}
 #: Config sections set by KEY=VALUE options.
 _ASSIGNED = {"rig": "--param KEY=VALUE", "controller": "--param controller.KEY=VALUE",
              "mpc": "--mpc KEY=VALUE or --mpc-config", "model": "--config [model]",

@@ -12,7 +12,9 @@ from rich.progress import Progress, TaskID
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._state import emit, fail, parse_params, state, stderr
+from cutlab.cli._track import TrackOption, TrackUriOption, tracked_lines, tracking_of
 from cutlab.cli.store import _csv, _progress
+from cutlab.config import to_table
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
@@ -67,6 +69,8 @@ def eval_command(
         "--param", help="Rig override KEY=VALUE for every trial (repeatable).")] = None,
     objects_file: Annotated[list[Path] | None, typer.Option(
         "--objects-file", help="Extra object classes (TOML).")] = None,
+    track: TrackOption = "none",
+    track_uri: TrackUriOption = None,
 ) -> None:
     """Tune the baseline and the MPC on tuning seeds, run objects x seeds x controllers (resumable),
     write results, report and Rerun recording to reports/<campaign-id>/."""
@@ -75,9 +79,11 @@ def eval_command(
     from cutlab.eval.tuning import TuningConfig
     from cutlab.rig.config import rig_config
     from cutlab.rig.objects import builtin_objects
+    from cutlab.tracking import track_campaign
 
     home = Home(state(ctx).home)
     try:
+        tracking = tracking_of(track, track_uri)
         files = tuple(str(p) for p in objects_file or [])
         names = tuple(builtin_objects()) if objects.strip() == "all" else _csv(objects)
         cfg = CampaignConfig(
@@ -91,12 +97,14 @@ def eval_command(
             baseline_force_bound=baseline_force_bound)
         with _progress(ctx) as bar:
             summary = run_campaign(cfg, home, phase_ticker(bar))
+        tracked = track_campaign(home, summary.folder, tracking)
     except CutlabError as exc:
         fail(ctx, exc)
     for warning in summary.warnings:
         stderr.print(f"[yellow]warning:[/yellow] {warning}")
     head = f"campaign {summary.campaign}: {summary.ran} trials run, {summary.skipped} already there"
-    emit(ctx, summary, "\n".join([head, *result_lines(summary)]))
+    emit(ctx, {**to_table(summary), "tracked": tracked},
+         "\n".join([head, *result_lines(summary), *tracked_lines(tracked)]))
 
 
 def phase_ticker(bar: Progress, prefix: str = "") -> Callable[[str, int, int], None]:

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from cutlab.cli._state import emit, fail, state
+from cutlab.cli._track import TrackOption, TrackUriOption, tracked_lines, tracking_of
 from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home
 
@@ -37,6 +38,8 @@ def train_command(
     seeds: Annotated[str | None, typer.Option(
         "--seeds", help="Train one replica run per seed (e.g. 0,1,2; overrides train.seed); finished "
         "replicas are found, an interrupted one resumed.")] = None,
+    track: TrackOption = "none",
+    track_uri: TrackUriOption = None,
 ) -> None:
     """Train the dynamics network in stages (autoencoder, single step, full) into runs/<run-id>/.
 
@@ -52,9 +55,11 @@ def train_command(
     from cutlab.model.stages import RunConfig, load_config, parse_stages
     from cutlab.model.train import train_run
     from cutlab.preprocess.manifest import Manifest
+    from cutlab.tracking import track_training
 
     home = Home(state(ctx).home)
     try:
+        tracking = tracking_of(track, track_uri)
         if resume is not None:
             run_dir = run_dir_of(home, resume)
         else:
@@ -69,7 +74,8 @@ def train_command(
                 with _progress(ctx) as bar:
                     docs = train_replicas(home, folder, RunConfig(mcfg, tcfg), order, name,
                                           parse_seeds(seeds), threads, phase_ticker(bar, "replica "))
-                emit(ctx, {"runs": docs}, "\n".join(
+                tracked = [track_training(home, home.runs / d.run_id, tracking) for d in docs]
+                emit(ctx, {"runs": docs, "tracked": tracked}, "\n".join(
                     f"{d.run_id} (seed {d.seed}): " + ", ".join(
                         f"{s} best val {r.best_val:.4g}" for s, r in d.ordered_stages()) for d in docs))
                 return
@@ -88,6 +94,7 @@ def train_command(
                 doc = train_run(home, run_dir, progress=tick, threads=threads)
         ev = EvaluationDoc.load(run_dir) if EvaluationDoc.exists_in(run_dir) else None
         cvd = CvDoc.load(run_dir) if CvDoc.exists_in(run_dir) else None
+        tracked = track_training(home, run_dir, tracking)
     except CutlabError as exc:
         fail(ctx, exc)
     if doc.kind == "cv":
@@ -96,14 +103,19 @@ def train_command(
         if cvd:
             lines += [f"mean RMSE mm over {len(cvd.per_fold)} folds per block "
                       f"1..{doc.config.train.horizon}:", *_table_lines(cvd.mean_horizon_rmse_mm)]
-        emit(ctx, {"run_id": doc.run_id, "folder": str(run_dir), "run": doc, "cv": cvd}, "\n".join(lines))
+        lines += tracked_lines(tracked)
+        emit(ctx, {"run_id": doc.run_id, "folder": str(run_dir), "run": doc, "cv": cvd, "tracked": tracked},
+             "\n".join(lines))
         return
     parts = ", ".join(f"{s} best val {d.best_val:.4g} (epoch {d.best_epoch}/{d.epochs})"
                       for s, d in doc.ordered_stages())
     text = f"trained {doc.run_id} on {doc.dataset.ref}: {parts}"
     if ev:
         text += "\n" + "\n".join(_eval_lines(ev))
-    emit(ctx, {"run_id": doc.run_id, "folder": str(run_dir), "run": doc, "evaluation": ev}, text)
+    text += "".join("\n" + line for line in tracked_lines(tracked))
+    emit(ctx, {"run_id": doc.run_id, "folder": str(run_dir), "run": doc, "evaluation": ev,
+               "tracked": tracked}, text)
+
 
 
 def _table_lines(table: dict) -> list[str]:
@@ -161,16 +173,16 @@ def runs_show(ctx: typer.Context, run: Annotated[str, typer.Argument(help="Run i
                          f"at epoch {d.best_epoch} of {d.epochs} ({d.seconds or 0.0:.1f} s)")
         else:
             lines.append(f"  {s:<7} {d.status}")
+    from cutlab.model.train import CURVES
+
+    out = doc.to_dict()
+    if (run_dir / CURVES).exists():  # beside the stages it pictures
+        lines.append(f"training curves: {run_dir / CURVES}")
+        out["training_curves"] = str(run_dir / CURVES)
     table = doc.config.table()
     lines.append("model: " + ", ".join(f"{k}={v}" for k, v in table["model"].items()))
     lines.append("train: " + ", ".join(f"{k}={v}" for k, v in table["train"].items()))
     lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in doc.versions.items()))
-    from cutlab.model.train import CURVES
-
-    out = doc.to_dict()
-    if (run_dir / CURVES).exists():
-        lines.append(f"training curves: {run_dir / CURVES}")
-        out["training_curves"] = str(run_dir / CURVES)
     if ev:
         lines += _eval_lines(ev)
         out["evaluation"] = ev.to_dict()

@@ -31,6 +31,7 @@ PACKAGES: dict[str, str] = {
 OPTIONAL: dict[str, tuple[str, str]] = {
     "mcap-ros2-support": ("mcap_ros2", "the ROS 2 decoder the tests and benchmarks compare against"),
     "gymnasium": ("gymnasium", "cutlab.envs (the gym extra)"),
+    "mlflow": ("mlflow", "--track mlflow (the track extra)"),
     "ray": ("ray", "--backend ray (the ray extra)"),
 }
 
