@@ -24,6 +24,7 @@ from cutlab.cli import (
     demo,
     doctor,
     evaluate,
+    export,
     improve,
     objects,
     replay,
@@ -78,6 +79,7 @@ app.add_typer(train.runs_app, name="runs", help="Training runs: list, show, eval
 app.command("eval")(evaluate.eval_command)
 app.add_typer(campaigns.app, name="campaigns", help="Evaluation campaigns: list, show, compare.")
 app.command("improve")(improve.improve_command)
+app.add_typer(export.app, name="export", help="Exports for other tools: lerobot.")
 app.command("demo")(demo.demo_command)
 app.command("doctor")(doctor.doctor_command)
 app.command("view")(view.view_command)

@@ -57,7 +57,7 @@ _FLAGS = {"preprocess.rate_hz": "--rate", "preprocess.input_kind": "--input",
           "tuning.candidates": "--tuning-candidates", "tuning.seeds": "--tuning-seeds",
           "tuning.method": "--tuning-method", "tuning.eta": "--tuning-eta",
           "train.stages": "--stages", "dataset.source": "--source", "preprocessing": "--pre HASH",
-          "campaign.runs": "--run", "tracking.backend": "--track",
+          "campaign.runs": "--run", "tracking.backend": "--track", "export.fps": "--fps",
           "backend": "--backend", "workers": "--workers", "address": "--address"}
 #: Config sections set by KEY=VALUE options.
 _ASSIGNED = {"rig": "--param KEY=VALUE", "controller": "--param controller.KEY=VALUE",

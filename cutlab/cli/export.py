@@ -1,0 +1,43 @@
+"""``cutlab export lerobot``: a dataset version in the formats other tools read."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cutlab.cli._state import emit, fail, state
+from cutlab.errors import CutlabError
+from cutlab.paths import Home
+
+app = typer.Typer(no_args_is_help=True)
+
+
+@app.command("lerobot")
+def export_lerobot_command(
+    ctx: typer.Context,
+    dataset: Annotated[str, typer.Argument(help="Dataset version NAME@vK (NAME: the latest).")],
+    out: Annotated[Path, typer.Argument(help="The LeRobot dataset folder to write (new, or empty).",
+                                        file_okay=False)],
+    fps: Annotated[int, typer.Option("--fps", help="Frames per second: every trial resampled onto this "
+                                     "grid, as preprocessing does (Hz, a whole number).")] = 100,
+) -> None:
+    """One LeRobot v3.0 episode per trial (observation.state: position m and wrist force N;
+    action: the reference force N), the object class as the task; see docs/lerobot.md."""
+    from cutlab.cli.evaluate import phase_ticker
+    from cutlab.cli.store import _progress
+    from cutlab.export.lerobot import LeRobotExportConfig, export_lerobot
+    from cutlab.store.trials import require_store
+
+    try:
+        home = require_store(Home(state(ctx).home))
+        with _progress(ctx) as bar:
+            done = export_lerobot(home, LeRobotExportConfig(dataset=dataset, out=out, fps=fps),
+                                  phase_ticker(bar))
+    except CutlabError as exc:
+        fail(ctx, exc)
+    verb = "wrote" if done.status == "written" else "already there:"
+    emit(ctx, done, f"{verb} {done.folder}: {done.dataset} as LeRobot v3.0, {done.episodes} episodes, "
+         f"{done.frames} frames at {done.fps} fps in {done.data_files} data file"
+         f"{'s' if done.data_files != 1 else ''}; tasks: {', '.join(done.tasks)}")
