@@ -22,6 +22,9 @@ def export_lerobot_command(
                                         file_okay=False)],
     fps: Annotated[int, typer.Option("--fps", help="Frames per second: every trial resampled onto this "
                                      "grid, as preprocessing does (Hz, a whole number).")] = 100,
+    skip_no_action: Annotated[bool, typer.Option(
+        "--skip-no-action", help="Leave out trials without a logged reference force (no action), "
+        "naming them, instead of refusing the version.")] = False,
 ) -> None:
     """One LeRobot v3.0 episode per trial (observation.state: position m and wrist force N;
     action: the reference force N), the object class as the task; see docs/lerobot.md."""
@@ -33,11 +36,12 @@ def export_lerobot_command(
     try:
         home = require_store(Home(state(ctx).home))
         with _progress(ctx) as bar:
-            done = export_lerobot(home, LeRobotExportConfig(dataset=dataset, out=out, fps=fps),
-                                  phase_ticker(bar))
+            cfg = LeRobotExportConfig(dataset=dataset, out=out, fps=fps, skip_no_action=skip_no_action)
+            done = export_lerobot(home, cfg, phase_ticker(bar))
     except CutlabError as exc:
         fail(ctx, exc)
     verb = "wrote" if done.status == "written" else "already there:"
     emit(ctx, done, f"{verb} {done.folder}: {done.dataset} as LeRobot v3.0, {done.episodes} episodes, "
          f"{done.frames} frames at {done.fps} fps in {done.data_files} data file"
-         f"{'s' if done.data_files != 1 else ''}; tasks: {', '.join(done.tasks)}")
+         f"{'s' if done.data_files != 1 else ''}; tasks: {', '.join(done.tasks)}"
+         + "".join(f"\nleft out trial {t[:12]}: no logged reference force" for t in done.skipped))

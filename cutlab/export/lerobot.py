@@ -75,6 +75,9 @@ class LeRobotExportConfig:
         data_file_mb: start a new data file once one holds about this many MB (LeRobot's
             ``data_files_size_in_mb``, 100).
         chunks_size: data files per chunk folder (LeRobot's ``chunks_size``, 1000).
+        skip_no_action: leave out the trials without a logged reference force (the episodes'
+            action), naming them in the result and in ``meta/cutlab.json``; else such a trial
+            is an error.
     """
 
     dataset: str
@@ -82,6 +85,7 @@ class LeRobotExportConfig:
     fps: int = 100
     data_file_mb: float = 100.0
     chunks_size: int = 1000
+    skip_no_action: bool = False
 
     def validate(self) -> LeRobotExportConfig:
         if isinstance(self.fps, bool) or not isinstance(self.fps, int) or self.fps < 1:
@@ -96,7 +100,8 @@ class LeRobotExportConfig:
 
 @dataclass(frozen=True)
 class LeRobotExport:
-    """What the export wrote (or found already written): ``status`` is "written" or "exists"."""
+    """What the export wrote (or found already written): ``status`` is "written" or "exists";
+    ``skipped``: the trials left out for want of a reference force (``skip_no_action``)."""
 
     folder: Path
     dataset: str
@@ -106,6 +111,7 @@ class LeRobotExport:
     fps: int
     data_files: int
     status: str
+    skipped: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -149,11 +155,13 @@ def _table(cols: dict[str, np.ndarray]) -> pa.Table:
     return pa.table({k: _fixed(v) if v.ndim == 2 else pa.array(v) for k, v in cols.items()})
 
 
-def _read_episodes(store: Any, ids: Sequence[str], objects: dict[str, str], fps: int,
-                   progress: Progress | None) -> list[_Episode]:
+def _read_episodes(store: Any, ids: Sequence[str], objects: dict[str, str], cfg: LeRobotExportConfig,
+                   progress: Progress | None) -> tuple[list[_Episode], list[str]]:
+    """The episodes of the trials ``ids``, and the trials left out for want of an action."""
     from cutlab.logs.trial_mcap import read_log
 
-    episodes = []
+    fps = cfg.fps
+    episodes, skipped = [], []
     for i, tid in enumerate(ids):
         path = store.path_of(tid)
         log = read_log(path)
@@ -162,8 +170,13 @@ def _read_episodes(store: Any, ids: Sequence[str], objects: dict[str, str], fps:
             raise ConfigError("export.fps", f" = {fps}: above what trial {tid} ({path}) supports (its "
                               f"slowest of ee_pose and wrench is sampled at {slowest:.1f} Hz)")
         if len(log.series.get("reference_force") or ()) < 2:
+            if cfg.skip_no_action:
+                skipped.append(tid)
+                tell(progress, "reading trials", i + 1, len(ids))
+                continue
             raise InputError(f"trial {tid} ({path}): no logged reference force, the episodes' action; "
-                             "export a version without it (`cutlab dataset create --from ... --exclude`)")
+                             "leave such trials out with --skip-no-action, or export a version without "
+                             "it (`cutlab dataset create --from ... --exclude`)")
         r = resample(log, fps)
         if len(r) < 1:
             raise InputError(f"trial {tid} ({path}): ee_pose and wrench do not overlap in time")
@@ -173,7 +186,9 @@ def _read_episodes(store: Any, ids: Sequence[str], objects: dict[str, str], fps:
                                  np.concatenate([r.position, r.force], axis=1).astype(np.float32),
                                  r.reference_force.astype(np.float32)))
         tell(progress, "reading trials", i + 1, len(ids))
-    return episodes
+    if not episodes:
+        raise InputError(f"no trial of the version has a logged reference force ({len(skipped)} left out)")
+    return episodes, skipped
 
 
 def _write(tmp: Path, episodes: list[_Episode], cfg: LeRobotExportConfig, ref: str, source: dict[str, Any],
@@ -263,7 +278,8 @@ def _existing(out: Path, source: dict[str, Any]) -> LeRobotExport | None:
         what = "another export" if isinstance(prov, dict) else "files cutlab did not write"
         raise InputError(f"{out}: exists and holds {what}; name a new folder (nothing there is touched)")
     return LeRobotExport(out, prov["dataset"], int(info["total_episodes"]), int(info["total_frames"]),
-                         tuple(tasks.index), int(info["fps"]), int(prov.get("data_files", 1)), "exists")
+                         tuple(tasks.index), int(info["fps"]), int(prov.get("data_files", 1)), "exists",
+                         tuple(prov.get("skipped", ())))
 
 
 def export_lerobot(home: Any, cfg: LeRobotExportConfig, progress: Progress | None = None) -> LeRobotExport:
@@ -282,24 +298,26 @@ def export_lerobot(home: Any, cfg: LeRobotExportConfig, progress: Progress | Non
         objects = store.catalog.version_objects(name, version)
         source = {"format": 1, "fps": cfg.fps, "trials": ids,
                   "source_digest": digest({"dataset": ref, "fps": cfg.fps, "trials": ids,
+                                           "skip_no_action": cfg.skip_no_action,
                                            "objects": [objects[t] for t in ids],
                                            "data_file_mb": cfg.data_file_mb, "chunks_size": cfg.chunks_size})}
         found = _existing(out, source)
         if found is not None:
             return found
-        episodes = _read_episodes(store, ids, objects, cfg.fps, progress)
+        episodes, skipped = _read_episodes(store, ids, objects, cfg, progress)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     try:
         (tmp / "meta").mkdir(parents=True)
-        files = _write(tmp, episodes, cfg, ref, source, progress)
+        files = _write(tmp, episodes, cfg, ref, {**source, "skipped": skipped}, progress)
         os.replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return LeRobotExport(out, ref, len(episodes), sum(len(e.state) for e in episodes),
-                         tuple(dict.fromkeys(e.task for e in episodes)), cfg.fps, files, "written")
+                         tuple(dict.fromkeys(e.task for e in episodes)), cfg.fps, files, "written",
+                         tuple(skipped))
 
 
 __all__ = ["CODEBASE_VERSION", "LeRobotExport", "LeRobotExportConfig", "export_lerobot", "feature_stats"]

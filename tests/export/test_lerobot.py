@@ -159,3 +159,31 @@ def test_data_files_roll_over_without_splitting_an_episode(exported, tmp_path):
     assert {e["data/file_index"] for e in episodes} <= {0, 1}  # chunks of two files
     assert max(e["data/chunk_index"] for e in episodes) >= 1
     assert sum(pq.read_metadata(p).num_rows for p in out.glob("data/*/*.parquet")) == done.frames
+
+
+def test_a_trial_without_action_is_refused_or_left_out(exported, tmp_path):
+    """A ROS 2 bag that records no reference force has no action: named, never silently dropped."""
+    from cutlab.logs.trial_mcap import write_log
+
+    home, _, _ = exported
+    (tid, _, log) = _trials(home)[0]
+    del log.series["reference_force"]
+    bag = tmp_path / "no-action.mcap"
+    write_log(bag, log)
+    res = runner.invoke(app, ["--home", str(home), "--json", "ingest", str(bag)])
+    assert res.exit_code == 0, res.output
+    obj = json.loads(res.stdout)["files"][0]["object"]
+    res = runner.invoke(app, ["--home", str(home), "dataset", "create", "mixed", "--object", obj])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["--home", str(home), "export", "lerobot", "mixed", str(tmp_path / "a")])
+    assert res.exit_code == 2 and "no logged reference force" in res.output
+    assert "--skip-no-action" in res.output
+    assert not (tmp_path / "a").exists()
+    res = runner.invoke(app, ["--home", str(home), "--json", "export", "lerobot", "mixed",
+                              str(tmp_path / "b"), "--skip-no-action"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert len(out["skipped"]) == 1 and out["skipped"][0] != tid
+    assert json.loads((tmp_path / "b/meta/cutlab.json").read_text())["skipped"] == out["skipped"]
+    with TrialStore(Home(home), read_only=True) as store:
+        assert out["episodes"] == len(store.catalog.version_trials("mixed", 1)) - 1  # the real runs
