@@ -60,7 +60,8 @@ def campaigns_show(ctx: typer.Context, campaign: Annotated[str, typer.Argument(
              f"objects: {', '.join(d.objects)} (seen in training: {', '.join(d.seen) or 'none'})",
              f"seeds: {compact_seeds(d.seeds)} ({len(d.seeds)} per class)",
              f"tuning: {proto.tuning.method}, {proto.tuning.candidates} candidates on {proto.tuning.seeds} "
-             f"seeds (baseline {'tuned' if proto.tune_baseline else 'default'}, "
+             f"seed{'s' if proto.tuning.seeds != 1 else ''} "
+             f"(baseline {'tuned' if proto.tune_baseline else 'default'}, "
              f"MPC {'tuned' if proto.tune_mpc else 'as given'})"]
     for key, per_object in d.controller_params.items():
         first = next(iter(per_object.values()), {})
