@@ -27,8 +27,8 @@ from cutlab.trial import TrialRecord
 runner = CliRunner()
 
 ENV_CHECKS = ["python", "torch", "mujoco", "rerun-sdk", "mcap", "numpy", "pandas", "pyarrow", "typer",
-              "rosbags", "mcap-ros2-support", "gymnasium", "ray", "rerun-cli", "mujoco-headless", "home",
-              "home-writable", "free-disk"]
+              "rosbags", "mcap-ros2-support", "gymnasium", "mlflow", "ray", "rerun-cli", "mujoco-headless",
+              "home", "home-writable", "free-disk"]
 
 
 def _app() -> typer.Typer:
