@@ -49,7 +49,10 @@ def _compiled() -> Callable[..., Any] | None:
     # Pointers travel as machine integers: the same in the C calling convention.
     mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
 
-    @njit(cache=True)
+    # No cache=True: a function calling an ExternalFunction is recompiled in every process anyway
+    # (measured: the same 0.4 s with and without), and each process appended another .nbc file to
+    # __pycache__ (800 files, 51 MB after a day of test runs).
+    @njit
     def physics_steps(n, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com,
                       edge_dz, xfrc, dof_damping):  # pragma: no cover - compiled
         for _ in range(n):
