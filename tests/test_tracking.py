@@ -59,8 +59,10 @@ def test_training_run_reads_back(trained):
         for split in ("train", "val"):
             mine = sorted((r["epoch"], r["value"]) for r in rows
                           if (r["stage"], r["split"], r["metric"]) == (stage, split, "mse"))
-            history = client.get_metric_history(run.info.run_id, f"{stage}/{split}_mse")
-            assert sorted((m.step, m.value) for m in history) == pytest.approx(mine)
+            history = sorted((m.step, m.value) for m in client.get_metric_history(
+                run.info.run_id, f"{stage}/{split}_mse"))
+            assert [e for e, _ in history] == [e for e, _ in mine]
+            assert [v for _, v in history] == pytest.approx([v for _, v in mine])
     assert len(client.get_metric_history(run.info.run_id, "single/val_mse")) == 3
     assert len(client.get_metric_history(run.info.run_id, "eval/model_rmse_mm")) == 2  # one per block
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
