@@ -78,6 +78,21 @@ class TrackedRun:
     cutlab_id: str
 
 
+def ready(cfg: TrackingConfig) -> TrackingConfig:
+    """``cfg`` validated, its backend importable: checked before a command's long work, so that a
+    campaign does not run for an hour to fail at tracking it."""
+    cfg = cfg.validate()
+    if cfg.backend == "mlflow":
+        try:
+            import mlflow.tracking  # noqa: F401
+        except ImportError:
+            raise InputError(_MISSING) from None
+    return cfg
+
+
+_MISSING = "--track mlflow needs MLflow: pip install 'cutlab[track]'"
+
+
 def tracking_uri(home: Home, cfg: TrackingConfig) -> str:
     return cfg.uri or f"sqlite:///{home.root.resolve() / 'mlflow.db'}"
 
@@ -101,7 +116,7 @@ def _client(home: Home, cfg: TrackingConfig) -> tuple[Any, str, str]:
     try:
         from mlflow.tracking import MlflowClient
     except ImportError:
-        raise InputError("--track mlflow needs MLflow: pip install 'cutlab[track]'") from None
+        raise InputError(_MISSING) from None
     uri = tracking_uri(home, cfg)
     client = MlflowClient(tracking_uri=uri)
     exp = client.get_experiment_by_name(cfg.experiment)
@@ -224,4 +239,5 @@ def track_campaign(home: Home, folder: Path, cfg: TrackingConfig) -> TrackedRun 
     return TrackedRun(uri, cfg.experiment, run_id, "campaign", folder.name)
 
 
-__all__ = ["BACKENDS", "TrackedRun", "TrackingConfig", "track_campaign", "track_training", "tracking_uri"]
+__all__ = ["BACKENDS", "TrackedRun", "TrackingConfig", "ready", "track_campaign", "track_training",
+           "tracking_uri"]

@@ -110,3 +110,7 @@ def test_off_bad_and_missing(trained, monkeypatch):
     monkeypatch.setitem(sys.modules, "mlflow.tracking", None)  # MLflow not installed
     with pytest.raises(InputError, match=r"pip install 'cutlab\[track\]'"):
         track_training(home, run_dir, MLFLOW)
+    # Before any work: a campaign does not run to fail at tracking it.
+    res = CliRunner().invoke(app, ["--home", str(home.root), "eval", "--run", "no-such-run",
+                                   "--track", "mlflow"])
+    assert res.exit_code == 2 and "cutlab[track]" in res.output and "no-such-run" not in res.output

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cutlab.tracking import TrackedRun, TrackingConfig
+from cutlab.tracking import TrackedRun, TrackingConfig, ready
 
 TrackOption = Annotated[str, typer.Option(
     "--track", envvar="CUTLAB_TRACK", help="Also log to a tracking store: none or mlflow (params, "
@@ -18,8 +18,9 @@ TrackUriOption = Annotated[str | None, typer.Option(
 
 
 def tracking_of(track: str, uri: str | None) -> TrackingConfig:
-    """The typed tracking configuration of the two options (a bad backend is a ConfigError)."""
-    return TrackingConfig(backend=track, uri=uri).validate()
+    """The typed tracking configuration of the two options (a bad backend is a ConfigError, a
+    backend not installed an InputError), checked before the command's work."""
+    return ready(TrackingConfig(backend=track, uri=uri))
 
 
 def tracked_lines(tracked: TrackedRun | None) -> list[str]:
