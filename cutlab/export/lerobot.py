@@ -304,17 +304,20 @@ def export_lerobot(home: Any, cfg: LeRobotExportConfig, progress: Progress | Non
         found = _existing(out, source)
         if found is not None:
             return found
-        episodes, skipped = _read_episodes(store, ids, objects, cfg, progress)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    try:
-        (tmp / "meta").mkdir(parents=True)
-        files = _write(tmp, episodes, cfg, ref, {**source, "skipped": skipped}, progress)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+        try:  # where it cannot write, say so before reading every trial
+            out.parent.mkdir(parents=True, exist_ok=True)
+            shutil.rmtree(tmp, ignore_errors=True)
+            (tmp / "meta").mkdir(parents=True)
+        except OSError as exc:
+            raise InputError(f"{out}: cannot write the export there ({exc.strerror or exc})") from None
+        try:
+            episodes, skipped = _read_episodes(store, ids, objects, cfg, progress)
+            files = _write(tmp, episodes, cfg, ref, {**source, "skipped": skipped}, progress)
+            os.replace(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     return LeRobotExport(out, ref, len(episodes), sum(len(e.state) for e in episodes),
                          tuple(dict.fromkeys(e.task for e in episodes)), cfg.fps, files, "written",
                          tuple(skipped))

@@ -138,6 +138,10 @@ def test_again_is_a_no_op_and_other_folders_are_refused(exported, tmp_path):
     res = runner.invoke(app, ["--home", str(home), "export", "lerobot", "real@v1", str(tmp_path / "f"),
                               "--fps", "1000"])
     assert res.exit_code == 2 and "--fps" in res.output and "above what trial" in res.output
+    for place in ("/proc/x", "/dev/null/x"):  # no folder can be made there: said before any trial is read
+        res = runner.invoke(app, ["--home", str(home), "export", "lerobot", "real@v1", place])
+        assert res.exit_code == 2 and f"{place}: cannot write the export there" in res.output
+        assert "reading trials" not in res.output and "Traceback" not in res.output
     res = runner.invoke(app, ["--home", str(home), "export", "lerobot", "nope@v1", str(tmp_path / "g")])
     assert res.exit_code == 2 and "nope" in res.output
     assert not list(tmp_path.glob(".*tmp*"))
