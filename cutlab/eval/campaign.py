@@ -391,7 +391,7 @@ def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Prot
                            tuned_baseline: dict[str, TuningSummary], tuned_mpc: dict[str, TuningSummary],
                            progress: Progress | None) -> CampaignResult:
     """The campaign after tuning: its document, the missing trials, results, report, recording."""
-    from cutlab.eval.report import write_report
+    from cutlab.eval.report import ReportCampaign, write_report
     from cutlab.eval.report.model_section import model_quality
 
     trials_dir = out / TRIALS
@@ -406,15 +406,15 @@ def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Prot
     write_bytes_atomic(out / RESULTS, results.to_parquet(index=False))
     tell(progress, "report", 0, 2)
     mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
-    report = write_report(out, results, campaign.to_dict(), baseline=BASELINE,
+    report = write_report(out, results, ReportCampaign.of(campaign), baseline=BASELINE,
                           primary=next(iter(mpc_names), cfg.controllers[0]),
                           models=[model_quality(d) for d in run_dirs] if mpc_names else [])
     tell(progress, "report", 1, 2)
     rrd = write_campaign_recording(out, results)
     tell(progress, "report", 2, 2)
     return CampaignResult(campaign=cid, folder=out, trials=total, ran=ran, skipped=total - ran,
-                          results=out / RESULTS, report_md=Path(report["markdown"]),
-                          report_html=Path(report["html"]), recording=rrd, faster=report["faster"],
+                          results=out / RESULTS, report_md=report.markdown,
+                          report_html=report.html, recording=rrd, faster=report.faster,
                           summary=summary_table(results), warnings=input_warnings(cfg, runs))
 
 

@@ -12,7 +12,7 @@ import pytest
 from matplotlib.image import imread
 
 from cutlab.errors import InputError
-from cutlab.eval.report import stall_onset, write_report
+from cutlab.eval.report import ReportCampaign, stall_onset, write_report
 from cutlab.logs.trial_mcap import write_trial
 from cutlab.trial import TrialRecord
 
@@ -113,7 +113,7 @@ def report(tmp_path_factory) -> tuple[Path, dict]:
     np.savez(folder / "trials/carrot-mpc-s1002.mpc.npz", t_ns=rec_t, predicted=predicted,
              reference=np.zeros((rec_t.size, 3)), cost=np.zeros(rec_t.size),
              latency_s=np.zeros(rec_t.size), fallback=np.zeros(rec_t.size))
-    return folder, write_report(folder, results, campaign)
+    return folder, write_report(folder, results, ReportCampaign.from_json(campaign))
 
 
 def _table(markdown: str, header_word: str) -> list[list[str]]:
@@ -130,11 +130,11 @@ def _table(markdown: str, header_word: str) -> list[list[str]]:
 
 def test_files_and_figures(report):
     folder, out = report
-    assert out["markdown"] == folder / "report.md" and out["markdown"].is_file()
-    assert out["html"] == folder / "report.html" and out["html"].is_file()
-    names = [p.name for p in out["figures"]]
+    assert out.markdown == folder / "report.md" and out.markdown.is_file()
+    assert out.html == folder / "report.html" and out.html.is_file()
+    names = [p.name for p in out.figures]
     assert names == ["cutting-rate.png", "force-critical-carrot.png"]  # cucumber had no event
-    for path in out["figures"]:
+    for path in out.figures:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         image = imread(path)
         assert image.shape[0] > 200 and image.shape[1] > 300
@@ -143,9 +143,9 @@ def test_files_and_figures(report):
 
 def test_html_is_self_contained(report):
     folder, out = report
-    text = out["html"].read_text()
+    text = out.html.read_text()
     sources = re.findall(r'src="([^"]*)"', text)
-    assert len(sources) == len(out["figures"])
+    assert len(sources) == len(out.figures)
     assert all(s.startswith("data:image/png;base64,") for s in sources)
     assert "<link" not in text and "<script" not in text and "http" not in text
     inlined = base64.b64decode(sources[0].split(",", 1)[1])
@@ -153,7 +153,7 @@ def test_html_is_self_contained(report):
 
 
 def test_header_and_tuning(report):
-    md = report[1]["markdown"].read_text()
+    md = report[1].markdown.read_text()
     assert md.startswith("# Evaluation campaign `c-test`: tiny")
     assert "`run-7`" in md and "[1001, 1002, 1003]" in md
     assert "`cucumber`: stiffness: 812.3, depth_rate: 0.004" in md
@@ -161,8 +161,8 @@ def test_header_and_tuning(report):
 
 def test_faster_controller_per_class(report):
     _, out = report
-    assert out["faster"] == {"cucumber": "mpc", "carrot": "baseline"}
-    md = out["markdown"].read_text()
+    assert out.faster == {"cucumber": "mpc", "carrot": "baseline"}
+    md = out.markdown.read_text()
     header, *rows = _table(md, "faster")
     faster = {r[0]: r[header.index("faster")] for r in rows}
     assert faster == {"cucumber": "mpc", "carrot (unseen)": "baseline"}
@@ -179,7 +179,7 @@ def test_faster_controller_per_class(report):
 
 
 def test_seen_unseen_table(report):
-    md = report[1]["markdown"].read_text()
+    md = report[1].markdown.read_text()
     _, *rows = _table(md, "seen classes")
     cells = {r[0]: r[1:] for r in rows}
     assert cells["mpc"] == ["11.00 (3)", "1.77 (3)"]
@@ -187,7 +187,7 @@ def test_seen_unseen_table(report):
 
 
 def test_force_critical_section(report):
-    md = report[1]["markdown"].read_text()
+    md = report[1].markdown.read_text()
     section = md.split("## Force-critical points", 1)[1].split("\n## ", 1)[0]
     assert "### carrot (unseen)" in section and "### cucumber" not in section
     assert "Representative seed 1002" in section
@@ -210,10 +210,10 @@ def test_missing_logs_are_reported_not_fatal(tmp_path):
     plan[("potato", "mpc", 1001)] = ("cut_through", 4.0)
     plan[("potato", "baseline", 1001)] = ("time_limit", 1.0)
     results, campaign = _campaign(tmp_path, plan)
-    out = write_report(tmp_path, results, campaign)
+    out = write_report(tmp_path, results, ReportCampaign.from_json(campaign))
     assert (tmp_path / "figures/potato-positions.png").is_file()
-    assert "force-critical-potato.png" in [p.name for p in out["figures"]]  # the baseline stalled
-    md = out["markdown"].read_text()
+    assert "force-critical-potato.png" in [p.name for p in out.figures]  # the baseline stalled
+    md = out.markdown.read_text()
     assert "**potato**: `mpc` cut faster than `baseline` by 3.00 mm/s on the one paired seed" in md
     header, *rows = _table(md, "CI excludes 0")
     potato = next(r for r in rows if r[0].startswith("potato"))
@@ -221,13 +221,13 @@ def test_missing_logs_are_reported_not_fatal(tmp_path):
     (tmp_path / "trials/carrot-mpc-s1002.mcap").unlink()
     (tmp_path / "trials/potato-baseline-s1001.mcap").unlink()
     (tmp_path / "trials/potato-mpc-s1001.mcap").write_bytes(b"not an mcap")
-    out = write_report(tmp_path, results, campaign)
-    md = out["markdown"].read_text()
+    out = write_report(tmp_path, results, ReportCampaign.from_json(campaign))
+    md = out.markdown.read_text()
     assert "`mpc`, seed 1002: trial log `trials/carrot-mpc-s1002.mcap` is missing" in md
     assert "trial log `trials/potato-mpc-s1001.mcap` is unreadable" in md
     assert "No potato trial log could be read: figure skipped." in md
     # The carrot figure keeps the baseline column; the potato figures are gone from the folder.
-    assert sorted(p.name for p in out["figures"]) == ["cutting-rate.png", "force-critical-carrot.png"]
+    assert sorted(p.name for p in out.figures) == ["cutting-rate.png", "force-critical-carrot.png"]
     assert not (tmp_path / "figures/potato-positions.png").exists()
     assert not (tmp_path / "figures/force-critical-potato.png").exists()
 
@@ -236,9 +236,9 @@ def test_bad_results(tmp_path):
     df = pd.DataFrame({"object": ["a", "a"], "controller": ["mpc", "mpc"], "seed": [1, 1],
                        "completed": [True, True], "cutting_rate_mm_s": [1.0, 2.0]})
     with pytest.raises(InputError, match="more than one trial"):
-        write_report(tmp_path, df, {})
+        write_report(tmp_path, df, ReportCampaign())
     with pytest.raises(InputError, match="missing columns"):
-        write_report(tmp_path, df.drop(columns=["seed"]), {})
+        write_report(tmp_path, df.drop(columns=["seed"]), ReportCampaign())
 
 
 def test_stall_onset_closed_form():
@@ -290,8 +290,8 @@ def test_protocol_and_tuning_tables_and_model_quality(tmp_path):
     png = b"\x89PNG\r\n\x1a\n" + b"curves"
     (run_dir / CURVES).write_bytes(png)
     (run_dir / PLOT).write_bytes(png + b"error")
-    out = write_report(folder, results, campaign, models=[model_quality(run_dir)])
-    md = out["markdown"].read_text()
+    out = write_report(folder, results, ReportCampaign.from_json(campaign), models=[model_quality(run_dir)])
+    md = out.markdown.read_text()
     assert "…" not in md
     protocol = {r[0]: r[1] for r in _table(md, "settings")[1:]}
     assert set(protocol) == {"`campaign`", "`mpc`", "`rig`", "`rig.robot`", "`rig.knife`", "`rig.sensor`",
@@ -319,5 +319,18 @@ def test_protocol_and_tuning_tables_and_model_quality(tmp_path):
     assert (folder / "figures" / "model-tiny-curves.png").read_bytes() == png
     assert (folder / "figures" / "model-tiny-error.png").read_bytes() == png + b"error"
     # A later report without the models drops their figures (no stale files).
-    write_report(folder, results, campaign)
+    write_report(folder, results, ReportCampaign.from_json(campaign))
     assert not list((folder / "figures").glob("model-*.png"))
+
+
+def test_report_campaign_from_any_campaign_json():
+    """campaign.json of format 2 named one ``run``; a partial one leaves the rig's defaults; a rig
+    threshold that is not a number is named."""
+    from cutlab.rig.config import RigConfig
+
+    old = ReportCampaign.from_json({"id": "c", "run": "r-1", "objects": [{"name": "cake"}, "carrot"],
+                                    "rig": {"critical_force": 12}})
+    assert old.runs == ("r-1",) and old.objects == ("cake", "carrot") and old.critical_force == 12.0
+    assert old.stop_force == RigConfig().stop_force and old.seeds is None
+    with pytest.raises(InputError, match=r"rig\.stop_force must be a number"):
+        ReportCampaign.from_json({"rig": {"stop_force": "high"}})

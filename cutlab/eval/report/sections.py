@@ -5,13 +5,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
 from cutlab.eval.report.document import Block, Figure, compact, num, p_value, short
 from cutlab.eval.report.figures import rate_chart
 from cutlab.eval.stats import PairedComparison, controller_comparisons, model_runs, model_spread
+
+if TYPE_CHECKING:
+    from cutlab.eval.report.write import ReportCampaign
 
 
 @dataclass(frozen=True)
@@ -62,30 +65,26 @@ def _value(v: Any) -> str:
     return "–" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
 
 
-def header(ctx: Context, campaign: dict[str, Any]) -> list[Block]:
-    runs = campaign.get("runs")
-    if runs is None and campaign.get("run") is not None:  # a campaign.json of format 2
-        runs = [campaign["run"]]
-    seeds = campaign.get("seeds")
-    if seeds is None:
-        seeds = sorted(ctx.results["seed"].unique().tolist())
-    items = [("Runs: " if runs and len(runs) > 1 else "Run: ")
+def header(ctx: Context, campaign: ReportCampaign) -> list[Block]:
+    runs = campaign.runs
+    seeds = campaign.seeds if campaign.seeds is not None else sorted(ctx.results["seed"].unique().tolist())
+    items = [("Runs: " if len(runs) > 1 else "Run: ")
              + (", ".join(f"`{r}`" for r in runs) if runs else "`unknown`"),
              "Objects: " + ", ".join(f"`{o}`" for o in ctx.objects),
-             "Seeds: " + short(compact(seeds)),
+             "Seeds: " + short(compact(list(seeds))),
              "Controllers: " + ", ".join(f"`{c}`" for c in ctx.controllers)
              + f" (primary `{ctx.primary}`, baseline `{ctx.baseline}`)",
              f"Trials: {len(ctx.results)}"]
-    if isinstance(campaign.get("versions"), dict) and campaign["versions"]:
-        items.append("Versions: " + ", ".join(f"{k} {v}" for k, v in campaign["versions"].items()))
+    if campaign.versions:
+        items.append("Versions: " + ", ".join(f"{k} {v}" for k, v in campaign.versions.items()))
     blocks: list[Block] = [("ul", items)]
-    proto = campaign.get("protocol")
-    if isinstance(proto, dict) and proto:
+    proto = dict(campaign.protocol)
+    if proto:
         blocks += [("h3", "Protocol"), ("table", ["part", "settings"], _protocol_rows(proto))]
     blocks.append(("h3", "Tuned parameters"))
-    tuning = campaign.get("tuning")
+    tuning = campaign.tuning
     if isinstance(tuning, dict) and tuning:
-        given = proto.get("mpc") if isinstance(proto, dict) else None
+        given = proto.get("mpc")
         for group, per_key in tuning.items():
             blocks += _tuning_table(str(group), per_key, given if group == "mpc" else None)
     elif tuning:

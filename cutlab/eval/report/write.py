@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -26,6 +27,9 @@ from cutlab.eval.report.trial_sections import critical_section, potato_section
 from cutlab.eval.stats import PairedComparison, summarise
 from cutlab.rig.config import RigConfig
 
+if TYPE_CHECKING:
+    from cutlab.eval.campaign import CampaignDoc
+
 _COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_mm_s")
 _PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
 _OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.png", *MODEL_FIGURES)
@@ -33,16 +37,86 @@ _OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.pn
 _RIG_DEFAULTS = RigConfig()
 
 
-def _names(value: Any) -> list[str]:
+def _names(value: Any) -> tuple[str, ...]:
     """Names from a campaign list whose items are str or dicts with a ``name``."""
     if not isinstance(value, list | tuple):
-        return []
-    out = []
+        return ()
+    out: list[str] = []
     for item in value:
         name = item.get("name") if isinstance(item, dict) else item
         if isinstance(name, str | int) and str(name) not in out:
             out.append(str(name))
-    return out
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class ReportCampaign:
+    """What the report says of its campaign: the header, the order of classes and controllers, the
+    rig's force thresholds (N), table height (m) and control rate (Hz) it draws and counts with.
+
+    ``protocol`` and ``tuning`` are rendered as tables whatever their shape (campaign.json's
+    ``protocol`` and ``tuning``, JSON data); every other field is typed.
+    """
+
+    id: str | None = None
+    name: str | None = None
+    runs: tuple[str, ...] = ()
+    objects: tuple[str, ...] = ()
+    seeds: tuple[int, ...] | None = None
+    controllers: tuple[str, ...] = ()
+    protocol: Mapping[str, object] = field(default_factory=dict)
+    tuning: object = None
+    versions: Mapping[str, str] = field(default_factory=dict)
+    critical_force: float = _RIG_DEFAULTS.critical_force
+    stop_force: float = _RIG_DEFAULTS.stop_force
+    table_height: float = _RIG_DEFAULTS.table_height
+    control_rate: float = _RIG_DEFAULTS.control_rate
+
+    @classmethod
+    def of(cls, doc: CampaignDoc) -> ReportCampaign:
+        """The report's view of a campaign document."""
+        table = doc.to_dict()
+        rig = doc.rig
+        return cls(id=doc.id, name=doc.name, runs=doc.runs, objects=doc.objects, seeds=doc.seeds,
+                   controllers=doc.controllers, protocol=table["protocol"], tuning=table["tuning"],
+                   versions=dict(doc.versions), critical_force=rig.critical_force, stop_force=rig.stop_force,
+                   table_height=rig.table_height, control_rate=rig.control_rate)
+
+    @classmethod
+    def from_json(cls, doc: Mapping[str, Any]) -> ReportCampaign:
+        """From a campaign.json's content of any format (format 2 named one ``run``), or a partial
+        one: what is absent is left out of the report, a rig threshold absent is the rig's default.
+
+        Raises:
+            InputError: a rig threshold that is not a number.
+        """
+        runs = doc.get("runs")
+        if runs is None and doc.get("run") is not None:  # a campaign.json of format 2
+            runs = [doc["run"]]
+        seeds = doc.get("seeds")
+        versions = doc.get("versions")
+        protocol = doc.get("protocol")
+        return cls(id=doc.get("id") or doc.get("campaign_id"), name=doc.get("name") or None,
+                   runs=tuple(str(r) for r in runs or ()), objects=_names(doc.get("objects")),
+                   seeds=tuple(int(x) for x in seeds) if isinstance(seeds, list | tuple) else None,
+                   controllers=_names(doc.get("controllers")),
+                   protocol=protocol if isinstance(protocol, dict) else {}, tuning=doc.get("tuning"),
+                   versions=({str(k): str(v) for k, v in versions.items()}
+                             if isinstance(versions, dict) else {}),
+                   **{key: _rig_value(doc, key) for key in ("critical_force", "stop_force", "table_height",
+                                                           "control_rate")})
+
+
+@dataclass(frozen=True)
+class Report:
+    """What :func:`write_report` wrote: the two documents, the figure files, and per class with both
+    controllers the paired comparison and the faster of the two (None: a tie)."""
+
+    markdown: Path
+    html: Path
+    figures: tuple[Path, ...]
+    faster: dict[str, str | None]
+    comparisons: dict[str, PairedComparison]
 
 
 def _ordered(preferred: list[str], present: Sequence[str]) -> list[str]:
@@ -71,7 +145,7 @@ def _check(results: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def _rig_value(campaign: dict[str, Any], key: str) -> float:
+def _rig_value(campaign: Mapping[str, Any], key: str) -> float:
     """``campaign["rig"][key]`` as a number; the :class:`RigConfig` default where it is absent."""
     default = getattr(_RIG_DEFAULTS, key)
     rig = campaign.get("rig") or {}
@@ -82,35 +156,32 @@ def _rig_value(campaign: dict[str, Any], key: str) -> float:
         raise InputError(f"campaign: rig.{key} must be a number, got {value!r}") from None
 
 
-def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: dict[str, Any], *,
+def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: ReportCampaign, *,
                  baseline: str = "baseline", primary: str = "mpc", models: Sequence[ModelQuality] = ()
-                 ) -> dict[str, Any]:
+                 ) -> Report:
     """Write ``report.md``, ``report.html`` and ``figures/*.png`` of a campaign, atomically.
 
     Args:
         campaign_dir: the campaign folder; ``results.trial_file`` paths are relative to it.
         results: one row per trial (the ``results.parquet`` columns; ``object``, ``controller``,
             ``seed``, ``completed`` and ``cutting_rate_mm_s`` are required, the rest optional).
-        campaign: the ``campaign.json`` dict: ``id``/``name``, ``run``, ``objects``, ``seeds``,
-            ``controllers``, ``tuning`` (any JSON), ``rig`` (``critical_force``, ``stop_force``,
-            ``table_height``, ``control_rate``), ``protocol``, ``versions``; all optional.
+        campaign: what the report says of the campaign (:meth:`ReportCampaign.of` a campaign
+            document, :meth:`ReportCampaign.from_json` a campaign.json's content).
         baseline, primary: the two controllers of the paired comparison (cutting rate,
             ``primary - baseline``, paired by seed).
         models: the MPC's training runs, for the model-quality section (none: no section).
 
     Returns:
-        ``{"markdown": Path, "html": Path, "figures": [Path], "faster": {object: controller or
-        None}, "comparisons": {object: PairedComparison}}``; ``faster`` names, per class with
-        both controllers, the one with the higher mean cutting rate over the paired seeds.
+        The :class:`Report`; ``faster`` names, per class with both controllers, the one with the
+        higher mean cutting rate over the paired seeds.
 
     Raises:
-        InputError: a required column is missing, a (object, controller, seed) repeats, or a rig
-            threshold is not a number.
+        InputError: a required column is missing, or a (object, controller, seed) repeats.
     """
     campaign_dir = Path(campaign_dir)
     results = _check(results)
-    objects = _ordered(_names(campaign.get("objects")), results["object"].tolist())
-    controllers = _ordered(_names(campaign.get("controllers")), results["controller"].tolist())
+    objects = _ordered(list(campaign.objects), results["object"].tolist())
+    controllers = _ordered(list(campaign.controllers), results["controller"].tolist())
     summary = summarise(results)
     order = summary["object"].map(objects.index) * len(controllers) + summary["controller"].map(
         controllers.index)
@@ -123,13 +194,11 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: dict[str, 
         controllers=controllers,
         colors={c: _PALETTE[i % len(_PALETTE)] for i, c in enumerate(controllers)}, seen=seen,
         primary=primary, baseline=baseline,
-        critical_force=_rig_value(campaign, "critical_force"),
-        stop_force=_rig_value(campaign, "stop_force"),
-        table_height=_rig_value(campaign, "table_height"),
-        control_rate=_rig_value(campaign, "control_rate"),
+        critical_force=campaign.critical_force, stop_force=campaign.stop_force,
+        table_height=campaign.table_height, control_rate=campaign.control_rate,
     )
-    cid = campaign.get("id") or campaign.get("campaign_id") or campaign_dir.name
-    title = f"Evaluation campaign `{cid}`" + (f": {campaign['name']}" if campaign.get("name") else "")
+    cid = campaign.id or campaign_dir.name
+    title = f"Evaluation campaign `{cid}`" + (f": {campaign.name}" if campaign.name else "")
     figures: list[Figure] = []
     comparisons: dict[str, PairedComparison] = {}
     blocks = header(ctx, campaign)
@@ -159,5 +228,5 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: dict[str, 
     md_path, html_path = campaign_dir / "report.md", campaign_dir / "report.html"
     write_text_atomic(md_path, render_markdown(title, blocks))
     write_text_atomic(html_path, render_html(title, blocks))
-    return {"markdown": md_path, "html": html_path, "figures": written,
-            "faster": {obj: c.better for obj, c in comparisons.items()}, "comparisons": comparisons}
+    return Report(md_path, html_path, tuple(written), {obj: c.better for obj, c in comparisons.items()},
+                  comparisons)
