@@ -97,7 +97,7 @@ def main() -> None:
                 stepping.physics_steps = compiled if fused else None
                 out = run_trial(cls, FixedTrajectoryController(), seed, config,
                                 log_path=os.path.join(tmp, f"{seed}.mcap")).outcome
-                rtf[fused].append(out["sim_time_s"] / out["wall_time_s"])
+                rtf[fused].append(out.sim_time_s / out.wall_time_s)
                 stepping.physics_steps = compiled
                 steps[fused].append(physics_rate(rig(True), fused))
             bares.append(bare_mj_step_rate(physics, 20_000))

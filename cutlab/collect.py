@@ -266,7 +266,7 @@ def _run_spec(spec: TrialSpec, shared: _Shared) -> tuple[dict[str, Any], bytes]:
     controller = (FixedTrajectoryController(FixedTrajectoryConfig(**spec.params)) if spec.policy == "fixed"
                   else ReferenceForceController(ReferenceForceConfig(**spec.params)))
     res = run_trial(shared.classes[spec.object], controller, spec.seed, shared.rig)
-    return {"file": spec.file_name, **res.outcome}, encode_trial(res.record, res.mjcf)
+    return {"file": spec.file_name, **res.outcome.to_dict()}, encode_trial(res.record, res.mjcf)
 
 
 def collect(config: CollectConfig, progress: Progress | None = None) -> CollectResult:

@@ -130,10 +130,10 @@ class CuttingEnv(gym.Env):
         result = session.finish("gym", {"action": self.action_kind, "k_a": self.k_a, "kp_x": self.kp_x,
                                         "force_bound": self.force_bound}, None, log)
         outcome = result.outcome
-        through = bool(outcome.get("completed"))
+        through = outcome.completed
         reward += self.cut_bonus if through else 0.0
-        terminated = through or outcome.get("outcome") == "protective_stop"
-        info.update(outcome=outcome, result=result, log=str(log) if log is not None else None)
+        terminated = through or outcome.outcome == "protective_stop"
+        info.update(outcome=outcome.to_dict(), result=result, log=str(log) if log is not None else None)
         # The last observation: the step's own (the physics does not move after the end).
         self.session = None
         return np.concatenate([result.record.position[-1], result.record.force[-1]]), reward, terminated, \

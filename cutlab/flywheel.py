@@ -209,7 +209,7 @@ def _collect_round(cfg: FlywheelConfig, home: Home, fid: str, r: int, training: 
     """The round's MPC and exploration logs (those already written are kept)."""
     from cutlab.collect import CollectConfig, ParameterRanges, collect
     from cutlab.eval.controllers import ControllerSpec
-    from cutlab.eval.jobs import TrialJob, run_jobs
+    from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
 
     raw = home.datasets / "flywheel" / fid / f"round-{r}"
     (raw / "mpc").mkdir(parents=True, exist_ok=True)
@@ -225,7 +225,7 @@ def _collect_round(cfg: FlywheelConfig, home: Home, fid: str, r: int, training: 
     done = len(mpc_logs) - len(jobs)
     tell(progress, f"round {r} MPC trials", done, len(mpc_logs))
 
-    def finished(_: dict[str, Any]) -> None:
+    def finished(_: JobRow) -> None:
         nonlocal done
         done += 1
         tell(progress, f"round {r} MPC trials", done, len(mpc_logs))

@@ -53,7 +53,7 @@ def run(
         result = run_trial(obj, ctrl, seed, config, log_path=log)
     except CutlabError as exc:
         fail(ctx, exc)
-    out = dict(result.outcome)
+    out = result.outcome.to_dict()
     out["controller"] = controller
     if log is not None:
         out["log"] = str(log)

@@ -27,7 +27,7 @@ from cutlab.atomic import remove_dead_temporaries, write_bytes_atomic, write_tex
 from cutlab.config import ConfigError, digest
 from cutlab.documents import Document
 from cutlab.eval.controllers import BASELINE, MPC_VARIANTS, ControllerSpec, check_mpc_base
-from cutlab.eval.jobs import TrialJob, run_jobs
+from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
 from cutlab.eval.tuning import (
     TuningConfig,
     TuningRun,
@@ -312,8 +312,9 @@ def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
     done = total - len(jobs)
     tell(progress, "trials", done, total)
 
-    def finished(row: dict[str, Any]) -> None:
+    def finished(job_row: JobRow) -> None:
         nonlocal done
+        row = job_row.record()
         row["seen"] = row["object"] in seen
         row["trial_file"] = f"{TRIALS}/{row['key']}.mcap"
         row["controller_sha"] = sha_of[row["key"]]

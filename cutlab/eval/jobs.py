@@ -30,6 +30,7 @@ from cutlab.parallel import Backend, run_unordered
 from cutlab.paths import sidecar_path
 from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import ObjectClass
+from cutlab.rig.runner import TrialOutcome
 
 
 @dataclass(frozen=True)
@@ -45,18 +46,50 @@ class TrialJob:
     key: str = ""  # the caller's identifier of the job (returned in the row)
 
 
-def _latency_stats(ctrl: Any) -> dict[str, Any]:
-    steps = getattr(ctrl, "steps", None)
-    if steps is None:
-        return {"mpc_latency_p50_ms": math.nan, "mpc_latency_p99_ms": math.nan, "mpc_steps": 0,
-                "mpc_fallbacks": 0, "mpc_stalls": 0, "mpc_escapes": 0}
-    lat = np.array([s.latency_s for s in steps], dtype=float) * 1e3
-    return {"mpc_latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else math.nan,
-            "mpc_latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else math.nan,
-            "mpc_steps": len(steps),
-            "mpc_fallbacks": int(sum(s.fallback for s in steps)),
-            "mpc_stalls": int(sum(s.stall for s in steps)),
-            "mpc_escapes": int(sum(s.escape for s in steps))}
+@dataclass(frozen=True)
+class MpcStepStats:
+    """The MPC's per-step statistics over a trial (NaN latencies and zero counts for a controller
+    without MPC steps): median and 99th-percentile plan latency (ms), steps, fallbacks to the
+    safe action, detected stalls, stall escapes."""
+
+    latency_p50_ms: float = math.nan
+    latency_p99_ms: float = math.nan
+    steps: int = 0
+    fallbacks: int = 0
+    stalls: int = 0
+    escapes: int = 0
+
+    @classmethod
+    def of(cls, ctrl: Any) -> MpcStepStats:
+        steps = getattr(ctrl, "steps", None)
+        if steps is None:
+            return cls()
+        lat = np.array([s.latency_s for s in steps], dtype=float) * 1e3
+        return cls(latency_p50_ms=float(np.percentile(lat, 50)) if lat.size else math.nan,
+                   latency_p99_ms=float(np.percentile(lat, 99)) if lat.size else math.nan,
+                   steps=len(steps), fallbacks=int(sum(s.fallback for s in steps)),
+                   stalls=int(sum(s.stall for s in steps)), escapes=int(sum(s.escape for s in steps)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """As results.parquet's columns name them (``mpc_latency_p50_ms``, ``mpc_steps``, ...)."""
+        return {f"mpc_{f.name}": getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+@dataclass(frozen=True)
+class JobRow:
+    """A finished trial job: the caller's key, the controller's name, the trial's outcome and the
+    MPC's step statistics."""
+
+    key: str
+    controller: str
+    outcome: TrialOutcome
+    mpc: MpcStepStats
+
+    def record(self) -> dict[str, Any]:
+        """The row as JSON data, as results.parquet and the tuning journal hold it: ``key``,
+        ``controller``, the outcome's fields, the MPC's statistics."""
+        return {"key": self.key, "controller": self.controller, **self.outcome.to_dict(),
+                **self.mpc.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -64,7 +97,7 @@ class JobOutput:
     """What a worker sends back: the results row, and the trial's log and MPC sidecar as bytes
     (the driver writes them: workers may run on machines that cannot see its folders)."""
 
-    row: dict[str, Any]
+    row: JobRow
     log: bytes | None = None
     sidecar: bytes | None = None
 
@@ -103,8 +136,7 @@ def run_job(job: TrialJob, context: JobContext | None = None) -> JobOutput:
     obj = (context.classes[(job.object, job.objects_files)] if context is not None
            else get_object(job.object, job.objects_files))
     res = run_trial(obj, ctrl, job.seed, job.rig)
-    row: dict[str, Any] = {"key": job.key, "controller": job.controller.name, **res.outcome,
-                           **_latency_stats(ctrl)}
+    row = JobRow(job.key, job.controller.name, res.outcome, MpcStepStats.of(ctrl))
     if job.log_path is None:
         return JobOutput(row)
     sidecar = None
@@ -128,13 +160,13 @@ def _save(job: TrialJob, out: JobOutput) -> None:
 
 
 def run_jobs(jobs: Iterable[TrialJob], backend: Backend | None = None,
-             on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+             on_done: Callable[[JobRow], None] | None = None) -> list[JobRow]:
     """Run jobs on ``backend`` (default: a process per core) and return their rows in completion
     order; each job's log is written here as it finishes, then ``on_done(row)`` is called (it may
     persist the row, so a killed run keeps every finished trial)."""
     jobs = list(jobs)
     backend = backend or Backend()
-    rows: list[dict[str, Any]] = []
+    rows: list[JobRow] = []
     context = JobContext.of(jobs, ship=backend.name == "ray")
     done = run_unordered(run_job, jobs, backend, shared=context, one_thread=True)
     for i, out in done:

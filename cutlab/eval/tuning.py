@@ -38,7 +38,7 @@ from cutlab.config import ConfigError, digest, with_overrides
 from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.eval.controllers import ControllerSpec
-from cutlab.eval.jobs import TrialJob, run_jobs
+from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.progress import Progress, tell
@@ -353,9 +353,9 @@ def _search(kind: str, groups: dict[str, _Group], cfg: TuningConfig, run: Tuning
 
     done = total = 0
 
-    def finished(row: dict[str, Any]) -> None:
+    def finished(row: JobRow) -> None:
         nonlocal done
-        pending[row["key"].split("/")[0]][1].add(row)
+        pending[row.key.split("/")[0]][1].add(row.record())
         done += 1
         tell(progress, phase, done, total)
 

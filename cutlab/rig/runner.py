@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -25,11 +26,62 @@ from cutlab.trial import TrialRecord
 RIG_VERSION = "1"
 
 
+@dataclass(frozen=True)
+class TrialOutcome:
+    """What one trial came to (DESIGN.md's outcome metrics).
+
+    Attributes:
+        object, seed: the class and the instance seed.
+        completed: cut through; ``outcome``: "cut_through", "time_limit", "protective_stop" or
+            "numerical_fault".
+        cut_time_s: s from first contact to cut-through (None: not through).
+        cutting_rate_mm_s: the height cut over the time from first contact (an incomplete trial:
+            the depth reached over its time in contact).
+        cut_depth_mm, object_height_mm: depth reached and the instance's height (mm).
+        contact_time_s: s of first contact (None: never touched).
+        peak_force_n: peak |F_s| (N); critical_time_s: s spent above the critical force.
+        protective_stops: the supervisor's stops.
+        stopped_early_s: when a stalled trial was ended early (None: it ran to its end).
+        depth_fraction: the share of the height cut (1 for a completion).
+        time_to_90_s: s from first contact to 90 % of the height (None: never reached).
+        reference_force_p95_n: 95th percentile of the commanded |F_r| from first contact on (N).
+        sim_time_s: simulated time (s); wall_time_s: its wall-clock time (s), None until the trial
+            has ended (the trial's log holds its outcome without it: logs of a trial are
+            byte-identical, run after run).
+    """
+
+    object: str
+    seed: int
+    completed: bool
+    outcome: str
+    cut_time_s: float | None
+    cutting_rate_mm_s: float
+    cut_depth_mm: float
+    object_height_mm: float
+    contact_time_s: float | None
+    peak_force_n: float
+    critical_time_s: float
+    protective_stops: int
+    stopped_early_s: float | None
+    depth_fraction: float
+    time_to_90_s: float | None
+    reference_force_p95_n: float
+    sim_time_s: float
+    wall_time_s: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON data: every field by name (``wall_time_s`` once measured)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if self.wall_time_s is None:
+            del out["wall_time_s"]
+        return out
+
+
 @dataclass
 class TrialResult:
-    """Outcome metrics (JSON-ready) and the recorded signals of one trial."""
+    """The outcome and the recorded signals of one trial."""
 
-    outcome: dict[str, Any]
+    outcome: TrialOutcome
     record: TrialRecord
     mjcf: str
     log_sha256: str | None = None
@@ -177,9 +229,9 @@ class TrialSession:
                log_path: str | Path | None = None) -> TrialResult:
         """The trial's outcome and record (and log): call once :meth:`apply` has returned True."""
         k, dt, config, physics = self.steps, self.dt, self.config, self.physics
-        outcome = {"object": self.object_class.name, "seed": self.seed, **self.task.results(physics)}
-        outcome.update(_progress_metrics(outcome, self.cut_depth[:k], self.f_ref[:k], dt))
-        outcome["sim_time_s"] = (k - 1) * dt
+        metrics = {"object": self.object_class.name, "seed": self.seed, **self.task.results(physics)}
+        metrics.update(_progress_metrics(metrics, self.cut_depth[:k], self.f_ref[:k], dt))
+        outcome = TrialOutcome(**metrics, sim_time_s=(k - 1) * dt)
         record = TrialRecord(
             t_ns=np.round(np.arange(k) * dt * 1e9).astype(np.int64),
             position=self.pos[:k],
@@ -204,7 +256,7 @@ class TrialSession:
                 "rig_version": RIG_VERSION,
                 "cutlab_version": __version__,
                 "tare_time_s": self.t_offset,
-                "outcome": dict(outcome),
+                "outcome": outcome.to_dict(),
             },
         )
         # Controllers with per-step diagnostics (the MPC's latency, cost, fallbacks) log them as aux
@@ -220,5 +272,5 @@ class TrialSession:
             from cutlab.logs.trial_mcap import write_trial
 
             result.log_sha256 = write_trial(log_path, record, mjcf=physics.mjcf)
-        outcome["wall_time_s"] = time.perf_counter() - self.wall0
+        result.outcome = dataclasses.replace(outcome, wall_time_s=time.perf_counter() - self.wall0)
         return result

@@ -47,8 +47,8 @@ def test_the_rigs_controller_through_the_env_gives_the_rigs_trial():
     # Every outcome metric but the commanded-force one (a velocity action carries no F_r) and the wall time.
     skip = {"wall_time_s", "reference_force_p95_n"}
     assert {k: v for k, v in info["outcome"].items() if k not in skip} == \
-           {k: v for k, v in ref.outcome.items() if k not in skip}
-    assert truncated == (ref.outcome["outcome"] == "time_limit")
+           {k: v for k, v in ref.outcome.to_dict().items() if k not in skip}
+    assert truncated == (ref.outcome.outcome == "time_limit")
 
 
 def test_reference_force_actions_follow_the_admittance_law_and_reward_descent(tmp_path):

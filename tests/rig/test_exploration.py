@@ -84,7 +84,7 @@ def test_a_reference_trial_cuts_and_logs_its_policy():
     res = run_trial(get_object("zucchini"), ctrl, 0, RigConfig(time_limit=6.0))
     meta = res.record.metadata["controller"]
     assert meta["name"] == "reference" and meta["params"]["seed"] == 3
-    assert res.outcome["cut_depth_mm"] > 2.0  # it reached the object and cut into it
+    assert res.outcome.cut_depth_mm > 2.0  # it reached the object and cut into it
     taken = ctrl.takeover
     assert taken is not None
     f = res.record.reference_force[taken:]

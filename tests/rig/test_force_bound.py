@@ -27,4 +27,4 @@ def test_a_bounded_baseline_never_asks_for_more_than_its_bound_and_keeps_the_adm
     assert clipped.sum() > 10
     np.testing.assert_allclose(rec.cmd_vel[clipped, 1:],
                                0.001 * (rec.force[clipped, 1:] - f_bound[clipped, 1:]), atol=1e-12)
-    assert bounded.outcome["reference_force_p95_n"] <= 8.0 * np.sqrt(2) + 1e-9
+    assert bounded.outcome.reference_force_p95_n <= 8.0 * np.sqrt(2) + 1e-9

@@ -48,7 +48,7 @@ def _times(res: TrialResult) -> np.ndarray:
 
 
 def _contact_index(res: TrialResult) -> int:
-    ct = res.outcome["contact_time_s"]
+    ct = res.outcome.contact_time_s
     assert ct is not None, "the knife never touched the object"
     return int(np.argmax(_times(res) >= ct - 1e-9))
 
@@ -96,8 +96,8 @@ def test_force_stays_below_the_protective_stop(k_a):
     assert np.isfinite(f).all()
     # The task's supervisor: |F_s| above stop_force for stop_duration ends the trial. Compliance
     # only yields to force (K_a F_s moves the arm along F_s), so no gain in range may trip it.
-    assert res.outcome["outcome"] == "time_limit"
-    assert res.outcome["protective_stops"] == 0
+    assert res.outcome.outcome == "time_limit"
+    assert res.outcome.protective_stops == 0
     longest, run = 0, 0
     for above in f > CONFIG.stop_force:
         run = run + 1 if above else 0

@@ -107,7 +107,7 @@ def test_admittance_loop_is_stable_on_the_stiffest_material_at_the_largest_gain(
     rec = res.record
     late = rec.t_ns > 4e9
     fz, uz = rec.force[late, 2], rec.cmd_vel[late, 2]
-    assert res.outcome["outcome"] == "time_limit"
+    assert res.outcome.outcome == "time_limit"
     assert abs(fz.mean() - 8.0) < 0.2
     assert fz.std() < 2.5 * config.sensor.force_noise  # only the sensor's own noise
     assert np.abs(np.diff(uz)).max() < 3e-3  # m/s per step: no chatter
@@ -118,7 +118,7 @@ def test_sustained_excessive_force_triggers_a_protective_stop():
     cls = block_class(toughness=2.0e4, name="uncuttable")
     config = RigConfig(time_limit=20.0)
     res = run_trial(cls, _PressController(k_a=0.005, f_d=18.0), seed=0, config=config)
-    out = res.outcome
+    out = res.outcome.to_dict()
     assert out["outcome"] == "protective_stop" and out["protective_stops"] == 1
     assert not out["completed"]
     f = np.linalg.norm(res.record.force, axis=1)

@@ -41,14 +41,14 @@ def test_different_seeds_give_different_instances():
 
 
 def test_harder_materials_cut_slower():
-    rate = {n: _run(n).outcome["cutting_rate_mm_s"] for n in ("cake", "cucumber", "potato")}
+    rate = {n: _run(n).outcome.cutting_rate_mm_s for n in ("cake", "cucumber", "potato")}
     assert rate["cake"] > rate["potato"]
     assert rate["cucumber"] > rate["potato"]
 
 
 def test_carrot_is_not_cut_through_with_the_controller_that_cuts_cucumber():
-    cucumber = _run("cucumber").outcome
-    carrot = _run("carrot").outcome
+    cucumber = _run("cucumber").outcome.to_dict()
+    carrot = _run("carrot").outcome.to_dict()
     assert cucumber["completed"]
     assert not carrot["completed"]
     assert carrot["outcome"] in ("time_limit", "protective_stop")
@@ -59,14 +59,14 @@ def test_carrot_is_not_cut_through_with_the_controller_that_cuts_cucumber():
     "the fit softened the task-design core (x0.39, toughness_scale 1/18); in 60 s the knife now "
     "reaches ~81 % of the height, past the core's lower edge at the centre (72.5 %)"))
 def test_carrot_stalls_at_its_core():
-    carrot = _run("carrot").outcome
+    carrot = _run("carrot").outcome.to_dict()
     # The core spans 27.5-72.5 % of the height at the centre: a stall above 80 % is not the core's.
     assert carrot["cut_depth_mm"] < 0.8 * carrot["object_height_mm"]
 
 
 @pytest.mark.parametrize("name", ["cake", "cucumber"])
 def test_default_controller_cuts_cake_and_cucumber_through(name):
-    out = _run(name, seed=3).outcome
+    out = _run(name, seed=3).outcome.to_dict()
     assert out["completed"] and out["outcome"] == "cut_through"
     assert out["protective_stops"] == 0
 
@@ -74,7 +74,7 @@ def test_default_controller_cuts_cake_and_cucumber_through(name):
 @pytest.mark.parametrize("name", BUILTIN_NAMES)
 def test_every_class_runs_a_short_trial_and_is_named_in_the_mjcf(name):
     res = _run(name, seed=0, time_limit=4.0)
-    assert res.outcome["outcome"] != "numerical_fault"
+    assert res.outcome.outcome != "numerical_fault"
     assert np.isfinite(res.record.force).all() and np.isfinite(res.record.position).all()
     assert '<mujoco model="cutlab_rig">' in res.mjcf
     for layer in OBJECTS[name].layers:
@@ -101,8 +101,8 @@ def test_every_model_element_is_named():
 def test_halving_the_timestep_changes_cut_time_and_peak_force_by_under_5_percent(name):
     """Means over three seeds: single stick-slip events shift with the step, the physics must not."""
     seeds = (1, 2, 3)
-    a = [_run(name, seed=s).outcome for s in seeds]
-    b = [_run(name, seed=s, physics_rate=2000.0).outcome for s in seeds]
+    a = [_run(name, seed=s).outcome.to_dict() for s in seeds]
+    b = [_run(name, seed=s, physics_rate=2000.0).outcome.to_dict() for s in seeds]
     assert [o["outcome"] for o in a] == [o["outcome"] for o in b]
     key = "cut_time_s" if all(o["completed"] for o in a) else "cut_depth_mm"
     for k in (key, "peak_force_n"):
@@ -116,8 +116,8 @@ def test_a_stalled_trial_ends_early_with_the_outcome_and_rate_of_the_full_trial(
     the cut has advanced < 0.2 mm in 5 s, and reports what the full 60 s trial reports. The creep
     it skips is what a stalled cut keeps doing: less than the threshold per window, so at most
     stall_progress per window of the time that was left."""
-    full = _run("carrot").outcome
-    early = _run("carrot", stall_window=5.0).outcome
+    full = _run("carrot").outcome.to_dict()
+    early = _run("carrot", stall_window=5.0).outcome.to_dict()
     assert full["stopped_early_s"] is None and early["stopped_early_s"] is not None
     assert early["sim_time_s"] < 0.8 * full["sim_time_s"]
     assert early["outcome"] == full["outcome"] == "time_limit" and not early["completed"]
@@ -128,8 +128,8 @@ def test_a_stalled_trial_ends_early_with_the_outcome_and_rate_of_the_full_trial(
 
 
 def test_a_trial_that_keeps_cutting_is_not_stopped():
-    a = _run("zucchini", stall_window=5.0).outcome
-    b = _run("zucchini").outcome
+    a = _run("zucchini", stall_window=5.0).outcome.to_dict()
+    b = _run("zucchini").outcome.to_dict()
     assert a["stopped_early_s"] is None and a["outcome"] == "cut_through"
     a.pop("wall_time_s"), b.pop("wall_time_s")
     assert a == b
