@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from cutlab.config import ConfigError
-from cutlab.errors import InputError
 
 BACKENDS = ("process", "ray")
 #: Times Ray reruns a task whose worker process or node died (not one that raised).
@@ -155,7 +154,7 @@ def ray_ready(backend: Backend) -> Any:
     try:
         import ray
     except ImportError:
-        raise InputError("--backend ray: Ray is not installed (pip install 'cutlab[ray]')") from None
+        raise ConfigError("backend", " = 'ray': Ray is not installed (pip install 'cutlab[ray]')") from None
     if not ray.is_initialized():
         kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
         if backend.address is None:
@@ -165,8 +164,8 @@ def ray_ready(backend: Backend) -> Any:
         try:
             ray.init(**kwargs)
         except ConnectionError as exc:
-            raise InputError(f"--address {backend.address}: no Ray cluster there ({exc}); start one "
-                             "with 'ray start --head'") from None
+            raise ConfigError("address", f" = {backend.address}: no Ray cluster there ({exc}); start one "
+                              "with 'ray start --head'") from None
     return ray
 
 

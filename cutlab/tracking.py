@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 from cutlab.config import ConfigError, to_table
-from cutlab.errors import InputError
 from cutlab.paths import Home
 
 #: Tracking backends: "none" (the default) or "mlflow".
@@ -86,11 +85,11 @@ def ready(cfg: TrackingConfig) -> TrackingConfig:
         try:
             import mlflow.tracking  # noqa: F401
         except ImportError:
-            raise InputError(_MISSING) from None
+            raise ConfigError("tracking.backend", _MISSING) from None
     return cfg
 
 
-_MISSING = "--track mlflow needs MLflow: pip install 'cutlab[track]'"
+_MISSING = " = 'mlflow': MLflow is not installed (pip install 'cutlab[track]')"
 
 
 def tracking_uri(home: Home, cfg: TrackingConfig) -> str:
@@ -116,7 +115,7 @@ def _client(home: Home, cfg: TrackingConfig) -> tuple[Any, str, str]:
     try:
         from mlflow.tracking import MlflowClient
     except ImportError:
-        raise InputError(_MISSING) from None
+        raise ConfigError("tracking.backend", _MISSING) from None
     uri = tracking_uri(home, cfg)
     client = MlflowClient(tracking_uri=uri)
     exp = client.get_experiment_by_name(cfg.experiment)

@@ -174,9 +174,10 @@ def _read_episodes(store: Any, ids: Sequence[str], objects: dict[str, str], cfg:
                 skipped.append(tid)
                 tell(progress, "reading trials", i + 1, len(ids))
                 continue
-            raise InputError(f"trial {tid} ({path}): no logged reference force, the episodes' action; "
-                             "leave such trials out with --skip-no-action, or export a version without "
-                             "it (`cutlab dataset create --from ... --exclude`)")
+            raise ConfigError("export.skip_no_action", f" is off and trial {tid} ({path}) has no logged "
+                              "reference force, the episodes' action: turn it on to leave such trials "
+                              "out, or export a version without them (`cutlab dataset create --from ... "
+                              "--exclude`)")
         r = resample(log, fps)
         if len(r) < 1:
             raise InputError(f"trial {tid} ({path}): ee_pose and wrench do not overlap in time")

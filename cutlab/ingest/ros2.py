@@ -424,7 +424,7 @@ def _tf_pose(name: str, found: dict[str, _Topic], frames: tuple[str, str]) -> tu
     """The pose of ``frames[1]`` in ``frames[0]`` from every TFMessage topic (/tf, /tf_static)."""
     batches = [p for t in found.values() if t.type == TF_TYPE and not t.mixed for p in t.parts]
     if not batches:
-        raise InputError(f"{name}: --tf {frames[0]}:{frames[1]}: the recording has no "
+        raise InputError(f"{name}: the pose of {frames[1]} in {frames[0]} asked for: the recording has no "
                          f"{TF_TYPE} topic (topics: {_listing(found)})")
     for b in batches:
         if b.error:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.trial import Series
 
@@ -171,5 +172,5 @@ def parse_frames(text: str) -> tuple[str, str]:
     parent, sep, child = text.partition(":")
     parent, child = parent.strip().lstrip("/"), child.strip().lstrip("/")
     if not sep or not parent or not child or parent == child:
-        raise InputError(f"--tf {text!r}: expected PARENT:CHILD, two different frame names")
+        raise ConfigError("ingest.tf", f" = {text!r}: expected PARENT:CHILD, two different frame names")
     return parent, child

@@ -12,7 +12,7 @@ import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
-from cutlab.errors import InputError
+from cutlab.config import ConfigError
 from cutlab.model.runs import DONE, RunDoc, create_run, find_run
 from cutlab.model.stages import RunConfig
 from cutlab.paths import Home
@@ -24,9 +24,10 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     try:
         seeds = tuple(dict.fromkeys(int(x) for x in text.split(",") if x.strip()))
     except ValueError:
-        raise InputError(f"--seeds {text!r}: expected comma-separated integers, e.g. 0,1,2") from None
+        raise ConfigError("train.seeds", f" = {text!r}: expected comma-separated integers, "
+                          "e.g. 0,1,2") from None
     if not seeds or min(seeds) < 0:
-        raise InputError(f"--seeds {text!r}: expected one or more non-negative integers")
+        raise ConfigError("train.seeds", f" = {text!r}: expected one or more non-negative integers")
     return seeds
 
 

@@ -399,7 +399,7 @@ def test_replicas_train_one_run_per_seed_and_are_found_again(home: Home):
     assert [d.run_id for d in again] == [docs[1].run_id, docs[0].run_id]  # found, not retrained
     assert parse_seeds("2, 0,2") == (2, 0)
     for bad in ("", "a", "-1"):
-        with pytest.raises(InputError, match="--seeds"):
+        with pytest.raises(InputError, match=r"train\.seeds"):
             parse_seeds(bad)
 
 
