@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from cutlab.config import ConfigError, to_table
+from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
 #: Tracking backends: "none" (the default) or "mlflow".
@@ -77,16 +78,47 @@ class TrackedRun:
     cutlab_id: str
 
 
+#: Tracking URI schemes MLflow's client takes (a bare path is a file store).
+URI_SCHEMES = ("file", "sqlite", "http", "https", "postgresql", "mysql", "mssql", "databricks")
+
+
+class TrackingError(CutlabError):
+    """Tracking failed after the command's own work was saved (exit code 1)."""
+
+
 def ready(cfg: TrackingConfig) -> TrackingConfig:
-    """``cfg`` validated, its backend importable: checked before a command's long work, so that a
-    campaign does not run for an hour to fail at tracking it."""
+    """``cfg`` validated, its backend importable and its URI of a scheme MLflow takes: checked
+    before a command's long work, so that a campaign does not run for an hour to fail at tracking it."""
     cfg = cfg.validate()
+    if cfg.backend == "mlflow" and cfg.uri is not None:
+        scheme = cfg.uri.split("://", 1)[0].split("+", 1)[0] if "://" in cfg.uri else ""
+        if scheme and scheme not in URI_SCHEMES:
+            raise ConfigError("tracking.uri", f" = {cfg.uri!r}: MLflow takes {', '.join(URI_SCHEMES)} URIs "
+                              "(or a folder path)")
+    if cfg.backend == "mlflow" and cfg.uri is not None and cfg.uri.startswith(("http://", "https://")):
+        _probe(cfg.uri)
     if cfg.backend == "mlflow":
         try:
             import mlflow.tracking  # noqa: F401
         except ImportError:
             raise ConfigError("tracking.backend", _MISSING) from None
     return cfg
+
+
+def _probe(uri: str, timeout_s: float = 5.0) -> None:
+    """An MLflow server answers at ``uri`` (its ``/health``): asked once, before the work, because
+    MLflow's client retries an unreachable server for minutes."""
+    import urllib.error
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=timeout_s):
+            pass
+    except urllib.error.HTTPError:
+        return  # something answers (a proxy, a server without /health): MLflow's client says more
+    except (urllib.error.URLError, OSError, ValueError) as exc:
+        reason = getattr(exc, "reason", exc)
+        raise ConfigError("tracking.uri", f" = {uri!r}: no MLflow server answers there ({reason})") from None
 
 
 _MISSING = " = 'mlflow': MLflow is not installed (pip install 'cutlab[track]')"
@@ -97,14 +129,22 @@ def tracking_uri(home: Home, cfg: TrackingConfig) -> str:
 
 
 @contextlib.contextmanager
-def _quiet() -> Iterator[None]:
-    """MLflow's store migrations log INFO lines (alembic) on first use: not the user's business."""
+def _quiet(uri: str, saved: Path) -> Iterator[None]:
+    """MLflow's store migrations log INFO lines (alembic) on first use: not the user's business. A
+    failure of the store (unreachable, refusing) is a :class:`TrackingError` saying that what the
+    command made is saved in ``saved``."""
+    from mlflow.exceptions import MlflowException
+
     loggers = [logging.getLogger(n) for n in ("alembic", "mlflow")]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
         lg.setLevel(logging.WARNING)
     try:
         yield
+    except (MlflowException, OSError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise TrackingError(f"tracking in MLflow at {uri} failed ({type(exc).__name__}: {first}); "
+                            f"{saved} is saved: the same command again tracks it") from None
     finally:
         for lg, level in zip(loggers, levels, strict=True):
             lg.setLevel(level)
@@ -182,7 +222,7 @@ def track_training(home: Home, run_dir: Path, cfg: TrackingConfig) -> TrackedRun
     if not cfg.enabled:
         return None
     doc = RunDoc.load(run_dir)
-    with _quiet():
+    with _quiet(tracking_uri(home, cfg), run_dir):
         client, exp_id, uri = _client(home, cfg)
         run_id = _fresh_run(client, exp_id, "training", doc.run_id,
                             {"cutlab.dataset": doc.dataset.ref, "cutlab.status": doc.status})
@@ -220,7 +260,7 @@ def track_campaign(home: Home, folder: Path, cfg: TrackingConfig) -> TrackedRun 
         return None
     doc = CampaignDoc.load(folder)
     results = load_results(folder)
-    with _quiet():
+    with _quiet(tracking_uri(home, cfg), folder):
         client, exp_id, uri = _client(home, cfg)
         run_id = _fresh_run(client, exp_id, "campaign", folder.name, {"cutlab.runs": ",".join(doc.runs)})
         params = _flat("", to_table(doc.protocol), {})
@@ -238,5 +278,5 @@ def track_campaign(home: Home, folder: Path, cfg: TrackingConfig) -> TrackedRun 
     return TrackedRun(uri, cfg.experiment, run_id, "campaign", folder.name)
 
 
-__all__ = ["BACKENDS", "TrackedRun", "TrackingConfig", "ready", "track_campaign", "track_training",
-           "tracking_uri"]
+__all__ = ["BACKENDS", "URI_SCHEMES", "TrackedRun", "TrackingConfig", "TrackingError", "ready",
+           "track_campaign", "track_training", "tracking_uri"]

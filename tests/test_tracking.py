@@ -107,6 +107,14 @@ def test_off_bad_and_missing(trained, monkeypatch):
     res = CliRunner().invoke(app, ["--home", str(home.root), "train", "--resume", run_dir.name,
                                    "--track", "wandb"])
     assert res.exit_code == 2 and "--track" in res.output and "wandb" in res.output
+    cli = ["--home", str(home.root), "train", "--resume", run_dir.name, "--track", "mlflow", "--track-uri"]
+    res = CliRunner().invoke(app, [*cli, "foo://x"])
+    assert res.exit_code == 2 and "--track-uri" in res.output and "foo://x" in res.output
+    res = CliRunner().invoke(app, [*cli, "http://127.0.0.1:9"])  # nothing listens on the discard port
+    assert res.exit_code == 2 and "no MLflow server answers there" in res.output
+    # A store that fails after the work: exit 1, the run named as saved, no traceback.
+    res = CliRunner().invoke(app, [*cli, "sqlite:////proc/no-such/mlflow.db"])
+    assert res.exit_code == 1 and f"{run_dir} is saved" in res.output and "Traceback" not in res.output
     monkeypatch.setitem(sys.modules, "mlflow.tracking", None)  # MLflow not installed
     with pytest.raises(InputError, match=r"pip install 'cutlab\[track\]'"):
         track_training(home, run_dir, MLFLOW)

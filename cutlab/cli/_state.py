@@ -57,7 +57,8 @@ _FLAGS = {"preprocess.rate_hz": "--rate", "preprocess.input_kind": "--input",
           "tuning.candidates": "--tuning-candidates", "tuning.seeds": "--tuning-seeds",
           "tuning.method": "--tuning-method", "tuning.eta": "--tuning-eta",
           "train.stages": "--stages", "dataset.source": "--source", "preprocessing": "--pre HASH",
-          "campaign.runs": "--run", "tracking.backend": "--track", "export.fps": "--fps",
+          "campaign.runs": "--run", "tracking.backend": "--track", "tracking.uri": "--track-uri",
+          "export.fps": "--fps",
           "export.skip_no_action": "--skip-no-action", "train.seeds": "--seeds", "ingest.tf": "--tf",
           "backend": "--backend", "workers": "--workers", "address": "--address"}
 #: Config sections set by KEY=VALUE options.
