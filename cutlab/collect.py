@@ -227,8 +227,8 @@ def _check_folder(config: CollectConfig) -> None:
         for key, a, b in (("seed", theirs.seed, mine.seed), ("ranges", theirs.ranges, mine.ranges),
                           ("rig", theirs.rig_config(), mine.rig), ("policy", theirs.policy, mine.policy)):
             if a != b:
-                raise InputError(f"{config.out}: holds a collection with another {key}; use another --out "
-                                 "folder")
+                raise ConfigError("collect.out", f" = {config.out}: holds a collection with another {key}; "
+                                  "collect into another folder")
         return
     mine.save(config.out)
 

@@ -60,6 +60,7 @@ _FLAGS = {"preprocess.rate_hz": "--rate", "preprocess.input_kind": "--input",
           "campaign.runs": "--run", "tracking.backend": "--track", "tracking.uri": "--track-uri",
           "export.fps": "--fps",
           "export.skip_no_action": "--skip-no-action", "train.seeds": "--seeds", "ingest.tf": "--tf",
+          "train.cv": "--cv", "home": "--home",
           "backend": "--backend", "workers": "--workers", "address": "--address"}
 #: Config sections set by KEY=VALUE options.
 _ASSIGNED = {"rig": "--param KEY=VALUE", "controller": "--param controller.KEY=VALUE",

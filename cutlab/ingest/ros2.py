@@ -43,6 +43,7 @@ import numpy as np
 import yaml
 
 from cutlab.atomic import sha256_file
+from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.ingest.generic import aux_series_name, decode_generic, join_generic
 from cutlab.ingest.tf import TF_TYPE, TfTree, decode_tf
@@ -509,7 +510,7 @@ def read_ros2(
                 raise InputError(f"{name}: topic {topic} for aux '{aux_name}' is a {found[topic].type}, "
                                  "a role's type: map it as a role (--topic-map)")
         if tf_frames is not None and "ee_pose" in topic_map:
-            raise InputError(f"{name}: the pose comes from the topic map or from --tf, not both")
+            raise ConfigError("ingest.tf", f" and the topic map both give {name}'s pose: give one of them")
         roles = _assign_roles(name, found, topic_map, pose_from_tf=tf_frames is not None)
         decoded = {role: _decode_role(name, role, found[topic]) for role, topic in roles.items()}
         if tf_frames is not None:

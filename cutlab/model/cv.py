@@ -6,8 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from cutlab.config import ConfigError
 from cutlab.documents import Document
-from cutlab.errors import InputError
 from cutlab.model.evaluate import EvaluationDoc, RmseTable, mean_table
 from cutlab.model.runs import DONE, INTERRUPTED, RUNNING, CvRef, RunDoc, StageRecord, new_run_dir, new_run_doc
 from cutlab.model.stages import RunConfig
@@ -53,8 +53,8 @@ def create_cv(home: Home, folder: Path, config: RunConfig, stages: tuple[str, ..
     manifest = Manifest.load(folder)
     k = manifest.k_folds
     if k is None:
-        raise InputError(f"{manifest.dataset} {folder.name}: not a k-fold preprocessing (--cv needs "
-                         "`cutlab preprocess NAME --folds K`)")
+        raise ConfigError("train.cv", f" is on and {manifest.dataset} {folder.name} is not a k-fold "
+                          "preprocessing (cross-validation needs `cutlab preprocess NAME --folds K`)")
     run_dir = new_run_dir(home, name or manifest.dataset.split("@")[0])
     for i in range(k):
         fdoc = new_run_doc(home, f"{run_dir.name}-fold{i}", folder, manifest, config, stages, fold=i)

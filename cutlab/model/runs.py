@@ -13,6 +13,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from cutlab.config import ConfigError
 from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.model.stages import RunConfig
@@ -182,8 +183,9 @@ def create_run(home: Home, folder: Path, config: RunConfig, stages: tuple[str, .
     weights instead of the seed's initialisation."""
     manifest = Manifest.load(folder)
     if manifest.k_folds is not None:
-        raise InputError(f"{manifest.dataset} {folder.name}: a k-fold preprocessing; train it with --cv "
-                         "(one model per fold) or preprocess with --split for train/val splits")
+        raise ConfigError("train.cv", f" is off and {manifest.dataset} {folder.name} is a k-fold "
+                          "preprocessing: turn it on (one model per fold), or preprocess with a "
+                          "train/val split")
     for split in ("train", "val"):
         if split not in manifest.splits:
             raise InputError(f"{manifest.dataset} {folder.name}: no {split!r} split (preprocess with a "

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from cutlab.config import ConfigError
 from cutlab.errors import CutlabError, InputError
 from cutlab.logs.trial_mcap import read_log
 from cutlab.paths import Home, check_name, is_trial_id
@@ -102,7 +103,7 @@ def rebuild_catalog(home: Home, progress: Progress | None = None) -> RebuildResu
             cannot be read (nothing has been moved then).
     """
     if not home.trials.is_dir():
-        raise InputError(f"{home.root}: no trial store here (no {home.trials}); check --home")
+        raise ConfigError("home", f" = {home.root}: no trial store here (no {home.trials})")
     labels = read_labels(home.labels)
     docs = _version_docs(home)
     files = sorted(p for p in home.trials.glob("*/*.mcap")

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cutlab.atomic import pid_alive, rename_into_place, sha256_file
+from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.paths import Home, is_trial_id
 from cutlab.store.catalog import Catalog, TrialRow
@@ -29,8 +30,8 @@ def require_store(home: Home) -> Home:
     """``home``, which must hold a trial store: a command that only reads one (or builds on its
     datasets) must not answer a mistyped ``--home`` with a new, empty store."""
     if not home.catalog.exists():
-        raise InputError(f"{home.root}: no trial store here (no {home.catalog.relative_to(home.root)}); "
-                         "check --home (`cutlab ingest` makes one)")
+        raise ConfigError("home", f" = {home.root}: no trial store here (no "
+                          f"{home.catalog.relative_to(home.root)}; `cutlab ingest` makes one)")
     return home
 
 

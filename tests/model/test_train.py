@@ -315,7 +315,7 @@ def test_cross_validation_by_fold(tmp_path: Path):
     folder = synthetic_kfold_pre(tmp_path / "datasets" / "syn" / "v1" / "pre-111111111111", k=3)
     home = Home(tmp_path)
     mcfg, tcfg = load_config(None, 4, {**FAST, "ae_epochs": 2, "single_epochs": 2, "full_epochs": 2})
-    with pytest.raises(InputError, match="--cv"):
+    with pytest.raises(InputError, match=r"train\.cv is off"):
         create_run(home, folder, mcfg, tcfg, STAGES, "x")
     with pytest.raises(InputError, match="not a k-fold"):
         synthetic_pre(tmp_path / "plain")
