@@ -218,7 +218,7 @@ def track_training(home: Home, run_dir: Path, cfg: TrackingConfig) -> TrackedRun
     from cutlab.model.evaluate import EvaluationDoc
     from cutlab.model.runs import DONE, RunDoc
 
-    cfg = cfg.validate()
+    cfg = ready(cfg)  # installed, reachable: before any MLflow import below
     if not cfg.enabled:
         return None
     doc = RunDoc.load(run_dir)
@@ -255,7 +255,7 @@ def track_campaign(home: Home, folder: Path, cfg: TrackingConfig) -> TrackedRun 
     from cutlab.eval.campaign import CampaignDoc, summary_table
     from cutlab.eval.campaigns import load_results
 
-    cfg = cfg.validate()
+    cfg = ready(cfg)
     if not cfg.enabled:
         return None
     doc = CampaignDoc.load(folder)
