@@ -26,7 +26,7 @@ import math
 import tomllib
 import types
 import typing
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -87,6 +87,25 @@ def parse_assignments(items: Iterable[str], where: str = "--param") -> dict[str,
             raise InputError(f"{where} {item!r}: expected KEY=VALUE")
         out[key.strip()] = parse_value(value.strip())
     return out
+
+
+def flatten(table: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested tables as dotted keys, the inverse of :func:`nest`: ``{"robot": {"force_limit": 25}}``
+    -> ``{"robot.force_limit": 25}`` (keys under ``prefix.`` when given); a value that is no table
+    is ``{prefix: value}``."""
+    if not isinstance(table, Mapping):
+        return {prefix: table}
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
+def differing(tables: Sequence[Mapping[str, Any]]) -> dict[str, list[Any]]:
+    """The keys of flat tables whose values differ between them (a key one lacks counts as None),
+    sorted, each with its value per table."""
+    keys = sorted(set().union(*tables)) if tables else []
+    return {k: [t.get(k) for t in tables] for k in keys if len({repr(t.get(k)) for t in tables}) > 1}
 
 
 def nest(flat: Mapping[str, Any]) -> dict[str, Any]:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cutlab.config import ConfigError, to_table
+from cutlab.config import ConfigError, flatten, to_table
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
@@ -167,14 +167,11 @@ def _client(home: Home, cfg: TrackingConfig) -> tuple[Any, str, str]:
     return client, client.create_experiment(cfg.experiment, artifact_location=location), uri
 
 
-def _flat(prefix: str, value: Any, out: dict[str, str]) -> dict[str, str]:
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _flat(f"{prefix}.{k}" if prefix else str(k), v, out)
-    else:
-        text = ",".join(str(v) for v in value) if isinstance(value, list | tuple) else str(value)
-        out[prefix] = text[:_PARAM_LIMIT]
-    return out
+def _params(table: Any) -> dict[str, str]:
+    """A nested table as MLflow params: dotted keys, values as text (lists comma-joined), each
+    within MLflow's length limit."""
+    return {k: (",".join(str(x) for x in v) if isinstance(v, list | tuple) else str(v))[:_PARAM_LIMIT]
+            for k, v in flatten(table).items()}
 
 
 def _fresh_run(client: Any, exp_id: str, kind: str, cutlab_id: str, tags: dict[str, str]) -> str:
@@ -226,7 +223,7 @@ def track_training(home: Home, run_dir: Path, cfg: TrackingConfig) -> TrackedRun
         client, exp_id, uri = _client(home, cfg)
         run_id = _fresh_run(client, exp_id, "training", doc.run_id,
                             {"cutlab.dataset": doc.dataset.ref, "cutlab.status": doc.status})
-        params = _flat("", to_table(doc.config), {})
+        params = _params(to_table(doc.config))
         d = doc.dataset
         params.update({"dataset.ref": d.ref, "dataset.pre": d.pre, "dataset.input": str(d.input),
                        "dataset.block_size": str(d.block_size), "dataset.rate_hz": str(d.rate_hz),
@@ -263,7 +260,7 @@ def track_campaign(home: Home, folder: Path, cfg: TrackingConfig) -> TrackedRun 
     with _quiet(tracking_uri(home, cfg), folder):
         client, exp_id, uri = _client(home, cfg)
         run_id = _fresh_run(client, exp_id, "campaign", folder.name, {"cutlab.runs": ",".join(doc.runs)})
-        params = _flat("", to_table(doc.protocol), {})
+        params = _params(to_table(doc.protocol))
         metrics: list[tuple[str, float, int]] = []
         for r in summary_table(results):
             key = f"{r.object}/{r.controller}"

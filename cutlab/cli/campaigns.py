@@ -47,6 +47,7 @@ def campaigns_show(ctx: typer.Context, campaign: Annotated[str, typer.Argument(
         help="Campaign id (or a unique prefix of one); see `cutlab campaigns list`.")]) -> None:
     """A campaign's protocol, tuned controllers, rate table, who was faster, and its files."""
     from cutlab.cli.evaluate import rate_table_lines
+    from cutlab.config import flatten
     from cutlab.eval.campaigns import show_campaign
 
     try:
@@ -68,7 +69,7 @@ def campaigns_show(ctx: typer.Context, campaign: Annotated[str, typer.Argument(
         same = all(v == first for v in per_object.values())
         shown = {"all classes": first} if same else per_object
         for where, params in shown.items():
-            lines.append(f"{key} ({where}): " + ", ".join(f"{k}={v}" for k, v in _scalars(params).items()))
+            lines.append(f"{key} ({where}): " + ", ".join(f"{k}={v}" for k, v in flatten(params).items()))
     lines += rate_table_lines(view.summary, view.faster)
     for label, path in (("report", view.report_html), ("", view.report_md), ("rerun", view.recording)):
         if path is not None:
@@ -81,17 +82,6 @@ def compact_seeds(seeds: tuple[int, ...]) -> str:
     if len(seeds) > 1 and list(seeds) == list(range(seeds[0], seeds[0] + len(seeds))):
         return f"{seeds[0]}..{seeds[-1]}"
     return ", ".join(str(s) for s in seeds)
-
-
-def _scalars(table: dict, prefix: str = "") -> dict:
-    """A nested parameter table flattened to dotted keys (``weights.force=...``)."""
-    out = {}
-    for k, v in table.items():
-        if isinstance(v, dict):
-            out.update(_scalars(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 @app.command("compare")

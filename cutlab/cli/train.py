@@ -196,21 +196,11 @@ def runs_show(ctx: typer.Context, run: Annotated[str, typer.Argument(help="Run i
     emit(ctx, out, "\n".join(lines))
 
 
-def _flat(prefix: str, d: dict) -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flat(key + ".", v))
-        else:
-            out[key] = v
-    return out
-
-
 @runs_app.command("compare")
 def runs_compare(ctx: typer.Context,
                  runs: Annotated[list[str], typer.Argument(help="Two or more run ids.")]) -> None:
     """Runs side by side: the configuration keys that differ, datasets and best val losses."""
+    from cutlab.config import differing, flatten
     from cutlab.model.runs import RunDoc, run_dir_of
 
     try:
@@ -221,9 +211,8 @@ def runs_compare(ctx: typer.Context,
         fail(ctx, exc)
     # The data a run learned from is part of what differs: the preprocessing and its input kind.
     data = [{"pre": d["dataset"].get("pre"), "input": d["dataset"].get("input")} for d in docs]
-    flat = [{**_flat("dataset.", dd), **_flat("", d["config"])} for dd, d in zip(data, docs, strict=True)]
-    keys = sorted(set().union(*flat))
-    differ = {k: [f.get(k) for f in flat] for k in keys if len({repr(f.get(k)) for f in flat}) > 1}
+    differ = differing([{**flatten(dd, "dataset"), **flatten(d["config"])}
+                        for dd, d in zip(data, docs, strict=True)])
     rows = [{"run": d["run_id"], "status": d["status"], "dataset": d["dataset"]["ref"],
              "best_val": {s: v.get("best_val") for s, v in d["stages"].items()}} for d in docs]
     out = {"runs": rows, "config_differences": differ}

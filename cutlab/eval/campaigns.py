@@ -19,7 +19,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from cutlab.config import to_table
+from cutlab.config import differing, flatten, to_table
 from cutlab.errors import InputError
 from cutlab.eval.campaign import RECORDING, RESULTS, TRIALS, CampaignDoc, SummaryRow, summary_table
 from cutlab.eval.controllers import BASELINE, MPC_VARIANTS
@@ -105,16 +105,16 @@ def _planned(doc: CampaignDoc) -> int:
     return len(doc.objects) * len(doc.seeds) * units
 
 
-def campaign_info(folder: Path) -> CampaignInfo:
-    """What ``campaigns list`` shows of one campaign folder (never raises on a bad campaign.json:
-    the problem is reported in :attr:`CampaignInfo.problem`)."""
+def campaign_info(folder: Path, doc: CampaignDoc | None = None) -> CampaignInfo:
+    """What ``campaigns list`` shows of one campaign folder (its campaign.json read here unless
+    given; never raises on a bad one: the problem is reported in :attr:`CampaignInfo.problem`)."""
     folder = Path(folder)
     results = folder / RESULTS
     updated = (datetime.fromtimestamp(results.stat().st_mtime, UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
                if results.is_file() else None)
     done = sum(1 for _ in (folder / TRIALS).glob("*.json")) if (folder / TRIALS).is_dir() else 0
     try:
-        doc = CampaignDoc.load(folder)
+        doc = doc or CampaignDoc.load(folder)
     except InputError as exc:
         return CampaignInfo(folder.name, folder, "", (), (), (), 0, done, 0, updated, problem=str(exc))
     return CampaignInfo(folder.name, folder, doc.name, doc.runs, doc.objects, doc.controllers, len(doc.seeds),
@@ -169,7 +169,7 @@ def show_campaign(home: Home, campaign: str) -> CampaignView:
     if primary is not None and BASELINE in doc.controllers:
         faster = {o: c.better for o, c in
                   controller_comparisons(results, doc.objects, primary, BASELINE).items()}
-    return CampaignView(campaign_info(folder), doc, summary_table(results), faster, primary,
+    return CampaignView(campaign_info(folder, doc), doc, summary_table(results), faster, primary,
                         _existing(folder / "report.md"), _existing(folder / "report.html"),
                         _existing(folder / RECORDING))
 
@@ -217,15 +217,6 @@ class CampaignComparison:
     protocol_differences: dict[str, list[Any]]
 
 
-def _flat(prefix: str, value: Any, out: dict[str, Any]) -> dict[str, Any]:
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _flat(f"{prefix}.{k}" if prefix else str(k), v, out)
-    else:
-        out[prefix] = value
-    return out
-
-
 def _per_seed(results: pd.DataFrame, obj: str, controller: str) -> pd.Series:
     here = results[(results["object"] == obj) & (results["controller"] == controller)]
     return here.groupby("seed")["cutting_rate_mm_s"].mean()
@@ -262,9 +253,7 @@ def compare_campaigns(home: Home, campaigns: list[str]) -> CampaignComparison:
                    if cells[0] is not None and cells[i + 1] is not None else None
                    for i, (r, d) in enumerate(zip(results[1:], docs[1:], strict=True)))
         rows.append(ComparisonRow(obj, controller, cells, vs))
-    flat = [_flat("", {"protocol": to_table(d.protocol), "versions": d.versions}, {}) for d in docs]
-    names = sorted(set().union(*flat))
-    differ = {k: [f.get(k) for f in flat] for k in names if len({repr(f.get(k)) for f in flat}) > 1}
+    differ = differing([flatten({"protocol": to_table(d.protocol), "versions": d.versions}) for d in docs])
     return CampaignComparison(tuple(d.id for d in docs), tuple(rows), differ)
 
 

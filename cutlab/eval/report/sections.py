@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
+from cutlab.config import flatten
 from cutlab.eval.report.document import Block, Figure, compact, num, p_value, short
 from cutlab.eval.report.figures import rate_chart
 from cutlab.eval.stats import PairedComparison, controller_comparisons, model_runs, model_spread
@@ -43,16 +44,6 @@ _TUNING_ROWS = (("candidate", "chosen candidate"), ("candidates", "candidates"),
                 ("mean_rate_mm_s", "rate on tuning seeds (mm/s)"),
                 ("default_mean_rate_mm_s", "default's rate (mm/s)"), ("completed", "completed"),
                 ("trials", "tuning trials"))
-
-
-def flat_table(value: Any, prefix: str = "") -> dict[str, Any]:
-    """A nested JSON table as dotted keys (``mpc.weights.c_cut``) -> leaf values."""
-    if not isinstance(value, dict):
-        return {prefix: value}
-    out: dict[str, Any] = {}
-    for k, v in value.items():
-        out.update(flat_table(v, f"{prefix}.{k}" if prefix else str(k)))
-    return out
 
 
 def _value(v: Any) -> str:
@@ -98,7 +89,7 @@ def _protocol_rows(proto: dict[str, Any]) -> list[list[str]]:
     """The protocol as one row per part (``tuning``, ``mpc``, ``rig``, ``rig.robot``, ...; loose
     settings under ``campaign``), every setting of it in the row: nothing is cut off."""
     parts: dict[str, list[str]] = {}
-    for key, value in flat_table({k: v for k, v in proto.items() if k not in _LISTED}).items():
+    for key, value in flatten({k: v for k, v in proto.items() if k not in _LISTED}).items():
         head, _, name = key.rpartition(".")
         part = head.split(".")[0] if head.startswith("mpc") else head  # mpc.weights.* within mpc
         if part == "mpc" and head != "mpc":
@@ -115,11 +106,11 @@ def _tuning_table(group: str, per_key: Any, given: Any = None) -> list[Block]:
             isinstance(v, dict) and isinstance(v.get("params"), dict) for v in per_key.values())):
         return [("p", f"`{group}`: " + (short(compact(per_key)) if per_key else "not tuned"))]
     keys = list(per_key)
-    params = {k: flat_table(v["params"]) for k, v in per_key.items()}
+    params = {k: flatten(v["params"]) for k, v in per_key.items()}
     names = list(dict.fromkeys(n for p in params.values() for n in p))
     note = ""
     if isinstance(given, dict):
-        start = flat_table(given)
+        start = flatten(given)
         # The variant's optimizer is its own, not a tuned value: it stays out of the comparison.
         names = [n for n in names if n != "optimizer" and any(params[k].get(n) != start.get(n) for k in keys)]
         note = (" (parameters that differ from the protocol's `mpc` table; the others are as there)"
@@ -135,11 +126,6 @@ def label(ctx: Context, obj: str) -> str:
     return f"{obj} (unseen)" if ctx.seen is not None and not ctx.seen.get(obj, True) else obj
 
 
-def _runs_of(ctx: Context, controller: str) -> list[Any]:
-    """The model runs of a controller's trials (one, None, when the results have no runs)."""
-    return model_runs(ctx.results, controller)
-
-
 def paired_comparisons(ctx: Context) -> dict[str, PairedComparison]:
     """Primary vs baseline cutting rate per class (:func:`~cutlab.eval.stats.controller_comparisons`)."""
     return controller_comparisons(ctx.results, ctx.objects, ctx.primary, ctx.baseline)
@@ -147,7 +133,7 @@ def paired_comparisons(ctx: Context) -> dict[str, PairedComparison]:
 
 def model_runs_section(ctx: Context) -> list[Block]:
     """With several model runs of the primary: its rate per run and class, and their spread."""
-    runs = _runs_of(ctx, ctx.primary)
+    runs = model_runs(ctx.results, ctx.primary)
     if len(runs) < 2:
         return []
     spread = model_spread(ctx.results, ctx.primary)
@@ -201,7 +187,7 @@ def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tupl
                         "Wilcoxon signed-rank p (exact for small samples; – for fewer than two pairs or "
                         "no non-zero difference). With n pairs the smallest two-sided p is 2/2^n "
                         "(0.25 for 3 seeds, 0.0625 for 5)."))
-    runs = len(_runs_of(ctx, ctx.primary))
+    runs = len(model_runs(ctx.results, ctx.primary))
 
     def over(n: int) -> str:
         """What the n pairs are: seeds, or runs x seeds with several model runs."""
