@@ -235,16 +235,16 @@ def _check_folder(config: CollectConfig) -> None:
 
 def _done(path: Path, spec: TrialSpec) -> bool:
     """A trial is done when its log exists, reads, and is this spec's trial."""
-    from cutlab.logs.trial_mcap import read_metadata
+    from cutlab.logs.trial_mcap import read_info
 
     if not path.exists():
         return False
     try:
-        meta = read_metadata(path)
+        info = read_info(path)
     except InputError:
         return False  # cannot happen for our atomic writes; redo it rather than trust it
-    params = (meta.get("controller") or {}).get("params") or {}
-    return meta.get("seed") == spec.seed and all(params.get(k) == v for k, v in spec.params.items())
+    params = info.controller_params
+    return info.seed == spec.seed and all(params.get(k) == v for k, v in spec.params.items())
 
 
 @dataclass(frozen=True)

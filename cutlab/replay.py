@@ -165,7 +165,7 @@ def _plans(home: Home, cfg: ReplayConfig, log: TrialLog, rate_hz: float, out: Pa
     sidecar = out / "plans.mpc.npz"
     write_bytes_atomic(sidecar, buf.getvalue())
     rrd = out / "replay.rrd"
-    label = trial_root(log.metadata).removeprefix("/trials/")
+    label = trial_root(log.info).removeprefix("/trials/")
     write_recording(rrd, [TrialEntry(label=label, mcap=Path(cfg.log), sidecar=sidecar)],
                     recording_name=f"replay {cfg.run} on {label}")
     lat = np.array([s.latency_s for s in steps]) * 1e3

@@ -7,10 +7,72 @@ nanoseconds from the trial's start (``t_ns[0]`` may be > 0 for logs that start m
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+
+def _table(value: Any) -> Mapping[str, Any]:
+    return value if isinstance(value, Mapping) else {}
+
+
+def _text(value: Any) -> str | None:
+    return value if isinstance(value, str) else None
+
+
+@dataclass(frozen=True)
+class TrialInfo:
+    """The named parts of a trial's ``cutlab.trial`` metadata record (DESIGN.md), typed, for the
+    stages that read a log's identity. The record itself stays an open JSON document: a real
+    robot's log carries its own provenance, which is kept as recorded. Read leniently: a part that
+    is missing, or of another type than the one named here, reads as None (or empty); ingest's
+    validation (:mod:`cutlab.ingest.validate`) is what refuses a malformed record.
+
+    Attributes:
+        source: ``sim`` or ``real`` (None: not recorded).
+        object: the object class.
+        seed: the trial's seed (simulated trials; None for a real run).
+        controller: the controller's name; ``controller_params``: its parameters (names as the
+            controller's config, e.g. ``k_a`` in m/(s N)).
+        run: a real run's id; ``provenance``: where a foreign log came from (source hash, name,
+            topics, frames, ...).
+        outcome: the rig's outcome metrics (:class:`cutlab.rig.runner.TrialOutcome` as JSON; empty
+            for real runs).
+        rig: the rig configuration the trial ran on (a table of :class:`cutlab.rig.config.RigConfig`).
+        object_instance: the instance's parameters (class, jittered shape and material).
+    """
+
+    source: str | None
+    object: str | None
+    seed: int | None
+    controller: str | None
+    controller_params: Mapping[str, Any]
+    run: str | None
+    provenance: Mapping[str, Any]
+    outcome: Mapping[str, Any]
+    rig: Mapping[str, Any]
+    object_instance: Mapping[str, Any]
+
+    @classmethod
+    def of(cls, metadata: Mapping[str, Any]) -> TrialInfo:
+        """The typed view of a metadata record (as :func:`cutlab.logs.read_metadata` returns it)."""
+        controller = metadata.get("controller")
+        name = controller.get("name") if isinstance(controller, Mapping) else controller
+        seed = metadata.get("seed")
+        return cls(
+            source=_text(metadata.get("source")),
+            object=_text(metadata.get("object")),
+            seed=seed if isinstance(seed, int) and not isinstance(seed, bool) else None,
+            controller=_text(name),
+            controller_params=_table(_table(controller).get("params")),
+            run=_text(metadata.get("run")),
+            provenance=_table(metadata.get("provenance")),
+            outcome=_table(metadata.get("outcome")),
+            rig=_table(metadata.get("rig")),
+            object_instance=_table(metadata.get("object_instance")),
+        )
 
 
 @dataclass
@@ -66,6 +128,11 @@ class TrialRecord:
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
+
+    @property
+    def info(self) -> TrialInfo:
+        """The typed view of :attr:`metadata`."""
+        return TrialInfo.of(self.metadata)
 
     @property
     def duration_s(self) -> float:
@@ -136,6 +203,11 @@ class TrialLog:
     attachments: dict[str, tuple[str, bytes]] = field(default_factory=dict)
     plans: Plans | None = None
     frames: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def info(self) -> TrialInfo:
+        """The typed view of :attr:`metadata`."""
+        return TrialInfo.of(self.metadata)
 
     @property
     def duration_s(self) -> float:

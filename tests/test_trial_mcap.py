@@ -26,8 +26,8 @@ with warnings.catch_warnings():
 
 from cutlab.errors import InputError
 from cutlab.logs import cdr, mcap_io, msgdefs, topics
-from cutlab.logs.trial_mcap import read_log, read_metadata, read_trial, write_log, write_trial
-from cutlab.trial import Series, TrialLog, TrialRecord, record_to_log
+from cutlab.logs.trial_mcap import read_info, read_log, read_metadata, read_trial, write_log, write_trial
+from cutlab.trial import Series, TrialInfo, TrialLog, TrialRecord, record_to_log
 
 N = 500
 MJCF = '<mujoco model="rig"><worldbody><body name="knife"/></worldbody></mujoco>\n'
@@ -219,6 +219,37 @@ def test_read_trial_round_trips_exactly(log, record):
     assert digest == hashlib.sha256(path.read_bytes()).hexdigest()
     meta = read_metadata(path)
     assert meta == {"cutlab_log_format": topics.LOG_FORMAT_VERSION, **record.metadata}
+
+
+def test_read_info_is_the_metadata_typed(tmp_path):
+    """A rig trial's identity, typed; the rest stays in the open record."""
+    from cutlab.rig.config import RigConfig
+    from cutlab.rig.controllers import make_controller
+    from cutlab.rig.objects import get_object
+    from cutlab.rig.runner import run_trial
+
+    path = tmp_path / "cake.mcap"
+    done = run_trial(get_object("cake"), make_controller("fixed", {"k_a": 0.004}), 3,
+                     RigConfig(time_limit=1.0), log_path=path)
+    info = read_info(path)
+    assert info == TrialInfo.of(read_metadata(path)) == done.record.info
+    assert (info.source, info.object, info.seed, info.controller) == ("sim", "cake", 3, "fixed")
+    assert info.controller_params["k_a"] == 0.004 and info.rig["time_limit"] == 1.0
+    assert info.outcome["cut_depth_mm"] == done.outcome.cut_depth_mm
+    assert info.object_instance["class"] == "cake" and info.object_instance["seed"] == 3
+
+
+def test_trial_info_reads_a_malformed_record_as_missing_parts():
+    """A part of another type than named reads as None or empty, never raises (ingest's validation
+    refuses such records; the readers of stored logs must not crash on one)."""
+    info = TrialInfo.of({"seed": True, "object": 3, "controller": "fixed", "provenance": [1],
+                         "outcome": "cut", "run": "12_05/04"})
+    assert (info.seed, info.object, info.controller, info.run) == (None, None, "fixed", "12_05/04")
+    assert info.provenance == {} and info.outcome == {} and info.controller_params == {}
+    real = TrialInfo.of({"source": "real", "controller": {"name": "fixed", "params": {"k_a": 0.004}},
+                         "provenance": {"source_name": "04"}})
+    assert real.seed is None and real.controller_params == {"k_a": 0.004}
+    assert real.provenance["source_name"] == "04"
 
 
 def test_write_is_deterministic(tmp_path, record, log):

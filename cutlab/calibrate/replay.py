@@ -54,7 +54,7 @@ def real_run(log: TrialLog, run_id: str, gain: GainSource = "identified") -> Rea
     ``gain`` chooses the K_a of the replay: the one the run's logs identify (default) or the one
     its description states (:mod:`cutlab.gains`).
     """
-    params = (log.metadata.get("controller") or {}).get("params") or {}
+    params = log.info.controller_params
     try:
         ctrl = identify(log, params.get("k_a"), params.get("z_decrement"), params.get("stroke_duration"),
                         gain)

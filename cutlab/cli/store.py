@@ -229,8 +229,8 @@ def trials_show(ctx: typer.Context, trial: Annotated[str, typer.Argument(help="I
     w = max([16, *(len(k) for k in series), *(len(k) for k in extra)])
     lines += [f"    {k:<{w}} {v['samples']:7d} samples at {v['rate_hz']:.1f} Hz" for k, v in series.items()]
     lines += [f"    {k:<{w}} {v['samples']:7d} samples" for k, v in extra.items()]
-    if "outcome" in log.metadata:
-        o = log.metadata["outcome"]
+    if log.info.outcome:
+        o = log.info.outcome
         lines.append(f"  outcome {o.get('outcome')}, {o.get('cutting_rate_mm_s', 0):.2f} mm/s, "
                      f"peak {o.get('peak_force_n', 0):.2f} N")
     emit(ctx, out, "\n".join(lines))

@@ -4,6 +4,6 @@ See ``cutlab.logs.topics`` for the canonical topics, ``cutlab.logs.trial_mcap`` 
 a :class:`~cutlab.trial.TrialLog` onto them and ``cutlab.logs.mcap_io`` for the file layout.
 """
 
-from cutlab.logs.trial_mcap import read_log, read_metadata, read_trial, write_log, write_trial
+from cutlab.logs.trial_mcap import read_info, read_log, read_metadata, read_trial, write_log, write_trial
 
-__all__ = ["read_log", "read_metadata", "read_trial", "write_log", "write_trial"]
+__all__ = ["read_info", "read_log", "read_metadata", "read_trial", "write_log", "write_trial"]

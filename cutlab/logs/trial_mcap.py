@@ -37,7 +37,16 @@ from cutlab.logs.mcap_io import (
     read_mcap,
     write_atomic,
 )
-from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Plans, Series, TrialLog, TrialRecord, record_to_log
+from cutlab.trial import (
+    REQUIRED_ROLES,
+    ROLE_WIDTHS,
+    Plans,
+    Series,
+    TrialInfo,
+    TrialLog,
+    TrialRecord,
+    record_to_log,
+)
 
 _LIBRARY = f"cutlab/{__version__}"
 #: Rate (Hz) ``/tf`` is written at, at most about: every pose sample up to 1.5x this rate.
@@ -567,3 +576,12 @@ def read_metadata(path: PathLike) -> dict[str, Any]:
     """
     contents = read_mcap(path, messages=False)
     return _decode_metadata(path, contents.metadata)
+
+
+def read_info(path: PathLike) -> TrialInfo:
+    """The typed view of a log's metadata (:class:`cutlab.trial.TrialInfo`). Reads no messages.
+
+    Raises:
+        InputError: as :func:`read_metadata`.
+    """
+    return TrialInfo.of(read_metadata(path))

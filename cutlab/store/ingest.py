@@ -166,7 +166,7 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
             log = read_ros2(path, options.topic_map, object_name=options.object_name,
                             tf_frames=options.tf_frames, aux_topics=options.aux_topics)
             validate_log(log, shown)
-            prov = log.metadata.get("provenance", {})
+            prov = log.info.provenance
             src = prov.get("source_sha256") or (sha256_file(path) if path.is_file() else "")
             stored = store.put_log(log, prov.get("format", kind), src, path.name)
         else:
@@ -179,7 +179,7 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
                                  "(pass --object to name its object)")
             log = read_run(path, desc, object_name=options.object_name, run_id=run_id)
             validate_log(log, shown)
-            prov = log.metadata.get("provenance", {})
+            prov = log.info.provenance
             stored = store.put_log(log, KIND_CSV, prov.get("source_sha256", ""), run_id)
     except InputError as exc:
         reason = str(exc)
@@ -206,7 +206,8 @@ def _frame_warning(log: TrialLog) -> str | None:
     """Forces and positions recorded in different frames, or a role in several: cutlab uses the
     values as recorded, in one frame, so say so."""
     frames = {r: log.frames.get(r, "world") for r in ("ee_pose", "wrench") if r in log.series}
-    several = [r for r, f in ((log.metadata.get("provenance") or {}).get("frame_ids") or {}).items()
+    frame_ids = log.info.provenance.get("frame_ids")
+    several = [r for r, f in (frame_ids if isinstance(frame_ids, dict) else {}).items()
                if isinstance(f, list) and len(f) > 1]
     notes = []
     if len(set(frames.values())) > 1:
@@ -224,17 +225,17 @@ def _relabel_warning(store: TrialStore, trial_id: str, log: TrialLog) -> str | N
     stored = store.catalog.trial(trial_id)
     if stored is None:
         return None
-    notes = []
-    wanted = log.metadata.get("object")
+    notes, info = [], log.info
+    wanted = info.object
     if wanted is not None and stored.object != wanted:
         notes.append(f"already stored as '{stored.object}' (trial {trial_id[:12]}); the label '{wanted}' of "
                      f"this ingest was not applied (`cutlab trials relabel {trial_id[:12]} --object "
                      f"{wanted}` corrects it; dataset versions keep the label they were made with)")
-    topics = (log.metadata.get("provenance") or {}).get("topics")
+    topics = info.provenance.get("topics")
     if topics is not None and stored.provenance.get("topics") not in (None, topics):
         notes.append(f"trial {trial_id[:12]} was converted with the topics {stored.provenance['topics']}; "
                      f"this ingest's {topics} were not applied (a stored trial never changes)")
-    params = ((log.metadata.get("controller") or {}).get("params")) or {}
+    params = info.controller_params
     if params and stored.params and params != stored.params:
         notes.append(f"trial {trial_id[:12]} is stored with the gains {stored.params}; this ingest's "
                      f"description {params} was not applied (a stored trial never changes)")
@@ -245,8 +246,8 @@ def _gain_warning(log: TrialLog, name: str) -> str | None:
     """A real run whose described K_a contradicts the gain its logs identify (cutlab.gains)."""
     from cutlab.gains import gain_conflict, identify
 
-    params = (log.metadata.get("controller") or {}).get("params") or {}
-    if log.metadata.get("source") != "real" or "k_a" not in params:
+    params = log.info.controller_params
+    if log.info.source != "real" or "k_a" not in params:
         return None
     try:
         # The conflict needs only the reference-force law, not the arm's velocity check.

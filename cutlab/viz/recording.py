@@ -43,11 +43,11 @@ import rerun.blueprint as rrb
 
 from cutlab.atomic import atomic_path
 from cutlab.errors import CutlabError, InputError
-from cutlab.logs.trial_mcap import read_log, read_metadata
+from cutlab.logs.trial_mcap import read_info, read_log
 from cutlab.paths import sidecar_path
 from cutlab.rig.config import KnifeConfig
 from cutlab.rig.mjcf import OBJECT_LENGTH
-from cutlab.trial import Series, TrialLog
+from cutlab.trial import Series, TrialInfo, TrialLog
 
 #: Name of the duration timeline every temporal entity is logged on.
 TIMELINE = "trial_time"
@@ -91,10 +91,10 @@ def entry_for(mcap: Path, sidecar: Path | None = None) -> TrialEntry:
         InputError: the log is missing or not a cutlab trial log.
     """
     mcap = Path(mcap)
-    metadata = read_metadata(mcap)
+    info = read_info(mcap)
     if sidecar is None and sidecar_path(mcap).is_file():
         sidecar = sidecar_path(mcap)
-    return TrialEntry(label=trial_root(metadata).removeprefix("/trials/"), mcap=mcap, sidecar=sidecar)
+    return TrialEntry(label=trial_root(info).removeprefix("/trials/"), mcap=mcap, sidecar=sidecar)
 
 
 def _part(value: Any, fallback: str) -> str:
@@ -103,19 +103,16 @@ def _part(value: Any, fallback: str) -> str:
     return text or fallback
 
 
-def trial_root(metadata: dict[str, Any], controller_name: str | None = None) -> str:
+def trial_root(info: TrialInfo, controller_name: str | None = None) -> str:
     """The entity root of a trial, ``/trials/<object>/<controller>/s<seed>``, from its metadata
     (``controller_name``: the name a campaign gives the controller, e.g. ``baseline`` for the rig's
     ``fixed``); a trial without a seed (a real run) ends in its run id or source name instead."""
-    controller = metadata.get("controller")
-    name = controller_name or (controller.get("name") if isinstance(controller, dict) else controller)
-    seed = metadata.get("seed")
-    if seed is not None:
-        last = f"s{_part(seed, 'unknown')}"
+    name = controller_name or info.controller
+    if info.seed is not None:
+        last = f"s{info.seed}"
     else:
-        prov = metadata.get("provenance") if isinstance(metadata.get("provenance"), dict) else {}
-        last = _part(metadata.get("run") or prov.get("source_name"), "trial")
-    return f"/trials/{_part(metadata.get('object'), 'object')}/{_part(name, 'controller')}/{last}"
+        last = _part(info.run or info.provenance.get("source_name"), "trial")
+    return f"/trials/{_part(info.object, 'object')}/{_part(name, 'controller')}/{last}"
 
 
 @dataclass(frozen=True)
@@ -123,7 +120,7 @@ class _Trial:
     """What the recording shows of one trial log, each signal on its own clock.
 
     Attributes:
-        metadata: the log's metadata.
+        info: the log's metadata, typed.
         pose, force: ``ee_pose`` position (m) and ``wrench`` force (N), ``N x 3`` each with their times.
         reference_force: ``F_r`` (N), or None.
         depth: the simulator's cut depth (m, width 1), or None.
@@ -131,7 +128,7 @@ class _Trial:
         t0: ns, the first pose or wrench sample: time zero of the timeline.
     """
 
-    metadata: dict[str, Any]
+    info: TrialInfo
     pose: Series
     force: Series
     reference_force: Series | None
@@ -149,7 +146,7 @@ class _Trial:
 
         pose, force = xyz("ee_pose"), xyz("wrench")
         firsts = [int(s.t_ns[0]) for s in (pose, force) if len(s)]
-        return cls(log.metadata, pose, force, xyz("reference_force"), log.sim.get("cut_depth"),
+        return cls(log.info, pose, force, xyz("reference_force"), log.sim.get("cut_depth"),
                    dict(log.aux), min(firsts) if firsts else 0, log.samples, log.duration_s)
 
 
@@ -209,8 +206,8 @@ def _scalars(rec: rr.RecordingStream, path: str, t: rr.TimeColumn, values: np.nd
 
 def _log_scene(rec: rr.RecordingStream, root: str, trial: _Trial, sidecar: _Sidecar | None) -> None:
     """The table, the object, the cut slot, the knife and the MPC's plans of one trial."""
-    md, t0 = trial.metadata, trial.t0
-    rig = md.get("rig") if isinstance(md.get("rig"), dict) else {}
+    info, t0 = trial.info, trial.t0
+    rig = info.rig
     table_z = float(rig.get("table_height", 0.0))
     knife_md = rig.get("knife") if isinstance(rig.get("knife"), dict) else {}
     knife = KnifeConfig(**{k: float(v) for k, v in knife_md.items()
@@ -220,7 +217,7 @@ def _log_scene(rec: rr.RecordingStream, root: str, trial: _Trial, sidecar: _Side
     rec.log(f"{scene}/table", rr.Boxes3D(half_sizes=[[tx, ty, tz]], centers=[[0.0, 0.0, table_z - tz]],
                                          colors=[_COLOURS["table"]], fill_mode="solid"), static=True)
 
-    inst = md.get("object_instance") if isinstance(md.get("object_instance"), dict) else {}
+    inst = info.object_instance
     shape = (inst.get("instance") or {}).get("shape") if isinstance(inst.get("instance"), dict) else None
     if isinstance(shape, dict) and "width" in shape and "height" in shape:
         width, height = float(shape["width"]), float(shape["height"])
@@ -312,11 +309,11 @@ def _fmt(value: Any) -> str:
 
 def _summary(entry: TrialEntry, trial: _Trial) -> str:
     """Markdown: the trial's identity and its outcome metrics as a table."""
-    outcome = trial.metadata.get("outcome")
+    outcome = trial.info.outcome
     lines = [f"## {entry.label}", "", f"log `{entry.mcap.name}`"
              + (f", MPC sidecar `{entry.sidecar.name}`" if entry.sidecar else ""),
              f"{trial.samples} samples over {trial.duration_s:.2f} s", ""]
-    if isinstance(outcome, dict) and outcome:
+    if outcome:
         lines += ["| metric | value |", "|---|---|"]
         lines += [f"| {k} | {_fmt(v)} |" for k, v in outcome.items()]
     else:
@@ -399,7 +396,7 @@ def write_recording(out: Path, trials: list[TrialEntry], *, application_id: str 
             seen: dict[str, TrialEntry] = {}
             for entry in trials:
                 trial = _Trial.of(read_log(entry.mcap))
-                root = trial_root(trial.metadata, entry.controller)
+                root = trial_root(trial.info, entry.controller)
                 if entry.model is not None:
                     head, _, tail = root.rpartition("/")
                     root = f"{head}/{_part(entry.model, 'model')}/{tail}"

@@ -146,8 +146,8 @@ def _overlay_prediction(ax: Any, trial: Trial, table_height: float, control_rate
     t0 = int(trial.record.t_ns[0])
     steps = (np.asarray(trial.sidecar["t_ns"], dtype=np.int64) - t0) * 1e-9
     predicted = trial.sidecar["predicted"]
-    rig = trial.record.metadata.get("rig")
-    if isinstance(rig, dict) and isinstance(rig.get("control_rate"), int | float) and rig["control_rate"] > 0:
+    rig = trial.record.info.rig
+    if isinstance(rig.get("control_rate"), int | float) and rig["control_rate"] > 0:
         control_rate = float(rig["control_rate"])  # the trial's own rate, where it logged one
     instants = []
     if trial.critical is not None and trial.critical.any():
