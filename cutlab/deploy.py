@@ -89,11 +89,12 @@ class Deployment:
         Raises:
             InputError: no such run, or its model package is unreadable.
         """
+        from cutlab.model.package import package_path
         from cutlab.model.runs import run_dir_of
         from cutlab.mpc.controller import load_mpc
 
         home = home if isinstance(home, Home) else Home(Path(home))
-        return cls(load_mpc(run_dir_of(home, run) / "model", config, startup), context)
+        return cls(load_mpc(package_path(run_dir_of(home, run)), config, startup), context)
 
     @property
     def rate_hz(self) -> float:

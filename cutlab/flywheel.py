@@ -253,11 +253,12 @@ def _ingest(store: Any, paths: list[Path]) -> list[str]:
 
 def _prediction(home: Home, run: str, own: Path, horizon: int) -> dict[str, tuple[float, ...]]:
     from cutlab.model.evaluate import evaluate
+    from cutlab.model.package import package_path
     from cutlab.model.runs import RunDoc, run_dir_of
 
     run_dir = run_dir_of(home, run)
     doc = RunDoc.load(run_dir)
-    return evaluate(run_dir / "model", own, "all", horizon, train_folder=doc.blocks_folder(home),
+    return evaluate(package_path(run_dir), own, "all", horizon, train_folder=doc.blocks_folder(home),
                     train_fold=doc.dataset.fold).horizon_rmse_mm
 
 

@@ -119,12 +119,12 @@ def replay(home: Home, cfg: ReplayConfig) -> ReplayResult:
             the log lacks.
     """
     from cutlab.logs.trial_mcap import read_log
-    from cutlab.model.package import load_model
+    from cutlab.model.package import load_model, package_path
     from cutlab.model.runs import RunDoc, run_dir_of
 
     run_dir = run_dir_of(home, cfg.run)
     doc = RunDoc.load(run_dir)
-    net, package = load_model(run_dir / "model")
+    net, package = load_model(package_path(run_dir))
     log = read_log(cfg.log)
     h = int(cfg.horizon or package.horizon)
     states, inputs = log_windows(log, package.block_size, package.rate_hz, package.input, h)

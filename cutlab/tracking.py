@@ -212,8 +212,11 @@ def track_training(home: Home, run_dir: Path, cfg: TrackingConfig) -> TrackedRun
     """Copy the training run in ``run_dir`` into MLflow (None when tracking is off)."""
     import pyarrow.parquet as pq
 
-    from cutlab.model.evaluate import EvaluationDoc
+    from cutlab.model.cv import CvDoc
+    from cutlab.model.evaluate import PLOT, EvaluationDoc
+    from cutlab.model.package import PACKAGE_DIR
     from cutlab.model.runs import DONE, RunDoc
+    from cutlab.model.train import CURVES, METRICS
 
     cfg = ready(cfg)  # installed, reachable: before any MLflow import below
     if not cfg.enabled:
@@ -230,8 +233,8 @@ def track_training(home: Home, run_dir: Path, cfg: TrackingConfig) -> TrackedRun
                        "seed": str(doc.seed), "stages": ",".join(doc.stages_requested),
                        "parent": str(doc.parent)})
         metrics: list[tuple[str, float, int]] = []
-        if (run_dir / "metrics.parquet").is_file():
-            for r in pq.read_table(run_dir / "metrics.parquet").to_pylist():
+        if (run_dir / METRICS).is_file():
+            for r in pq.read_table(run_dir / METRICS).to_pylist():
                 metrics.append((f"{r['stage']}/{r['split']}_{r['metric']}", r["value"], r["epoch"]))
         for stage, best in doc.best_val().items():
             if best is not None:
@@ -241,16 +244,17 @@ def track_training(home: Home, run_dir: Path, cfg: TrackingConfig) -> TrackedRun
             for method, values in ev.horizon_rmse_mm.items():
                 metrics += [(f"eval/{method}_rmse_mm", v, b) for b, v in enumerate(values, start=1)]
         _log(client, run_id, params, metrics)
-        _artifacts(client, run_id, run_dir, ("run.json", "metrics.parquet", "training_curves.png",
-                                             "evaluation.json", "error_vs_horizon.png", "cv.json", "model"))
+        _artifacts(client, run_id, run_dir, (RunDoc.FILE, METRICS, CURVES, EvaluationDoc.FILE, PLOT,
+                                             CvDoc.FILE, PACKAGE_DIR))
         client.set_terminated(run_id, "FINISHED" if doc.status == DONE else "KILLED")
     return TrackedRun(uri, cfg.experiment, run_id, "training", doc.run_id)
 
 
 def track_campaign(home: Home, folder: Path, cfg: TrackingConfig) -> TrackedRun | None:
     """Copy the campaign in ``folder`` (``reports/<id>/``) into MLflow (None when tracking is off)."""
-    from cutlab.eval.campaign import CampaignDoc, summary_table
+    from cutlab.eval.campaign import RESULTS, CampaignDoc, summary_table
     from cutlab.eval.campaigns import load_results
+    from cutlab.eval.report.write import FIGURES, REPORT_HTML, REPORT_MD
 
     cfg = ready(cfg)
     if not cfg.enabled:
@@ -269,8 +273,7 @@ def track_campaign(home: Home, folder: Path, cfg: TrackingConfig) -> TrackedRun 
             if r.rate_std is not None:
                 metrics.append((f"{key}/rate_std_mm_s", r.rate_std, 0))
         _log(client, run_id, params, metrics)
-        _artifacts(client, run_id, folder, ("campaign.json", "results.parquet", "report.md", "report.html",
-                                            "figures"))
+        _artifacts(client, run_id, folder, (CampaignDoc.FILE, RESULTS, REPORT_MD, REPORT_HTML, FIGURES))
         client.set_terminated(run_id, "FINISHED")
     return TrackedRun(uri, cfg.experiment, run_id, "campaign", folder.name)
 

@@ -246,6 +246,7 @@ def runs_evaluate(
     """Multi-step position RMSE (mm) per horizon block vs zero-motion, constant-velocity, linear ARX."""
     from cutlab.cli.blocks import pre_folder
     from cutlab.model.evaluate import EvaluationDoc, evaluate
+    from cutlab.model.package import package_path
     from cutlab.model.runs import RunDoc, run_dir_of
     from cutlab.preprocess.manifest import Manifest
 
@@ -256,7 +257,7 @@ def runs_evaluate(
         ref = Manifest.load(folder).dataset
         own = RunDoc.load(run_dir)
         # The linear baseline learns from what the model learnt from: the run's own training split.
-        out = evaluate(run_dir / "model", folder, split, horizon, train_folder=own.blocks_folder(home),
+        out = evaluate(package_path(run_dir), folder, split, horizon, train_folder=own.blocks_folder(home),
                        train_fold=own.dataset.fold)
         doc = EvaluationDoc.of(run, ref, folder.name, out)
         result = doc.to_dict()

@@ -23,6 +23,7 @@ from cutlab.config import differing, flatten, to_table
 from cutlab.errors import InputError
 from cutlab.eval.campaign import RECORDING, RESULTS, TRIALS, CampaignDoc, SummaryRow, summary_table
 from cutlab.eval.controllers import BASELINE, MPC_VARIANTS
+from cutlab.eval.report.write import REPORT_HTML, REPORT_MD
 from cutlab.eval.stats import PairedComparison, controller_comparisons, paired_difference
 from cutlab.paths import Home, check_name
 
@@ -170,7 +171,7 @@ def show_campaign(home: Home, campaign: str) -> CampaignView:
         faster = {o: c.better for o, c in
                   controller_comparisons(results, doc.objects, primary, BASELINE).items()}
     return CampaignView(campaign_info(folder, doc), doc, summary_table(results), faster, primary,
-                        _existing(folder / "report.md"), _existing(folder / "report.html"),
+                        _existing(folder / REPORT_MD), _existing(folder / REPORT_HTML),
                         _existing(folder / RECORDING))
 
 

@@ -23,7 +23,7 @@ from cutlab.data.blocks import BlockDataset
 from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet
-from cutlab.model.package import ModelPackage, load_model
+from cutlab.model.package import ModelPackage, load_model, package_path
 from cutlab.model.runs import EvaluationRef, RunDoc
 from cutlab.preprocess.manifest import Manifest
 
@@ -222,7 +222,7 @@ def write_run_evaluation(run_dir: Path, doc: RunDoc, folder: Path) -> Evaluation
     h = doc.config.train.horizon
     if split is None or len(BlockDataset(folder, split, h, fold)) == 0:
         return None
-    out = evaluate(run_dir / "model", folder, split, h, fold)
+    out = evaluate(package_path(run_dir), folder, split, h, fold)
     EvaluationDoc.of(doc.run_id, doc.dataset.ref, doc.dataset.pre, out).save(run_dir)
     where = f"fold {fold}" if fold is not None else split
     title = f"{doc.run_id}: {doc.dataset.ref} {where} ({out.windows} windows)"

@@ -84,12 +84,22 @@ def load_model(folder: Path | str) -> tuple[DynamicsNet, ModelPackage]:
     return net, package
 
 
+#: The model package's folder in a run folder (``runs/<run-id>/model``).
+PACKAGE_DIR = "model"
+
+
+def package_path(run_dir: Path) -> Path:
+    """Where a run's model package is (or will be written): ``runs/<run-id>/model``."""
+    return run_dir / PACKAGE_DIR
+
+
 def package_folder(run_dir: Path) -> Path:
     """``runs/<run-id>/model``, which must hold a package."""
-    folder = run_dir / "model"
+    folder = package_path(run_dir)
     if not ModelPackage.exists_in(folder):
         raise InputError(f"{run_dir}: no model package (model/model.json); is the run finished?")
     return folder
 
 
-__all__ = ["ModelPackage", "TrainedOn", "load_model", "package_folder", "write_model"]
+__all__ = ["PACKAGE_DIR", "ModelPackage", "TrainedOn", "load_model", "package_folder", "package_path",
+           "write_model"]

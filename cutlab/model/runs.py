@@ -191,12 +191,12 @@ def create_run(home: Home, folder: Path, config: RunConfig, stages: tuple[str, .
             raise InputError(f"{manifest.dataset} {folder.name}: no {split!r} split (preprocess with a "
                              "split that gives one)")
     if parent is not None:
-        from cutlab.model.package import ModelPackage
+        from cutlab.model.package import ModelPackage, package_path
 
         parent_doc = RunDoc.load(run_dir_of(home, parent))
         if parent_doc.config.model != config.model:
             raise InputError(f"run {parent}: another architecture; a warm start needs the same model table")
-        package_dir = run_dir_of(home, parent) / "model"
+        package_dir = package_path(run_dir_of(home, parent))
         if not ModelPackage.exists_in(package_dir):
             raise InputError(f"run {parent}: no model package to start from (is it finished?)")
     run_dir = new_run_dir(home, name or manifest.dataset.split("@")[0])

@@ -15,7 +15,7 @@ import torch
 from cutlab.atomic import write_bytes_atomic
 from cutlab.errors import InputError
 from cutlab.model.evaluate import write_run_evaluation
-from cutlab.model.package import ModelPackage, TrainedOn, write_model
+from cutlab.model.package import ModelPackage, TrainedOn, package_path, write_model
 from cutlab.model.runs import DONE, INTERRUPTED, RUNNING, RunDoc, StageRecord, run_dir_of
 from cutlab.model.stages import (
     EpochHook,
@@ -44,12 +44,13 @@ def _write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:
                       "value": pa.array([r["value"] for r in rows], pa.float64())})
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink)
-    write_bytes_atomic(run_dir / "metrics.parquet", sink.getvalue().to_pybytes())
+    write_bytes_atomic(run_dir / METRICS, sink.getvalue().to_pybytes())
     if rows:
         write_bytes_atomic(run_dir / CURVES, training_curves_png(rows))
 
 
-#: The training curves of a run, beside metrics.parquet.
+#: A run's per-epoch losses (stage, epoch, split, metric, value), and their figure beside them.
+METRICS = "metrics.parquet"
 CURVES = "training_curves.png"
 
 
@@ -104,7 +105,7 @@ def _train_run(home: Home, run_dir: Path, hook: EpochHook | None, progress: Prog
     if doc.parent is not None:  # a warm start: the parent's weights (a stage checkpoint overrides)
         from cutlab.model.package import load_model
 
-        parent, _ = load_model(run_dir_of(home, doc.parent) / "model")
+        parent, _ = load_model(package_path(run_dir_of(home, doc.parent)))
         net.load_state_dict(parent.state_dict())
     data: dict[int, dict[str, tuple[torch.Tensor, torch.Tensor]]] = {}
     doc = doc.with_status(RUNNING)
@@ -134,7 +135,7 @@ def _train_run(home: Home, run_dir: Path, hook: EpochHook | None, progress: Prog
             with contextlib.suppress(InputError):
                 _write_metrics(run_dir, stage_metrics(run_dir, stages, config))
         raise
-    write_model(run_dir / "model", net, ModelPackage(
+    write_model(package_path(run_dir), net, ModelPackage(
         run_id=doc.run_id, stage=stages[-1], architecture=config.model, block_size=doc.dataset.block_size,
         rate_hz=doc.dataset.rate_hz, input=doc.dataset.input, horizon=config.train.horizon,
         dataset=TrainedOn(doc.dataset.ref, doc.dataset.pre, doc.dataset.manifest_sha256),

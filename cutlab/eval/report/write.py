@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 
 _COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_mm_s")
 _PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
+#: The report's files in a campaign folder.
+REPORT_MD, REPORT_HTML, FIGURES = "report.md", "report.html", "figures"
 _OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.png", *MODEL_FIGURES)
 #: Where ``campaign["rig"]`` does not give a threshold, the rig's own default holds.
 _RIG_DEFAULTS = RigConfig()
@@ -214,7 +216,7 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: ReportCamp
                    + critical_blocks + potato_blocks)
         figures = [rate_fig, *quality_figs, *critical_figs, *potato_figs]
 
-    folder = campaign_dir / "figures"
+    folder = campaign_dir / FIGURES
     written = []
     for fig in figures:
         path = campaign_dir / fig.rel
@@ -225,7 +227,7 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: ReportCamp
             for stale in folder.glob(pattern):
                 if stale not in written:
                     stale.unlink()
-    md_path, html_path = campaign_dir / "report.md", campaign_dir / "report.html"
+    md_path, html_path = campaign_dir / REPORT_MD, campaign_dir / REPORT_HTML
     write_text_atomic(md_path, render_markdown(title, blocks))
     write_text_atomic(html_path, render_html(title, blocks))
     return Report(md_path, html_path, tuple(written), {obj: c.better for obj, c in comparisons.items()},
