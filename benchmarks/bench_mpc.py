@@ -20,9 +20,10 @@ with one torch thread, this times one MPC step of:
   the same step with the block, the state packing and the RNN update is shown as well.
 
 The methods run interleaved in chunks, so that a shared machine's drift and other processes' load
-hit them alike; the load average is printed. Targets: the shooting step's p99 under 10 ms, and
-cutlab faster than pytorch_mppi at equal K and horizon (reference measured elsewhere: pytorch_mppi
-median 8.8 ms, p99 11.9 ms; a naive batched shooting step 8.1 / 9.6 ms).
+hit them alike; the load average is printed. Targets: the shooting step's p99 under 10 ms, cutlab
+faster than pytorch_mppi at equal K and horizon, and the shooting step's median at most 0.25 of
+pytorch_mppi's (issue 14). Reference measured elsewhere: pytorch_mppi median 8.8 ms, p99 11.9 ms;
+a naive batched shooting step 8.1 / 9.6 ms.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from cutlab.preprocess.manifest import CHANNELS, ChannelStats, Stats
 from cutlab.rig.controllers import Observation, TaskContext
 
 TARGET_P99_MS = 10.0
+TARGET_RATIO = 0.25  # issue 14: the shooting step's median at most this fraction of pytorch_mppi's
 ELSEWHERE = {"pytorch_mppi": (8.8, 11.9), "naive": (8.1, 9.6)}  # median, p99 ms (issue)
 
 
@@ -426,6 +428,7 @@ def main() -> None:
         "shooting_p99_under_10ms": shoot["p99_ms"] < TARGET_P99_MS,
         "shooting_faster_than_pytorch_mppi": shoot["median_ms"] < ref,
         "cutlab_mppi_faster_than_pytorch_mppi": res["cutlab mppi"]["median_ms"] < ref,
+        "shooting_ratio_at_most_0.25": shoot["median_ms"] / ref <= TARGET_RATIO,
     }
     print(f"{'PASS' if checks['shooting_p99_under_10ms'] else 'FAIL'}: cutlab shooting p99 "
           f"{shoot['p99_ms']:.2f} ms < {TARGET_P99_MS:g} ms")
@@ -433,6 +436,8 @@ def main() -> None:
           f"{shoot['median_ms']:.2f} ms < pytorch_mppi {ref:.2f} ms at K={k}, H_b={horizon}")
     print(f"{'PASS' if checks['cutlab_mppi_faster_than_pytorch_mppi'] else 'FAIL'}: cutlab mppi median "
           f"{res['cutlab mppi']['median_ms']:.2f} ms < pytorch_mppi {ref:.2f} ms at K={k}, H_b={horizon}")
+    print(f"{'PASS' if checks['shooting_ratio_at_most_0.25'] else 'FAIL'}: cutlab shooting / pytorch_mppi "
+          f"{shoot['median_ms'] / ref:.2f} <= {TARGET_RATIO:g}")
     cpus = os.cpu_count() or 1
     if max(load_before[0], load_after[0]) > cpus - 0.5:  # this run itself adds about 1
         print(f"note: load average {max(load_before[0], load_after[0]):.1f} on {cpus} CPUs (this run adds "

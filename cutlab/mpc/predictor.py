@@ -63,10 +63,13 @@ class BlockPredictor:
         self._b0_cache: tuple[torch.Tensor, Hidden, tuple] | None = None
         self._step: tuple[torch.Tensor, torch.Tensor, float, torch.Tensor] | None = None
         self.last_positions: torch.Tensor | None = None  # of the latest evaluate/predict call
+        self._stacked = _StackedRollout.of(net, self.mean[:3].repeat(self.m), self._pos_scale)
 
     def reset(self) -> None:
+        """Forget the recurrent state, the step and block 0's cache (a new trial, or new weights)."""
         self.hidden = None
         self._step = None
+        self._b0_cache = None
 
     # -- normalisation ---------------------------------------------------------------------------
     def measured_block(self, rel_pos: np.ndarray, force: np.ndarray) -> torch.Tensor:
@@ -153,6 +156,11 @@ class BlockPredictor:
         # Block 0's encoder, recurrent and state branches are the same for every candidate: run
         # them once and broadcast, so the batch pays only for what differs (the input branch).
         rnn_out, hidden, state_out = self._block0(x0)
+        held = horizon == 1 or inputs.stride(1) == 0
+        if self._stacked is not None:
+            rel = self._stacked.run(hidden, state_out, inputs[:, :1] if held else inputs, held_force,
+                                    horizon)
+            return self._anchored(rel, anchor)
         rnn_out = None if rnn_out is None else rnn_out.expand(k, -1)
         state_out = state_out.expand(k, -1)
         # FC_out by the slot it reads (RNN | FC_state | FC_input), so that no block concatenates: the
@@ -160,7 +168,6 @@ class BlockPredictor:
         ru = c.rnn_units if net.rnn is not None else 0
         w = net.out.weight
         w_r, w_s, w_i = w[:, :ru].t(), w[:, ru:ru + c.state_branch].t(), w[:, ru + c.state_branch:].t()
-        held = horizon == 1 or inputs.stride(1) == 0
         v = inputs[:, :1] if held else inputs
         if net.input_fc is not None:
             pre = torch.addmm(net.out.bias, net.input_fc(v.flatten(-2)).flatten(0, 1), w_i)
@@ -181,12 +188,17 @@ class BlockPredictor:
                 r_in, s = features(p)
                 preds[:, b] = p = head(b, None if r_in is None else recur(r_in), s)
         rel = torch.addcmul(self.mean[:3].repeat(m), preds, self._pos_scale)  # (K, H, M*3), m
-        # Each block is relative to the previous block's last sample: anchors by cumulative sums,
-        # added to every sample by a (K*H, 3) x (3, 3M) product (a broadcast over M is far slower).
-        last = rel[:, :, -3:]
-        base = anchor + torch.cumsum(last, dim=1) - last
-        tile = torch.eye(3).repeat(1, m)
-        return torch.addmm(rel.flatten(0, 1), base.flatten(0, 1), tile).view(k, horizon, m, 3)
+        return self._anchored(rel.permute(1, 2, 0), anchor)
+
+    def _anchored(self, rel: torch.Tensor, anchor: torch.Tensor) -> torch.Tensor:
+        """Relative positions ``(H, M*3, K)`` m (any strides) -> absolute positions ``(K, H, M, 3)``
+        m (a view of a ``(H, M, 3, K)`` tensor: candidates innermost, so that the anchors broadcast
+        over samples at full speed)."""
+        m = self.m
+        # Each block is relative to the previous block's last sample: anchors by cumulative sums.
+        last = rel[:, -3:]
+        base = anchor[:, None] + torch.cumsum(last, dim=0) - last  # (H, 3, K)
+        return (rel.unflatten(1, (m, 3)) + base[:, None]).permute(3, 0, 1, 2)
 
     def _features(self, held_force: torch.Tensor, k: int):
         """``p`` (K, M*3), a predicted block's normalised positions -> (the RNN's input or None, the
@@ -244,3 +256,133 @@ class BlockPredictor:
             return y[:, 0]
 
         return module
+
+
+class _StackedRollout:
+    """The rollout of the paper's wiring (FC_en and FC_state read the block, a tanh RNN with biases,
+    FC_input) without bias copies or concatenations.
+
+    The activations are held transposed, a row per feature and a column per candidate, in one
+    buffer with rows of ones beside the slots a layer reads: every layer is one ``mm`` of its
+    weights (bias as the first column, zero columns for slots it skips) by a row range of the
+    buffer, and its tanh runs on contiguous rows, in place. Rows:
+    ``[1 | g_en | 1 | z | h_1 .. h_L | s | i | 1]`` (``g_en``: FC_en's first layer, ``z``: the
+    latent, ``h_l``: RNN layer l, ``s``: FC_state, ``i``: FC_input). The predictions, ``(H,
+    1 + 2 M*3, K)``, are per block a row of ones (the first layers' input with the block), the
+    normalised block (fed back) and the block in metres: FC_out's rows twice, the second time
+    scaled by the statistics, so that no pass de-normalises them.
+    """
+
+    def __init__(self, net: DynamicsNet, mean: torch.Tensor, scale: torch.Tensor):
+        self.net, self.mean, self.scale = net, mean, scale
+        c = net.config
+        e, lat, u, sb = c.encoder_hidden, c.latent_dim, c.rnn_units, c.state_branch
+        self.e, self.u, self.sb, self.ib = e, u, sb, c.input_branch
+        self.o2 = 1 + e  # the ones row the latent's input ends before and the RNN's begins with
+        self.z = self.o2 + 1
+        self.h = [self.z + lat + i * u for i in range(c.rnn_layers)]
+        self.s = self.h[-1] + u
+        self.i = self.s + sb
+        self.rows = self.i + self.ib + 1  # the head's ones row last
+        self.out = 3 * c.block_size
+        self._weights: tuple | None = None
+        self._buffers: tuple[tuple[int, int], torch.Tensor, torch.Tensor] | None = None
+
+    @classmethod
+    def of(cls, net: DynamicsNet, mean: torch.Tensor, scale: torch.Tensor) -> _StackedRollout | None:
+        """The stacked rollout for ``net``, or None where its wiring is another one.
+
+        Args:
+            mean, scale: (M*3,) the predictions' de-normalisation, ``rel = mean + scale * p`` (m).
+        """
+        c, rnn = net.config, net.rnn
+        paper = (c.use_latent and c.state_branch_from == "state" and net.input_fc is not None
+                 and isinstance(rnn, nn.RNN) and rnn.nonlinearity == "tanh" and rnn.bias)
+        return cls(net, mean, scale) if paper else None
+
+    def _stacked_weights(self) -> tuple:
+        """The layers' stacked weights, rebuilt when a parameter has changed (its ``_version``)."""
+        net = self.net
+        version = tuple(p._version for p in net.parameters())
+        if self._weights is not None and self._weights[0] == version:
+            return self._weights[1]
+        m = net.config.block_size
+        with torch.no_grad():
+            def parts(layer: nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
+                wl = layer.weight.unflatten(1, (m, 6))
+                return wl[:, :, :3].flatten(1), wl[:, :, 3:].flatten(1)  # position, force columns
+
+            (we, we_f), (ws, ws_f) = parts(net.encoder[0]), parts(net.state_fc[0])
+            # FC_en's and FC_state's first layers as one product; column 0 (their biases plus the
+            # held forces' share) is set per rollout.
+            first = torch.cat([torch.zeros(self.e + self.sb, 1), torch.cat([we, ws])], dim=1)
+            first_force = torch.cat([we_f, ws_f])  # (E + S, M*3)
+            first_bias = torch.cat([net.encoder[0].bias, net.state_fc[0].bias])
+            enc2 = net.encoder[2]
+            latent = torch.cat([enc2.bias[:, None], enc2.weight], dim=1)  # reads [1 | g_en]
+            rnn, cells = net.rnn, []
+            for layer in range(len(self.h)):
+                wi, wh = getattr(rnn, f"weight_ih_l{layer}"), getattr(rnn, f"weight_hh_l{layer}")
+                b = (getattr(rnn, f"bias_ih_l{layer}") + getattr(rnn, f"bias_hh_l{layer}"))[:, None]
+                # Layer l reads [1 | z | h_1 .. h_l]: zero columns for what lies before its input.
+                skip = torch.zeros(self.u, 0 if layer == 0 else self.h[layer - 1] - self.z)
+                cells.append(torch.cat([b, skip, wi, wh], dim=1))
+            # FC_out reads [h_L | s | i | 1]: its columns are in that slot order already. Its rows
+            # twice: the normalised prediction (fed back), and de-normalised, in metres.
+            head = torch.cat([net.out.weight, net.out.bias[:, None]], dim=1)
+            metres = head * self.scale[:, None]
+            metres[:, -1] += self.mean
+            head = torch.cat([head, metres])
+            fc_in = net.input_fc[0]
+            weights = (first, first_force, first_bias, latent, cells, head, fc_in.weight, fc_in.bias[:, None])
+        self._weights = (version, weights)
+        return weights
+
+    def _buffers_for(self, k: int, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+        if self._buffers is None or self._buffers[0] != (k, horizon):
+            act = torch.empty(self.rows, k)  # one shape at a time: an MPC keeps its K and H
+            for r in (0, self.o2, self.rows - 1):
+                act[r] = 1.0
+            preds = torch.empty(horizon, 1 + 2 * self.out, k)
+            preds[:, 0] = 1.0
+            self._buffers = ((k, horizon), act, preds)
+        return self._buffers[1], self._buffers[2]
+
+    def run(self, hidden: torch.Tensor, state_out: torch.Tensor, v: torch.Tensor, held_force: torch.Tensor,
+            horizon: int) -> torch.Tensor:
+        """Relative positions (m) of blocks 1..H, ``(H, M*3, K)``.
+
+        Args:
+            hidden: the RNN state after block 0, (layers, 1, units); its last layer is block 0's
+                recurrent output.
+            state_out: block 0's FC_state output, (1, state_branch).
+            v: the inputs (K, H or 1, M, 3): one block when held over the horizon.
+            held_force: the predicted blocks' force channels, (M, 3).
+        """
+        first, first_force, first_bias, latent, cells, head, w_in, b_in = self._stacked_weights()
+        k, u, e = v.shape[0], self.u, self.e
+        act, preds = self._buffers_for(k, horizon)
+        first[:, 0] = torch.addmv(first_bias, first_force, held_force.flatten())
+        for layer, h in enumerate(hidden[:, 0]):
+            act[self.h[layer]:self.h[layer] + u] = h[:, None]
+        s, i = slice(self.s, self.s + self.sb), slice(self.i, self.i + self.ib)
+        act[s] = state_out[0, :, None]
+        # FC_input for every block (or once, held): (H or 1, I, K).
+        v_t = v.flatten(-2).permute(1, 2, 0)
+        inputs = torch.matmul(w_in, v_t).add_(b_in).tanh_()
+        act[i] = inputs[0]
+        top = self.h[-1]
+        torch.mm(head, act[top:], out=preds[0, 1:])
+        for b in range(1, horizon):
+            if inputs.shape[0] > 1:
+                act[i] = inputs[b]
+            g = torch.mm(first, preds[b - 1, :1 + self.out])
+            torch.tanh(g[:e], out=act[1:1 + e])
+            torch.tanh(g[e:], out=act[s])
+            z = act[self.z:self.h[0]]
+            torch.mm(latent, act[:1 + e], out=z).tanh_()
+            for layer, w in enumerate(cells):
+                at = self.h[layer]
+                torch.tanh(torch.mm(w, act[self.o2:at + u]), out=act[at:at + u])
+            torch.mm(head, act[top:], out=preds[b, 1:])
+        return preds[:, 1 + self.out:]

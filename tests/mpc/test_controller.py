@@ -59,15 +59,33 @@ def test_batched_rollout_matches_the_network_rollout(variant, held_inputs):
     v = torch.randn(7, 1 if held_inputs else 4, 10, 3, generator=gen).expand(7, 4, 10, 3)
     anchor = torch.tensor([0.01, -0.02, 0.03])
     got = pred.rollout(x0, v, held, anchor)
-    with torch.no_grad():
+
+    @torch.no_grad()
+    def expected() -> torch.Tensor:
         h = None
         if net.rnn is not None:  # the state after both past blocks
             seq = net.encode(past) if net.config.use_latent else past.flatten(-2)
             _, h = net.rnn(seq.unsqueeze(0), None)
         ref, _ = net.rollout(x0.expand(7, 10, 6), v.contiguous(), held.expand(7, 4, 10, 3), _expand(h, 7))
-    rel = ref * 1e-3  # tiny_meta: positions have std 1 mm and mean 0
-    offsets = torch.cumsum(rel[:, :, -1:], dim=1) - rel[:, :, -1:]
-    torch.testing.assert_close(got, anchor + offsets + rel, atol=1e-6, rtol=1e-5)
+        rel = ref * 1e-3  # tiny_meta: positions have std 1 mm and mean 0
+        offsets = torch.cumsum(rel[:, :, -1:], dim=1) - rel[:, :, -1:]
+        return anchor + offsets + rel
+
+    torch.testing.assert_close(got, expected(), atol=1e-6, rtol=1e-5)
+    # Weights changed in place after the predictor was made (a reload) are the ones it uses.
+    with torch.no_grad():
+        for w in net.parameters():
+            w.mul_(0.9)
+    pred.reset()
+    for block in past:
+        pred.advance(block)
+    torch.testing.assert_close(pred.rollout(x0, v, held, anchor), expected(), atol=1e-6, rtol=1e-5)
+    with torch.no_grad():
+        for w in net.parameters():
+            w.div_(0.9)
+    pred.reset()  # block 0's cache holds for one MPC step, not across a weight change
+    for block in past:
+        pred.advance(block)
     # Advancing over x0 after the rollouts (which computed block 0 once) gives the RNN state after
     # all three measured blocks.
     pred.rollout(x0, v, held, anchor)
