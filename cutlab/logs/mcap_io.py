@@ -217,8 +217,12 @@ def _records(streams: Sequence[Stream], order: _Order, a: int, b: int, done: lis
         rec[:, _MESSAGE_HEAD_SIZE:] = stream.payloads[done[s] : done[s] + k]
         done[s] += k
         at = starts[mine]
-        if k > 1 and np.all(np.diff(at) == width):  # contiguous (a stream alone in the window)
-            out[at[0] : at[0] + k * width] = rec.reshape(-1)
+        step = int(at[1] - at[0]) if k > 1 else width
+        if step >= width and np.all(np.diff(at) == step):
+            # Evenly spaced (streams on one clock, as a rig trial's, or a stream alone): one
+            # strided copy instead of a gather of every byte's offset.
+            np.lib.stride_tricks.as_strided(out[at[0]:], shape=(k, width), strides=(step, 1),
+                                            writeable=True)[:] = rec
         else:
             out[at[:, None] + np.arange(width)] = rec
     return out
