@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+from numba import njit
 
 from cutlab.errors import InputError
 
@@ -114,6 +115,11 @@ class FixedTrajectoryConfig:
     # 0: none. A campaign sets it to hold the baseline to the MPC's bound (a like-for-like test).
     force_bound: float = 0.0
 
+    def gains(self) -> np.ndarray:
+        """The law's gains as :func:`admittance` reads them (``GA_*`` slots)."""
+        return np.array([self.kp_x, self.kp_y, self.kp_z, 0.0, self.fd_y, self.fd_z, self.k_a,
+                         self.force_bound])
+
     def validate(self) -> FixedTrajectoryConfig:
         if self.descent not in ("steady", "stepped"):
             raise InputError(f"controller.descent: expected 'steady' or 'stepped', got {self.descent!r}")
@@ -128,13 +134,85 @@ class FixedTrajectoryConfig:
         return self
 
 
+# The law and the trajectory are compiled (numba): the rig's trial loop for this controller runs
+# them without returning to Python (cutlab.rig.stepping), and the controller's own act() calls the
+# same functions, so both paths compute the same numbers.
+
+@njit(cache=True)
 def quintic(tau: float) -> tuple[float, float]:
     """Minimum-jerk 5th-order polynomial ``s(tau)`` and ``ds/dtau`` for ``tau`` in [0, 1]
     (clamped outside): ``s = 10 tau^3 - 15 tau^4 + 6 tau^5``."""
     tau = min(max(tau, 0.0), 1.0)
-    s = tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
-    ds = 30.0 * tau ** 2 * (1.0 - tau) ** 2
+    # Products, not powers: exact IEEE operations, the same in Python and compiled code.
+    t2 = tau * tau
+    s = t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
+    rest = 1.0 - tau
+    ds = 30.0 * t2 * (rest * rest)
     return s, ds
+
+
+#: Slots of a trajectory vector (:attr:`SawingTrajectory.vector`).
+TR_STROKE, TR_RANGE, TR_DECREMENT, TR_STEADY, TR_DURATION, TR_Z_FINAL = range(6)
+
+
+@njit(cache=True)
+def sawing_reference(t: float, start: np.ndarray, traj: np.ndarray, pd: np.ndarray, vd: np.ndarray) -> None:
+    """Desired position ``pd`` (m) and velocity ``vd`` (m/s) at ``t`` s after reset, written in
+    place (3 each), from the start position (3) and a trajectory vector (``TR_*`` slots)."""
+    y, z = start[1], start[2]
+    vy = vz = 0.0
+    if t < traj[TR_DURATION]:
+        T = traj[TR_STROKE]
+        k, r = divmod(t, T)
+        s, ds = quintic(r / T)
+        a = traj[TR_RANGE]
+        if int(k) % 2 == 0:  # outward stroke
+            y += a * s
+            vy = a * ds / T
+        else:
+            y += a * (1.0 - s)
+            vy = -a * ds / T
+        if traj[TR_STEADY] != 0.0:
+            z -= traj[TR_DECREMENT] * t / T
+            vz = -traj[TR_DECREMENT] / T
+        else:  # a quintic step of one decrement during each stroke
+            z -= traj[TR_DECREMENT] * (k + s)
+            vz = -traj[TR_DECREMENT] * ds / T
+        if z < traj[TR_Z_FINAL]:
+            z, vz = traj[TR_Z_FINAL], 0.0
+    else:
+        z = traj[TR_Z_FINAL]
+    pd[0], pd[1], pd[2] = start[0], y, z
+    vd[0], vd[1], vd[2] = 0.0, vy, vz
+
+
+#: Slots of a gain vector (:meth:`FixedTrajectoryConfig.gains`): K_p (3, 1/s), F_d (3, N), K_a,
+#: the force bound (N).
+GA_KP, GA_FD, GA_KA, GA_BOUND = 0, 3, 6, 7
+
+
+@njit(cache=True)
+def admittance(position: np.ndarray, force: np.ndarray, pd: np.ndarray, vd: np.ndarray, gains: np.ndarray,
+               u: np.ndarray, f_r: np.ndarray) -> None:
+    """The admittance law around ``(pd, vd)``: ``u`` (m/s) and ``F_r`` (N) written in place, 3 each.
+
+    ``track = pd_dot - K_p e_p``; X (zero compliance): ``u = track``, ``F_r = F_d``; Y and Z:
+    ``u = track + K_a (F_s - F_d)``, ``F_r = F_d - track / K_a``; with a force bound ``b > 0`` and
+    ``|F_r|`` above it on Y or Z, ``F_r`` is clipped to ``[-b, b]`` and ``u = K_a (F_s - F_r)``.
+    """
+    k_a, b = gains[GA_KA], gains[GA_BOUND]
+    for i in range(3):
+        track = vd[i] - gains[GA_KP + i] * (position[i] - pd[i])
+        fd = gains[GA_FD + i]
+        if i == 0:
+            u[i], f_r[i] = track, fd
+        else:
+            u[i] = track + k_a * (force[i] - fd)
+            f_r[i] = fd - track / k_a
+    if b > 0.0 and (abs(f_r[1]) > b or abs(f_r[2]) > b):
+        for i in range(1, 3):
+            f_r[i] = min(max(f_r[i], -b), b)
+            u[i] = k_a * (force[i] - f_r[i])
 
 
 class SawingTrajectory:
@@ -144,40 +222,21 @@ class SawingTrajectory:
 
     def __init__(self, cfg: FixedTrajectoryConfig, start: np.ndarray, z_final: float):
         self.cfg = cfg
-        self.start = np.asarray(start, dtype=float)
+        self.start = np.array(start, dtype=float)
         z_span = max(self.start[2] - z_final, 0.0)
         reps = cfg.repetitions or max(1, math.ceil(z_span / (2.0 * cfg.z_decrement)))
         self.repetitions = reps
         self.z_final = max(z_final, self.start[2] - 2 * reps * cfg.z_decrement)
         self.duration = reps * 2.0 * cfg.stroke_duration
+        #: The trajectory as :func:`sawing_reference` reads it (``TR_*`` slots).
+        self.vector = np.array([cfg.stroke_duration, cfg.sawing_range, cfg.z_decrement,
+                                1.0 if cfg.descent == "steady" else 0.0, self.duration, self.z_final])
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Desired position (m) and velocity (m/s) at time ``t`` after reset, 3 each."""
-        c = self.cfg
-        x0, y, z = self.start
-        vy = vz = 0.0
-        if t < self.duration:
-            T = c.stroke_duration
-            k, r = divmod(t, T)
-            s, ds = quintic(r / T)
-            a = c.sawing_range
-            if int(k) % 2 == 0:  # outward stroke
-                y += a * s
-                vy = a * ds / T
-            else:
-                y += a * (1.0 - s)
-                vy = -a * ds / T
-            if c.descent == "steady":
-                z -= c.z_decrement * t / T
-                vz = -c.z_decrement / T
-            else:  # a quintic step of one decrement during each stroke
-                z -= c.z_decrement * (k + s)
-                vz = -c.z_decrement * ds / T
-            if z < self.z_final:
-                z, vz = self.z_final, 0.0
-        else:
-            z = self.z_final
-        return np.array((x0, y, z)), np.array((0.0, vy, vz))
+        pd, vd = np.empty(3), np.empty(3)
+        sawing_reference(t, self.start, self.vector, pd, vd)
+        return pd, vd
 
 
 class FixedTrajectoryController:
@@ -188,9 +247,7 @@ class FixedTrajectoryController:
     def __init__(self, config: FixedTrajectoryConfig | None = None):
         self.config = c = (config or FixedTrajectoryConfig()).validate()
         self.trajectory: SawingTrajectory | None = None
-        self._kp = np.array([c.kp_x, c.kp_y, c.kp_z])
-        self._fd = np.array([0.0, c.fd_y, c.fd_z])
-        self._k_a = c.k_a
+        self.gains = c.gains()
 
     def start_offset(self) -> np.ndarray:
         # The wave runs from y0 to y0 + range and back: start half a range before the centre.
@@ -207,17 +264,9 @@ class FixedTrajectoryController:
         if self.trajectory is None:
             raise RuntimeError("reset() must be called before act()")
         pd, pd_dot = self.trajectory(obs.t)
-        e = obs.position - pd
-        track = pd_dot - self._kp * e  # the trajectory-following velocity
-        u = track.copy()
-        u[1:] += self._k_a * (obs.force[1:] - self._fd[1:])
-        f_r = self._fd.copy()
-        f_r[1:] -= track[1:] / self._k_a
-        b = self.config.force_bound
-        if b > 0 and (abs(f_r[1]) > b or abs(f_r[2]) > b):
-            # The same law with the reference force clipped: u = K_a (F_s - clip(F_r)) on Y and Z.
-            f_r[1:] = np.clip(f_r[1:], -b, b)
-            u[1:] = self._k_a * (obs.force[1:] - f_r[1:])
+        u, f_r = np.empty(3), np.empty(3)
+        admittance(np.asarray(obs.position, dtype=float), np.asarray(obs.force, dtype=float), pd, pd_dot,
+                   self.gains, u, f_r)
         return Action(cmd_vel=u, reference_force=f_r, desired_position=pd)
 
 

@@ -7,10 +7,9 @@ call and one ``mj_step`` per step). It knows nothing about tasks, controllers or
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
+from numba import njit
 
 from cutlab.rig.config import RigConfig
 from cutlab.rig.cutting import N_PARAMS, N_STATE, S_DAMPING, CuttingModel, cutting_step
@@ -18,6 +17,71 @@ from cutlab.rig.mjcf import ACTUATORS, JOINTS, build_mjcf, edge_offset_z
 from cutlab.rig.objects import ObjectInstance
 
 _KERNEL_READY = False
+
+
+# The per-control-step reads and writes, compiled: the rig's compiled trial loop
+# (cutlab.rig.stepping) calls them between physics steps, and RigPhysics's methods call the same.
+
+@njit(cache=True)
+def edge_position_into(qpos: np.ndarray, edge_dz: float, out: np.ndarray) -> None:
+    """Knife edge centre in the world (m) into ``out`` (3): wrist plus holder deflection."""
+    out[0], out[1], out[2] = qpos[0], qpos[1] + qpos[3], qpos[2] + qpos[4] + edge_dz
+
+
+@njit(cache=True)
+def kinematic_edge_into(qpos: np.ndarray, edge_dz: float, out: np.ndarray) -> None:
+    """The edge as the arm's forward kinematics sees it (m, 3), blind to the holder's deflection."""
+    out[0], out[1], out[2] = qpos[0], qpos[1], qpos[2] + edge_dz
+
+
+@njit(cache=True)
+def applied_force_into(xfrc: np.ndarray, damping: float, qvel: np.ndarray, out: np.ndarray) -> None:
+    """The cutting model's force on the knife in the last step (N, 3): its explicit part plus the
+    friction damping the integrator applied on the holder joints."""
+    out[0], out[1], out[2] = xfrc[0], xfrc[1] - damping * qvel[3], xfrc[2] - damping * qvel[4]
+
+
+@njit(cache=True)
+def knife_wrench(sensordata: np.ndarray, force_adr: int, torque_adr: int, rotation: np.ndarray,
+                 rotates: bool, damping: float, qvel: np.ndarray, force: np.ndarray,
+                 torque: np.ndarray) -> None:
+    """The raw wrench on the knife (N, N m; 3 each, into ``force``, ``torque``): the sensor's
+    reading negated, rotated into the world (``rotation``: the site's 9 row-major, where the
+    frame ``rotates``), and the face friction's damping, run as holder-joint damping, moved back
+    from the holder to the object (see :meth:`RigPhysics.wrench_on_knife`)."""
+    f0, f1, f2 = -sensordata[force_adr], -sensordata[force_adr + 1], -sensordata[force_adr + 2]
+    t0, t1, t2 = -sensordata[torque_adr], -sensordata[torque_adr + 1], -sensordata[torque_adr + 2]
+    if rotates:
+        r = rotation
+        f0, f1, f2 = (r[0] * f0 + r[1] * f1 + r[2] * f2, r[3] * f0 + r[4] * f1 + r[5] * f2,
+                      r[6] * f0 + r[7] * f1 + r[8] * f2)
+        t0, t1, t2 = (r[0] * t0 + r[1] * t1 + r[2] * t2, r[3] * t0 + r[4] * t1 + r[5] * t2,
+                      r[6] * t0 + r[7] * t1 + r[8] * t2)
+    if damping != 0.0:
+        f1 -= damping * qvel[3]
+        f2 -= damping * qvel[4]
+    force[0], force[1], force[2] = f0, f1, f2
+    torque[0], torque[1], torque[2] = t0, t1, t2
+
+
+@njit(cache=True)
+def servo_command(u: np.ndarray, ctrl: np.ndarray, act: np.ndarray, qpos: np.ndarray, lag: float) -> None:
+    """Set the servos' velocity command ``u`` (m/s, 3) and hold their position references
+    (``act``) within ``lag`` (m) of the wrist (anti-windup, see :meth:`RigPhysics.set_velocity_command`)."""
+    for i in range(3):
+        ctrl[i] = u[i]
+        lo, hi = qpos[i] - lag, qpos[i] + lag
+        if act[i] < lo:
+            act[i] = lo
+        elif act[i] > hi:
+            act[i] = hi
+
+
+@njit(cache=True)
+def is_healthy(qpos: np.ndarray, qvel: np.ndarray, warnings: np.ndarray, bad_qacc: int) -> bool:
+    """False after a numerical fault: a non-finite state (a NaN anywhere reaches the wrist's z
+    within a step: it is coupled to everything) or MuJoCo's bad-acceleration warning."""
+    return np.isfinite(qpos[2]) and np.isfinite(qvel[2]) and warnings[bad_qacc] == 0
 
 
 def _warm_up_kernel() -> None:
@@ -60,8 +124,9 @@ class RigPhysics:
         self._torque_adr = m.sensor_adr[m.sensor("ft_torque").id]
         self.edge_dz = edge_offset_z(config)
         self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
-        self._sensor_force = self.data.sensordata[self._force_adr:self._force_adr + 3]
-        self._sensor_torque = self.data.sensordata[self._torque_adr:self._torque_adr + 3]
+        self._sensordata = self.data.sensordata
+        self._site_rotation = self.data.site_xmat[self.sensor_site]
+        self._warnings = self.data.warning.number  # a view into mjData, updated by mj_step
         # The knife hangs on slide joints only, so its sensor frame never rotates.
         self._sensor_rotates = bool(np.any(m.jnt_type != mujoco.mjtJoint.mjJNT_SLIDE))
         self._windup_lag = 1.5 * config.robot.force_limit / config.robot.servo_kp
@@ -98,8 +163,9 @@ class RigPhysics:
 
     def edge_position(self) -> np.ndarray:
         """Knife edge centre in the world (m), 3."""
-        q = self._qpos
-        return np.array([q[0], q[1] + q[3], q[2] + q[4] + self.edge_dz])
+        out = np.empty(3)
+        edge_position_into(self._qpos, self.edge_dz, out)
+        return out
 
     def edge_height(self) -> float:
         """World z of the knife edge (m)."""
@@ -114,8 +180,9 @@ class RigPhysics:
     def kinematic_edge_position(self) -> np.ndarray:
         """Where the arm's forward kinematics puts the edge (m, 3): the wrist plus the nominal
         edge offset, blind to the holder's deflection, as a real arm's joint encoders are."""
-        q = self._qpos
-        return np.array([q[0], q[1], q[2] + self.edge_dz])
+        out = np.empty(3)
+        kinematic_edge_into(self._qpos, self.edge_dz, out)
+        return out
 
     def wrist_position(self) -> np.ndarray:
         """Wrist (servo) position in the world (m), 3."""
@@ -129,30 +196,21 @@ class RigPhysics:
         carries). Rotated into the world frame and negated it becomes the load the knife puts on
         the wrist, i.e. what the environment (object, gravity, inertia) exerts on the knife side:
         pushing the knife up reads ``+z`` (pinned by a test). Not tared; includes the knife's
-        weight. Returns (force (N), torque (N m)), each 3.
+        weight. The face friction's damping part runs as holder-joint damping (see cutting_step),
+        so the sensor sees it as a holder force; it acts on the knife from the object, and is moved
+        back. Returns (force (N), torque (N m)), each 3.
         """
-        f = -self._sensor_force
-        t = -self._sensor_torque
-        if self._sensor_rotates:
-            rot = self.data.site_xmat[self.sensor_site].reshape(3, 3)
-            f, t = rot @ f, rot @ t
-        # The face friction's damping part runs as holder-joint damping (see cutting_step), so the
-        # sensor sees it as a holder force; it acts on the knife from the object: move it back.
-        c = self.cut.state[S_DAMPING]
-        if c != 0.0:
-            f = f.copy()
-            f[1] -= c * self._qvel[3]
-            f[2] -= c * self._qvel[4]
+        f, t = np.empty(3), np.empty(3)
+        knife_wrench(self._sensordata, self._force_adr, self._torque_adr, self._site_rotation,
+                     self._sensor_rotates, self.cut.state[S_DAMPING], self._qvel, f, t)
         return f, t
 
     def applied_cutting_force(self) -> np.ndarray:
         """Force the cutting model applied to the knife in the last step (world, N), 3: the
         explicit part plus the friction damping the integrator applied on the holder joints."""
-        f = self._xfrc[:3].copy()
-        c = self.cut.state[S_DAMPING]
-        f[1] -= c * self._qvel[3]
-        f[2] -= c * self._qvel[4]
-        return f
+        out = np.empty(3)
+        applied_force_into(self._xfrc, self.cut.state[S_DAMPING], self._qvel, out)
+        return out
 
     def set_velocity_command(self, u: np.ndarray) -> None:
         """Velocity command of the wrist servos (world, m/s), 3; saturated by the actuators.
@@ -161,15 +219,7 @@ class RigPhysics:
         back, the reference is kept within 1.5x the limit's lag of the wrist (anti-windup, as a
         drive does), so a blocked arm does not lunge once released.
         """
-        d = self.data
-        d.ctrl[:] = u
-        act, q, lag = d.act, self._qpos, self._windup_lag
-        for i in range(3):  # three scalars: cheaper than array clamps on this per-step path
-            lo, hi = q[i] - lag, q[i] + lag
-            if act[i] < lo:
-                act[i] = lo
-            elif act[i] > hi:
-                act[i] = hi
+        servo_command(np.asarray(u, dtype=float), self.data.ctrl, self.data.act, self._qpos, self._windup_lag)
 
     @property
     def time(self) -> float:
@@ -177,10 +227,7 @@ class RigPhysics:
 
     def healthy(self) -> bool:
         """False after a numerical fault (non-finite state or a MuJoCo instability warning)."""
-        # A NaN anywhere reaches the wrist's z within a step (it is coupled to everything).
-        if not (math.isfinite(self._qpos[2]) and math.isfinite(self._qvel[2])):
-            return False
-        return self.data.warning[self._badqacc].number == 0
+        return is_healthy(self._qpos, self._qvel, self._warnings, self._badqacc)
 
     # -- stepping -----------------------------------------------------------------------------
 

@@ -7,9 +7,9 @@ episode, check termination after each control step, accumulate metrics) and hold
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import TaskContext
@@ -24,29 +24,90 @@ NUMERICAL_FAULT = "numerical_fault"
 OUTCOMES = (CUT_THROUGH, TIME_LIMIT, PROTECTIVE_STOP, NUMERICAL_FAULT)
 
 
-@dataclass
-class TaskMetrics:
-    """Running metrics of one trial (SI units)."""
+#: Slots of the running metrics (SI units; NaN: not yet): first contact (s, when the material first
+#: pushed on the knife), peak |F_s| (N, measured), time above the force-critical threshold (s), the
+#: current run above the stop force (s), protective stops, the depth (m) and time (s) when the cut
+#: last advanced by ``stall_progress``, when a stalled trial was ended early (s), and the end (s).
+(M_CONTACT, M_PEAK, M_CRITICAL, M_OVER_STOP, M_STOPS, M_PROGRESS_DEPTH, M_PROGRESS_TIME, M_STOPPED_EARLY,
+ M_END) = range(9)
+#: Slots of the limits vector (:meth:`CuttingTask.limits`).
+(L_DT, L_CRITICAL, L_STOP_FORCE, L_STOP_DURATION, L_TIME_LIMIT, L_CUT_THROUGH_Z, L_STALL_WINDOW,
+ L_STALL_PROGRESS) = range(8)
 
-    contact_time: float | None = None  # s, first time the material pushed on the knife
-    peak_force: float = 0.0  # N, max |F_s| (measured)
-    critical_time: float = 0.0  # s, time with |F_s| above the force-critical threshold
-    over_stop_force: float = 0.0  # s, current run of |F_s| above the stop force
-    protective_stops: int = 0
-    progress_depth: float = 0.0  # m, cut depth when the cut last advanced by stall_progress
-    progress_time: float = 0.0  # s, and when
-    stopped_early: float | None = None  # s, when a stalled trial was ended before its time limit
+
+def new_metrics() -> np.ndarray:
+    m = np.zeros(9)
+    m[[M_CONTACT, M_STOPPED_EARLY, M_END]] = np.nan
+    return m
+
+
+@njit(cache=True)
+def task_update(t: float, force: np.ndarray, healthy: bool, in_contact: bool, edge_height: float,
+                depth: float, limits: np.ndarray, m: np.ndarray) -> int:
+    """One control step's sample at ``t`` (s): update the metrics ``m`` in place and return 0 to go
+    on, or the outcome the trial ends with, as ``1 +`` its index in :data:`OUTCOMES`.
+
+    Args:
+        force: the measured ``F_s`` (N), 3; healthy: no numerical fault; in_contact: the material
+            pushes on the knife; edge_height: world z of the edge (m); depth: the cut depth (m),
+            read only by the stall check; limits: ``L_*`` slots.
+    """
+    dt = limits[L_DT]
+    f = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
+    if not (math.isfinite(f) and healthy):
+        m[M_END] = t
+        return 4  # numerical_fault
+    if math.isnan(m[M_CONTACT]) and in_contact:
+        m[M_CONTACT] = t
+    if f > m[M_PEAK]:
+        m[M_PEAK] = f
+    if f > limits[L_CRITICAL]:
+        m[M_CRITICAL] += dt
+    m[M_OVER_STOP] = m[M_OVER_STOP] + dt if f > limits[L_STOP_FORCE] else 0.0
+    if edge_height <= limits[L_CUT_THROUGH_Z]:
+        m[M_END] = t
+        return 1  # cut_through
+    if m[M_OVER_STOP] >= limits[L_STOP_DURATION] - 1e-9:
+        m[M_STOPS] += 1.0
+        m[M_END] = t
+        return 3  # protective_stop
+    if t >= limits[L_TIME_LIMIT] - 1e-9:
+        m[M_END] = t
+        return 2  # time_limit
+    if limits[L_STALL_WINDOW] > 0.0 and not math.isnan(m[M_CONTACT]):
+        # Stalled: the cut has advanced by less than stall_progress over stall_window.
+        if depth >= m[M_PROGRESS_DEPTH] + limits[L_STALL_PROGRESS] or m[M_PROGRESS_TIME] < m[M_CONTACT]:
+            m[M_PROGRESS_DEPTH], m[M_PROGRESS_TIME] = depth, t
+        elif t - m[M_PROGRESS_TIME] >= limits[L_STALL_WINDOW] - 1e-9:
+            # Decided: no progress for the window, so the trial would reach its time limit at
+            # this depth. It ends now with the outcome and the clock it would have ended with.
+            m[M_STOPPED_EARLY] = t
+            m[M_END] = limits[L_TIME_LIMIT]
+            return 2  # time_limit
+    return 0
+
+
+def _optional(value: float) -> float | None:
+    return None if math.isnan(value) else float(value)
 
 
 class CuttingTask:
     """Cut one object instance through on the rig."""
 
     def __init__(self, config: RigConfig, instance: ObjectInstance):
-        self.config = config
+        self.config = c = config
         self.instance = instance
-        self.metrics = TaskMetrics()
+        #: The running metrics (``M_*`` slots), updated in place by :func:`task_update`.
+        self.metrics = new_metrics()
         self.outcome: str | None = None
-        self.end_time: float | None = None
+        self.limits = np.array([1.0 / c.control_rate, c.critical_force, c.stop_force, c.stop_duration,
+                                c.time_limit, c.table_height + c.cut_through_margin, c.stall_window,
+                                c.stall_progress])
+
+    @property
+    def end_time(self) -> float | None:
+        """When the trial ended (s; the time limit for a trial ended early as stalled), or None."""
+        return _optional(self.metrics[M_END])
 
     def context(self) -> TaskContext:
         """What the controller may know: nominal geometry (not the instance's jitter)."""
@@ -68,44 +129,21 @@ class CuttingTask:
     def after_step(self, physics: RigPhysics, t: float, force: np.ndarray) -> str | None:
         """Update the metrics with the sample at time ``t`` (s) and return an outcome if the
         trial ends here (``None`` to go on). ``force`` is the measured ``F_s`` (N)."""
-        c = self.config
-        m = self.metrics
-        dt = 1.0 / c.control_rate
-        f = math.sqrt(float(force[0]) ** 2 + float(force[1]) ** 2 + float(force[2]) ** 2)
-        if not (math.isfinite(f) and physics.healthy()):
-            return self._end(NUMERICAL_FAULT, t)
-        if m.contact_time is None and physics.cut.state[S_IN_CONTACT] > 0.0:
-            m.contact_time = t
-        m.peak_force = max(m.peak_force, f)
-        if f > c.critical_force:
-            m.critical_time += dt
-        m.over_stop_force = m.over_stop_force + dt if f > c.stop_force else 0.0
-        if physics.edge_height() <= c.table_height + c.cut_through_margin:
-            return self._end(CUT_THROUGH, t)
-        if m.over_stop_force >= c.stop_duration - 1e-9:
-            m.protective_stops += 1
-            return self._end(PROTECTIVE_STOP, t)
-        if t >= c.time_limit - 1e-9:
-            return self._end(TIME_LIMIT, t)
-        if c.stall_window > 0.0 and m.contact_time is not None and self._stalled(physics, t):
-            # Decided: no progress for the window, so the trial would reach its time limit at
-            # this depth. It ends now with the outcome and the clock it would have ended with.
-            m.stopped_early = t
-            return self._end(TIME_LIMIT, c.time_limit)
-        return None
+        depth = physics.cut.cut_depth() if self.config.stall_window > 0.0 else 0.0
+        code = task_update(t, np.asarray(force, dtype=float), physics.healthy(),
+                           physics.cut.state[S_IN_CONTACT] > 0.0, physics.edge_height(), depth,
+                           self.limits, self.metrics)
+        return self.ended(code)
 
-    def _stalled(self, physics: RigPhysics, t: float) -> bool:
-        """Whether the cut has advanced by less than ``stall_progress`` over ``stall_window``."""
-        c, m = self.config, self.metrics
-        depth = physics.cut.cut_depth()
-        if depth >= m.progress_depth + c.stall_progress or m.progress_time < m.contact_time:
-            m.progress_depth, m.progress_time = depth, t
-            return False
-        return t - m.progress_time >= c.stall_window - 1e-9
+    def ended(self, code: int) -> str | None:
+        """The outcome of a :func:`task_update` code (None: going on), recorded."""
+        if code:
+            self.outcome = OUTCOMES[code - 1]
+        return self.outcome if code else None
 
     def _end(self, outcome: str, t: float) -> str:
         self.outcome = outcome
-        self.end_time = t
+        self.metrics[M_END] = t
         return outcome
 
     def results(self, physics: RigPhysics) -> dict:
@@ -120,7 +158,8 @@ class CuttingTask:
         height = physics.cut.object_top
         depth = height if completed else physics.cut.cut_depth()
         t_end = self.end_time or 0.0
-        in_contact = t_end - m.contact_time if m.contact_time is not None else 0.0
+        contact = _optional(m[M_CONTACT])
+        in_contact = t_end - contact if contact is not None else 0.0
         rate = 1e3 * depth / in_contact if in_contact > 0 else 0.0
         return {
             "completed": completed,
@@ -129,9 +168,9 @@ class CuttingTask:
             "cutting_rate_mm_s": rate,
             "cut_depth_mm": 1e3 * depth,
             "object_height_mm": 1e3 * height,
-            "contact_time_s": m.contact_time,
-            "peak_force_n": m.peak_force,
-            "critical_time_s": m.critical_time,
-            "protective_stops": m.protective_stops,
-            "stopped_early_s": m.stopped_early,
+            "contact_time_s": contact,
+            "peak_force_n": float(m[M_PEAK]),
+            "critical_time_s": float(m[M_CRITICAL]),
+            "protective_stops": int(m[M_STOPS]),
+            "stopped_early_s": _optional(m[M_STOPPED_EARLY]),
         }
