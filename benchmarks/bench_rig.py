@@ -2,10 +2,12 @@
 
     python benchmarks/bench_rig.py [--object cucumber] [--trials 3]
 
-Prints, for one core: the trial loop's realtime factor with MCAP logging, with the compiled physics
-loop (:mod:`cutlab.rig.stepping`) and with the Python one it replaced, the bare ``mj_step`` loop's
+Prints, for one core: a logged fixed-controller trial's realtime factor with the whole trial in
+one compiled loop (:mod:`cutlab.rig.stepping`), with only the physics steps compiled (the Python
+control loop the MPC and the gym environment use), and with neither; the bare ``mj_step`` loop's
 realtime factor on the same MJCF, their ratios, and a breakdown per physics step (mj_step, the
-cutting model and its dispatch, and the per-control-step Python work spread over its 10 steps).
+cutting model and its dispatch, the log's write, and the per-control-step work spread over its 10
+steps).
 Each figure is the best of ``--trials`` repeats, interleaved, because a shared machine's speed
 drifts by tens of percent between seconds; the ratio is the robust figure. Targets: >= 100x
 realtime for a full logged trial (issue 2), a ratio >= 0.6 to bare mj_step (issue 14).
@@ -21,6 +23,7 @@ import time
 import mujoco
 import numpy as np
 
+from cutlab.logs.trial_mcap import write_trial
 from cutlab.rig import stepping
 from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import FixedTrajectoryController
@@ -58,11 +61,15 @@ def kernel_rate(physics: RigPhysics, steps: int = 50_000) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def physics_rate(physics: RigPhysics, compiled: bool, calls: int = 2_000) -> float:
-    """Physics steps per second of ``RigPhysics.step`` (10 steps per call, as between two control
-    steps), cutting model included, with the edge embedded in the object."""
-    step = physics.step if compiled else physics.step_python
+def physics_rate(physics: RigPhysics, mode: str, calls: int = 2_000) -> float:
+    """Physics steps per second with the edge embedded in the object, cutting model included, as
+    each loop pays them: ``python`` (the Python loop, 10 steps per call as between two control
+    steps), ``compiled`` (the compiled steps, 10 per call: their dispatch included) or ``in-loop``
+    (the compiled steps, 1000 per call: what the compiled trial loop pays, no dispatch)."""
     n = physics.config.substeps
+    step = physics.step_python if mode == "python" else physics.step
+    if mode == "in-loop":
+        n, calls = 1000, max(1, calls * n // 1000)
     t0 = time.perf_counter()
     for _ in range(calls):
         step(n)
@@ -77,8 +84,12 @@ def main() -> None:
     config = RigConfig()
     cls = get_object(args.object)
     if stepping.physics_steps is None:
-        raise SystemExit("MuJoCo's shared library was not found: the compiled loop is off here")
-    compiled = stepping.physics_steps
+        raise SystemExit("MuJoCo's shared library was not found: the compiled loops are off here")
+    compiled, trial_loop = stepping.physics_steps, stepping.fixed_trial
+    # (label, compiled physics steps, compiled trial loop, how the loop pays for its physics)
+    loops = (("Python loop", False, False, "python"),
+             ("compiled physics, Python control", True, False, "compiled"),
+             ("compiled trial loop", True, True, "in-loop"))
 
     def rig(embedded: bool) -> RigPhysics:
         p = RigPhysics(config, sample_instance(cls, np.random.default_rng(0), 0))
@@ -88,35 +99,45 @@ def main() -> None:
         return p
 
     physics = rig(False)  # as a trial starts
-    rtf: dict[bool, list[float]] = {True: [], False: []}
-    bares, kerns, steps = [], [], {True: [], False: []}
+    rtf: dict[str, list[float]] = {name: [] for name, *_ in loops}
+    writes: list[float] = []
+    bares: list[float] = []
+    kerns: list[float] = []
+    steps: dict[str, list[float]] = {mode: [] for *_, mode in loops}
     with tempfile.TemporaryDirectory() as tmp:
         run_trial(cls, FixedTrajectoryController(), 0, config, log_path=os.path.join(tmp, "w.mcap"))
         for seed in range(args.trials):
-            for fused in (True, False):  # interleaved: the machine's speed drifts
+            for name, fused, whole, _ in loops:  # interleaved: the machine's speed drifts
                 stepping.physics_steps = compiled if fused else None
-                out = run_trial(cls, FixedTrajectoryController(), seed, config,
-                                log_path=os.path.join(tmp, f"{seed}.mcap")).outcome
-                rtf[fused].append(out.sim_time_s / out.wall_time_s)
-                stepping.physics_steps = compiled
-                steps[fused].append(physics_rate(rig(True), fused))
+                stepping.fixed_trial = trial_loop if whole else None
+                result = run_trial(cls, FixedTrajectoryController(), seed, config,
+                                   log_path=os.path.join(tmp, f"{seed}.mcap"))
+                out = result.outcome
+                rtf[name].append(out.sim_time_s / out.wall_time_s)
+                stepping.physics_steps, stepping.fixed_trial = compiled, trial_loop
+            t0 = time.perf_counter()
+            write_trial(os.path.join(tmp, "again.mcap"), result.record, mjcf=result.mjcf)
+            writes.append((time.perf_counter() - t0) / (len(result.record) * config.substeps))
+            for mode in steps:
+                steps[mode].append(physics_rate(rig(True), mode))
             bares.append(bare_mj_step_rate(physics, 20_000))
             kerns.append(kernel_rate(physics, 20_000))
     bare, kern = max(bares), max(kerns)
     bare_rtf = bare / config.physics_rate
+    write_us = 1e6 * min(writes)
     print(f"object {args.object}, {args.trials} full logged trials per loop, physics "
           f"{config.physics_rate:g} Hz, control {config.control_rate:g} Hz; best of {args.trials}")
     print(f"bare mj_step loop:            {bare_rtf:.0f}x realtime ({1e6 / bare:.2f} us/step)")
-    for fused, name in ((False, "Python physics loop (before)"), (True, "compiled physics loop")):
-        best = float(max(rtf[fused]))
+    for name, _, _, mode in loops:
+        best = float(max(rtf[name]))
         per_step = 1e6 / (best * config.physics_rate)
-        phys = 1e6 / max(steps[fused])
-        print(f"trial, {name + ':':<29} {best:.0f}x realtime, ratio to bare {best / bare_rtf:.2f}; per "
+        phys = 1e6 / max(steps[mode])
+        print(f"trial, {name + ':':<34} {best:.0f}x realtime, ratio to bare {best / bare_rtf:.2f}; per "
               f"physics step {per_step:.2f} us = physics {phys:.2f} (mj_step {1e6 / bare:.2f} + cutting "
-              f"and dispatch {phys - 1e6 / bare:.2f}) + control, sensor, task and logging "
-              f"{per_step - phys:.2f}")
+              f"and dispatch {phys - 1e6 / bare:.2f}) + the log's write {write_us:.2f} + control, sensor, "
+              f"task and buffers {per_step - phys - write_us:.2f}")
     print(f"cutting kernel alone, called from Python: {1e6 / kern:.2f} us")
-    best = float(max(rtf[True]))
+    best = float(max(rtf["compiled trial loop"]))
     print("target: >= 100x realtime for a full logged trial:", "met" if best >= 100 else "NOT met")
     print("target: ratio to bare mj_step >= 0.6:", "met" if best / bare_rtf >= 0.6 else "NOT met")
 

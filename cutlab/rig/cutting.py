@@ -212,7 +212,9 @@ def _node_value(nodes, i, j, w, row):
     return nodes[i, j, row] * (1.0 - w) + nodes[i, j + 1, row] * w
 
 
-@njit(cache=True)
+# error_model="numpy": a division by zero gives IEEE inf/NaN instead of numba checking every
+# divisor to raise Python's ZeroDivisionError; the same bits for every other division.
+@njit(cache=True, error_model="numpy")
 def cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc, dof_damping):
     """Advance the cut by one physics step and write the force on the knife into ``xfrc``.
 

@@ -138,14 +138,24 @@ class RigPhysics:
         self._xfrc = self.data.xfrc_applied[self.knife_id]
         self._dof_damping = self.model.dof_damping
         _warm_up_kernel()
-        from cutlab.rig.stepping import physics_steps
+        from cutlab.rig.stepping import MJ_STEP, physics_steps
 
         self._fused = physics_steps
         t = self.cut.tables
         # The cutting model keeps these arrays for the trial (it updates them in place).
-        self._fused_args = (self.model._address, self.data._address, t.cells, t.nodes, t.top, self.cut.zc,
-                            self.cut.params, self.cut.state, self._qpos, self._qvel, self._com,
+        self._fused_args = (MJ_STEP, self.model._address, self.data._address, t.cells, t.nodes, t.top,
+                            self.cut.zc, self.cut.params, self.cut.state, self._qpos, self._qvel, self._com,
                             self.edge_dz, self._xfrc, self._dof_damping)
+
+    def loop_args(self) -> tuple:
+        """What a compiled trial loop reads and writes of the physics, in
+        :data:`cutlab.rig.stepping.fixed_trial`'s order: ``mj_step`` and the physics steps'
+        arguments, then the sensor, servo and health views and the object's top (m above the
+        table)."""
+        d = self.data
+        return (*self._fused_args, self._sensordata, self._force_adr, self._torque_adr, self._site_rotation,
+                self._sensor_rotates, d.ctrl, d.act, self._windup_lag, self._warnings, self._badqacc,
+                self.cut.object_top)
 
     # -- state --------------------------------------------------------------------------------
 
@@ -235,7 +245,7 @@ class RigPhysics:
         """Advance ``n`` physics steps, applying the cutting model before each (in one compiled
         loop, :mod:`cutlab.rig.stepping`, where MuJoCo's library is found)."""
         if self._fused is not None:
-            self._fused(n, *self._fused_args)
+            self._fused(*self._fused_args, n)
             return
         self.step_python(n)
 

@@ -16,7 +16,7 @@ import numpy as np
 from cutlab import __version__
 from cutlab.config import to_table
 from cutlab.rig.config import RigConfig
-from cutlab.rig.controllers import Action, Controller, Observation
+from cutlab.rig.controllers import Action, Controller, FixedTrajectoryController, Observation
 from cutlab.rig.objects import ObjectClass, sample_instance
 from cutlab.rig.physics import RigPhysics
 from cutlab.rig.sensor import ForceTorqueSensor
@@ -132,12 +132,14 @@ def run_trial(object_class: ObjectClass, controller: Controller, seed: int,
         log_path: if given, the trial is written there as a canonical MCAP log.
     """
     session = TrialSession(object_class, seed, config, controller.start_offset())
-    while True:
-        obs = session.observe()
-        if session.steps == 0:
-            controller.reset(obs, session.context)
-        if session.apply(controller.act(obs)):
-            break
+    obs = session.observe()
+    controller.reset(obs, session.context)
+    done = session.apply(controller.act(obs))
+    if not done and type(controller) is FixedTrajectoryController and session.can_run_fixed():
+        session.run_fixed(controller)  # the same steps, in one compiled loop
+        done = True
+    while not done:
+        done = session.apply(controller.act(session.observe()))
     return session.finish(controller.name, controller.params(), controller, log_path)
 
 
@@ -224,6 +226,32 @@ class TrialSession:
         physics.set_velocity_command(u)
         physics.step(self.substeps)
         return False
+
+    def can_run_fixed(self) -> bool:
+        """Whether :meth:`run_fixed` can run here (MuJoCo's library found for the compiled loop)."""
+        from cutlab.rig import stepping
+
+        return stepping.fixed_trial is not None
+
+    def run_fixed(self, controller: FixedTrajectoryController) -> None:
+        """Run the rest of the trial under the (reset) fixed-trajectory controller in one compiled
+        loop: the steps :meth:`observe`, ``controller.act`` and :meth:`apply` take, the same
+        numbers (a test compares the logs byte for byte)."""
+        from cutlab.rig import stepping
+
+        if controller.trajectory is None:
+            raise RuntimeError("reset() must be called before run_fixed()")
+        sensor, task = self.sensor, self.task
+        noise = sensor.noise_ahead(self.n_max - self.steps)
+        k, code, used = stepping.fixed_trial(
+            *self.physics.loop_args(), self.steps, self.n_max, self.substeps, self.dt, sensor.offset_force,
+            sensor.offset_torque, sensor.bias, noise, sensor.levels, controller.trajectory.start,
+            controller.trajectory.vector, controller.gains, task.limits, task.metrics, self.pos, self.force,
+            self.torque, self.f_ref, self.u_log, self.p_d, self.cut_depth, self.cut_force, self.fk_edge)
+        sensor.used(used)
+        self.steps, self.has_pd, self._obs = k, True, None
+        if task.ended(code) is None:  # at the step limit
+            task._end("time_limit", (k - 1) * self.dt)
 
     def finish(self, controller_name: str, controller_params: dict[str, Any], controller: Any = None,
                log_path: str | Path | None = None) -> TrialResult:

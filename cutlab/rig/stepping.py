@@ -1,12 +1,22 @@
-"""The physics steps between two control steps as one compiled loop: the cutting model and
-``mj_step``, called from numba without returning to Python.
+"""The rig's compiled loops: the physics steps between two control steps (the cutting model and
+``mj_step``, called from numba without returning to Python), and a whole trial under the
+fixed-trajectory controller (sensor, law, logging buffers, task and physics in one loop).
 
 A Python loop pays, per physics step, numba's dispatch of the cutting kernel (its twelve
 arguments are type-checked on every call) and the bindings' dispatch of ``mj_step``, about as
 much again as the kernel's own work (``benchmarks/bench_rig.py`` prints the split). Here numba
 calls MuJoCo's C ``mj_step`` directly, on the addresses of the bindings' own ``mjModel`` and
 ``mjData``, from the shared library the bindings loaded; the results are bit-identical to the
-Python loop (a test), which stays as the fallback where the library cannot be found.
+Python loop (a test), which stays as the fallback where the library cannot be found. ``mj_step``
+travels as an argument (its address in the library), so numba can cache the compiled loops on
+disk like the cutting kernel: a process loads them in a fraction of a second instead of compiling
+them for seconds.
+
+The trial loop (:data:`fixed_trial`) runs the per-control-step functions the Python objects call
+(:mod:`cutlab.rig.controllers`, :mod:`~cutlab.rig.sensor`, :mod:`~cutlab.rig.physics`,
+:mod:`~cutlab.rig.task`) in the order :class:`cutlab.rig.runner.TrialSession` does, so a trial's log
+is the same byte for byte (a test); it saves the Python work of each control step, most of a
+logged trial's time beside the physics (``benchmarks/bench_rig.py``).
 
 One thing differs: a fatal MuJoCo error (``mju_error``, e.g. an exhausted arena) inside the
 compiled loop cannot become a Python exception; it ends the process (a worker: the stage sees a
@@ -15,15 +25,33 @@ dead worker, which Ray retries). The rig's models do not come near the arena's l
 
 from __future__ import annotations
 
+import ctypes
 import glob
+import hashlib
+import math
 import os
+import sys
 from collections.abc import Callable
 from typing import Any
 
 import mujoco
+import numpy as np
+from llvmlite import ir
 from numba import njit, types
+from numba.extending import intrinsic
 
-from cutlab.rig.cutting import cutting_step
+from cutlab.rig.controllers import admittance, sawing_reference
+from cutlab.rig.cutting import S_DAMPING, S_IN_CONTACT, _cut_depth, cutting_step
+from cutlab.rig.physics import (
+    applied_force_into,
+    edge_position_into,
+    is_healthy,
+    kinematic_edge_into,
+    knife_wrench,
+    servo_command,
+)
+from cutlab.rig.sensor import sensor_sample
+from cutlab.rig.task import task_update
 
 
 def _library() -> str | None:
@@ -36,32 +64,105 @@ def _library() -> str | None:
     return None
 
 
-def _compiled() -> Callable[..., Any] | None:
+def _mj_step() -> int | None:
+    """The address of MuJoCo's C ``mj_step`` in the library the bindings loaded (None: not found)."""
     path = _library()
     if path is None:
         return None
     try:
-        import llvmlite.binding as llvm
-
-        llvm.load_library_permanently(path)  # already loaded by the bindings: the same instance
-    except (OSError, RuntimeError):
+        lib = ctypes.CDLL(path)  # already loaded by the bindings: the same instance
+        return ctypes.cast(lib.mj_step, ctypes.c_void_p).value
+    except (OSError, AttributeError):
         return None
-    # Pointers travel as machine integers: the same in the C calling convention.
-    mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
-
-    # No cache=True: a function calling an ExternalFunction is recompiled in every process anyway
-    # (measured: the same 0.4 s with and without), and each process appended another .nbc file to
-    # __pycache__ (800 files, 51 MB after a day of test runs).
-    @njit
-    def physics_steps(n, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com,
-                      edge_dz, xfrc, dof_damping):  # pragma: no cover - compiled
-        for _ in range(n):
-            cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc,
-                         dof_damping)
-            mj_step(model, data)
-
-    return physics_steps
 
 
-#: ``physics_steps(n, model_address, data_address, *cutting_arrays)``, or None (use Python).
-physics_steps = _compiled()
+@intrinsic
+def _call_void2(typingctx, function, a, b):  # pragma: no cover - compiled
+    """Call the C function at address ``function`` with two pointer-sized integers, ``void f(a, b)``
+    (``mj_step(const mjModel*, mjData*)`` with the bindings' ``_address`` values: pointers are
+    machine integers in the C calling convention). The address is an argument, not a constant, so
+    the loops calling it can be cached."""
+    sig = types.void(types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        word = context.get_value_type(types.intp)
+        fn = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [word, word]).as_pointer())
+        builder.call(fn, [args[1], args[2]])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _fingerprint() -> str:
+    """A digest of the sources the loops compile in. numba keys its cache on this file alone, and
+    the loops inline functions of five other modules; the digest in the cached name makes an edit
+    of any of them compile afresh instead of running stale code."""
+    digest = hashlib.sha256()
+    for name in ("cutlab.rig.controllers", "cutlab.rig.cutting", "cutlab.rig.physics", "cutlab.rig.sensor",
+                 "cutlab.rig.task", __name__):
+        with open(sys.modules[name].__file__ or "", "rb") as f:
+            digest.update(f.read())
+    return digest.hexdigest()[:12]
+
+
+def _cached(fn: Callable[..., Any]) -> Callable[..., Any]:
+    fn.__qualname__ = f"{fn.__name__}_{_fingerprint()}"  # the cache file's name
+    return njit(cache=True)(fn)
+
+
+#: The address of MuJoCo's ``mj_step`` for the loops below, or None (use Python: the library was
+#: not found).
+MJ_STEP = _mj_step()
+
+
+@_cached
+def _physics_steps(mj_step, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
+                   xfrc, dof_damping, n):  # pragma: no cover - compiled
+    for _ in range(n):
+        cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc, dof_damping)
+        _call_void2(mj_step, model, data)
+
+
+@_cached
+def _fixed_trial(mj_step, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc,
+                 dof_damping, sensordata, force_adr, torque_adr, rotation, rotates, ctrl, act, lag, warnings,
+                 bad_qacc, object_top, k, n_max, substeps, dt, offset_force, offset_torque, bias, noise,
+                 levels, start, traj, gains, limits, metrics, pos, force, torque, f_ref, u_log, p_d, depth,
+                 cut_force, fk_edge):  # pragma: no cover - compiled
+    edge, raw_f, raw_t = np.empty(3), np.empty(3), np.empty(3)
+    f, tq, pd, vd, u, fr = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    row = 0
+    while True:
+        # observe
+        t = k * dt
+        edge_position_into(qpos, edge_dz, edge)
+        knife_wrench(sensordata, force_adr, torque_adr, rotation, rotates, state[S_DAMPING], qvel, raw_f,
+                     raw_t)
+        sensor_sample(raw_f, raw_t, offset_force, offset_torque, bias, noise[row], levels, f, tq)
+        row += 1
+        # act
+        sawing_reference(t, start, traj, pd, vd)
+        admittance(edge, f, pd, vd, gains, u, fr)
+        # apply: log, end check, then the physics under the command
+        if not math.isfinite(u[0] + u[1] + u[2]):
+            u[:] = 0.0
+        pos[k], force[k], torque[k], f_ref[k], u_log[k], p_d[k] = edge, f, tq, fr, u, pd
+        depth[k] = _cut_depth(zc, top, object_top)
+        applied_force_into(xfrc, state[S_DAMPING], qvel, cut_force[k])
+        kinematic_edge_into(qpos, edge_dz, fk_edge[k])
+        k += 1
+        healthy = is_healthy(qpos, qvel, warnings, bad_qacc)
+        code = task_update(t, f, healthy, state[S_IN_CONTACT] > 0.0, edge[2], depth[k - 1], limits, metrics)
+        if code != 0 or k >= n_max:
+            return k, code, row
+        servo_command(u, ctrl, act, qpos, lag)
+        for _ in range(substeps):
+            cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc, dof_damping)
+            _call_void2(mj_step, model, data)
+
+
+#: ``physics_steps(MJ_STEP, model_address, data_address, *cutting_arrays, n)`` and
+#: ``fixed_trial(MJ_STEP, ...)`` (:meth:`cutlab.rig.runner.TrialSession.run_fixed`), or None
+#: where MuJoCo's library is not found.
+physics_steps = _physics_steps if MJ_STEP is not None else None
+fixed_trial = _fixed_trial if MJ_STEP is not None else None

@@ -1,14 +1,20 @@
-"""The compiled physics loop (:mod:`cutlab.rig.stepping`) is the Python loop, bit for bit."""
+"""The compiled loops (:mod:`cutlab.rig.stepping`) are the Python loops, bit for bit: the physics
+steps, and a whole trial under the fixed-trajectory controller."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from cutlab.rig import stepping
 from cutlab.rig.config import RigConfig
+from cutlab.rig.controllers import make_controller
 from cutlab.rig.objects import get_object, sample_instance
 from cutlab.rig.physics import RigPhysics
-from cutlab.rig.stepping import physics_steps
+from cutlab.rig.runner import run_trial
+from cutlab.rig.stepping import fixed_trial, physics_steps
 
 
 @pytest.mark.skipif(physics_steps is None, reason="MuJoCo's shared library was not found")
@@ -31,3 +37,44 @@ def test_the_compiled_loop_gives_the_python_loops_bits(name):
                  (fused.data.xfrc_applied, python.data.xfrc_applied), (fused.data.act, python.data.act)]:
         np.testing.assert_array_equal(a, b)
     assert fused.data.time == python.data.time
+
+
+# Each case ends its own way: cut through, the time limit with the force bound clipping, a stall
+# ended early, a protective stop; and the time limit at another control rate.
+TRIALS = [
+    ("cake", 1, {"z_decrement": 0.02}, {"time_limit": 20.0}),
+    ("zucchini", 2, {"force_bound": 2.0, "descent": "stepped", "z_decrement": 0.02}, {"time_limit": 8.0}),
+    ("carrot", 3, {"z_decrement": 0.02}, {"time_limit": 15.0, "stall_window": 1.0}),
+    ("cheese", 4, {"z_decrement": 0.03}, {"time_limit": 8.0, "stop_force": 3.0}),
+    ("bell_pepper", 5, {"k_a": 0.008, "z_decrement": 0.03}, {"time_limit": 4.0, "control_rate": 50.0}),
+]
+
+
+@pytest.mark.skipif(fixed_trial is None, reason="MuJoCo's shared library was not found")
+@pytest.mark.parametrize(("name", "seed", "params", "rig"), TRIALS, ids=[t[0] for t in TRIALS])
+def test_the_compiled_trial_gives_the_python_trials_log(tmp_path, monkeypatch, name, seed, params, rig):
+    """A fixed-controller trial run by the compiled loop writes the log, byte for byte, and the
+    outcome that the Python loop of observe, act and apply gives."""
+    config = RigConfig(**rig)
+
+    def trial(path):
+        return run_trial(get_object(name), make_controller("fixed", params), seed, config, log_path=path)
+
+    compiled = trial(tmp_path / "compiled.mcap")
+    monkeypatch.setattr(stepping, "fixed_trial", None)
+    python = trial(tmp_path / "python.mcap")
+    assert compiled.log_sha256 == python.log_sha256
+    assert (tmp_path / "compiled.mcap").read_bytes() == (tmp_path / "python.mcap").read_bytes()
+    assert dataclasses.replace(compiled.outcome, wall_time_s=None) == dataclasses.replace(python.outcome,
+                                                                                         wall_time_s=None)
+    assert compiled.outcome.peak_force_n > 0.5  # it touched: the comparison covered the cutting model
+
+
+def test_the_cases_end_as_named():
+    """The cases above cover every way a trial ends (so the comparison covers every exit)."""
+    outcomes = []
+    for name, seed, params, rig in TRIALS:
+        o = run_trial(get_object(name), make_controller("fixed", params), seed, RigConfig(**rig)).outcome
+        outcomes.append((o.outcome, o.stopped_early_s is not None))
+    assert outcomes == [("cut_through", False), ("time_limit", False), ("time_limit", True),
+                        ("protective_stop", False), ("time_limit", False)]
