@@ -59,6 +59,7 @@ from mcap.records import (
     SummaryOffset,
 )
 from mcap.stream_reader import StreamReader
+from numba import njit
 
 from cutlab.atomic import write_bytes_atomic
 from cutlab.errors import InputError
@@ -85,6 +86,8 @@ _MESSAGE_HEAD = np.dtype(
 )
 _MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.itemsize  # 31
 _MESSAGE_FIXED = _MESSAGE_HEAD_SIZE - 9  # record body before the payload: 22 bytes
+_MESSAGE_FIXED_NB = _MESSAGE_FIXED  # the same, as a global the compiled writer freezes in
+assert int(Opcode.MESSAGE) == 0x05 and _MESSAGE_HEAD_SIZE == 31  # the compiled writer's layout
 
 PathLike = str | os.PathLike
 
@@ -193,39 +196,48 @@ def _records(streams: Sequence[Stream], order: _Order, a: int, b: int, done: lis
 
     ``done[s]`` counts the messages of stream ``s`` before ``a`` and is advanced: a stream's
     messages in the window are the next ones of that stream, so its payloads are asked for by one
-    slice (a lazy stream encodes only those). Each stream's records (all of one width) are written
-    straight to their offsets in the chunk: one strided scatter of its heads and payloads.
+    slice (a lazy stream encodes only those); one compiled pass then writes every record.
     """
     channel = order.channel[a:b]
-    starts = order.offset[a:b] - order.offset[a]
+    counts = np.bincount(channel, minlength=len(streams) + 1)[1:]
+    payloads = tuple(np.ascontiguousarray(stream.payloads[d : d + int(k)], dtype=np.uint8)
+                     for stream, d, k in zip(streams, done, counts, strict=True))
     out = np.empty(int(order.offset[b] - order.offset[a]), np.uint8)
-    log_time = order.log_time[a:b]
-    for s, (stream, width) in enumerate(zip(streams, order.widths.tolist(), strict=True)):
-        mine = np.flatnonzero(channel == s + 1)
-        k = len(mine)
-        if not k:
-            continue
-        rec = np.empty((k, width), np.uint8)
-        head = np.empty(k, _MESSAGE_HEAD)
-        head["opcode"] = Opcode.MESSAGE
-        head["length"] = width - 9
-        head["channel_id"] = s + 1
-        head["sequence"] = np.arange(done[s], done[s] + k).astype(np.uint32)  # its index (wraps)
-        head["log_time"] = log_time[mine]
-        head["publish_time"] = head["log_time"]
-        rec[:, :_MESSAGE_HEAD_SIZE] = head.view(np.uint8).reshape(k, _MESSAGE_HEAD_SIZE)
-        rec[:, _MESSAGE_HEAD_SIZE:] = stream.payloads[done[s] : done[s] + k]
+    _place_records(out, channel, order.offset[a:b] - order.offset[a], order.log_time[a:b],
+                   np.asarray(done, dtype=np.int64), payloads)
+    for s, k in enumerate(counts.tolist()):
         done[s] += k
-        at = starts[mine]
-        step = int(at[1] - at[0]) if k > 1 else width
-        if step >= width and np.all(np.diff(at) == step):
-            # Evenly spaced (streams on one clock, as a rig trial's, or a stream alone): one
-            # strided copy instead of a gather of every byte's offset.
-            np.lib.stride_tricks.as_strided(out[at[0]:], shape=(k, width), strides=(step, 1),
-                                            writeable=True)[:] = rec
-        else:
-            out[at[:, None] + np.arange(width)] = rec
     return out
+
+
+@njit(cache=True)
+def _put_le(out: np.ndarray, at: int, value: int, size: int) -> None:
+    for i in range(size):
+        out[at + i] = (value >> (8 * i)) & 0xFF
+
+
+@njit(cache=True)
+def _place_records(out, channel, starts, log_time, first, payloads):  # pragma: no cover - compiled
+    """Write message ``m``'s record at ``starts[m]`` of ``out``: the head (opcode, length,
+    channel id, sequence = the message's index in its stream, wrapping at 2^32, log and publish
+    time; little-endian) and the next payload row of its stream (``payloads[channel - 1]``; stream
+    ``s`` starts at index ``first[s]``)."""
+    taken = np.zeros(len(first), np.int64)
+    for m in range(channel.shape[0]):
+        s = channel[m] - 1
+        rows = payloads[s]
+        at, width = starts[m], rows.shape[1]
+        out[at] = 0x05  # Opcode.MESSAGE
+        _put_le(out, at + 1, _MESSAGE_FIXED_NB + width, 8)
+        _put_le(out, at + 9, s + 1, 2)
+        _put_le(out, at + 11, (first[s] + taken[s]) & 0xFFFFFFFF, 4)
+        _put_le(out, at + 15, log_time[m], 8)
+        _put_le(out, at + 23, log_time[m], 8)
+        row = rows[taken[s]]
+        body = at + 31
+        for i in range(width):
+            out[body + i] = row[i]
+        taken[s] += 1
 
 
 def _message_index(channel_id: int, times: np.ndarray, offsets: np.ndarray) -> bytes:
