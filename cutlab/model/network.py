@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from cutlab.config import from_table
@@ -117,8 +118,21 @@ class DynamicsNet(nn.Module):
         without them; the state after the block)."""
         if self.rnn is None:
             return None, hidden
-        seq = (self.encode(x) if self.config.use_latent else x.flatten(-2)).unsqueeze(1)
-        y, hidden = self.rnn(seq, hidden)
+        z = self.encode(x) if self.config.use_latent else x.flatten(-2)
+        rnn = self.rnn
+        if isinstance(rnn, nn.RNN) and rnn.nonlinearity == "tanh" and rnn.bias:
+            # One step of a tanh RNN as its cell equations: the same operations nn.RNN runs on the
+            # CPU (bit for bit, forward and gradients), without its per-call cost (9 % of a
+            # full-stage training batch).
+            hs = (z.new_zeros(rnn.num_layers, z.shape[0], rnn.hidden_size) if hidden is None
+                  else hidden).unbind(0)
+            out = []
+            for i, h in enumerate(hs):
+                z = torch.tanh(F.linear(z, getattr(rnn, f"weight_ih_l{i}"), getattr(rnn, f"bias_ih_l{i}"))
+                               + F.linear(h, getattr(rnn, f"weight_hh_l{i}"), getattr(rnn, f"bias_hh_l{i}")))
+                out.append(z)
+            return z, torch.stack(out)
+        y, hidden = rnn(z.unsqueeze(1), hidden)
         return y[:, 0], hidden
 
     def state_features(self, x: torch.Tensor) -> torch.Tensor:

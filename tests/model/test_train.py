@@ -94,6 +94,23 @@ def test_network_shapes_all_cells():
         DynamicsConfig(rnn_cell="transformer")
 
 
+@pytest.mark.parametrize("layers", [1, 2, 3])
+def test_the_rnn_cell_step_is_nn_rnn_bit_for_bit(layers):
+    """recur runs a tanh RNN as its cell equations: the outputs, the state and the gradients of
+    nn.RNN itself, exactly (so training is unchanged by it)."""
+    torch.manual_seed(layers)
+    net = DynamicsNet(DynamicsConfig(block_size=4, rnn_layers=layers, rnn_units=5, encoder_hidden=6))
+    x = torch.randn(7, 4, 6)
+    for hidden in (None, torch.randn(layers, 7, 5)):
+        out, h = net.recur(x, hidden)
+        seq = net.encode(x).unsqueeze(1)
+        ref_y, ref_h = net.rnn(seq, hidden)
+        assert torch.equal(out, ref_y[:, 0]) and torch.equal(h, ref_h)
+        grads = torch.autograd.grad((out * out).sum() + h.sum(), list(net.rnn.parameters()))
+        ref = torch.autograd.grad((ref_y[:, 0] * ref_y[:, 0]).sum() + ref_h.sum(), list(net.rnn.parameters()))
+        assert all(torch.equal(a, b) for a, b in zip(grads, ref, strict=True))
+
+
 def test_stages_reduce_loss_and_chain_by_value(home: Home):
     run = _new(home)
     doc = train_run(home, run)
