@@ -286,7 +286,7 @@ class _StackedRollout:
         self.rows = self.i + self.ib + 1  # the head's ones row last
         self.out = 3 * c.block_size
         self._weights: tuple | None = None
-        self._buffers: tuple[tuple[int, int], torch.Tensor, torch.Tensor] | None = None
+        self._buffers: dict[tuple[int, int], tuple[torch.Tensor, torch.Tensor]] = {}
 
     @classmethod
     def of(cls, net: DynamicsNet, mean: torch.Tensor, scale: torch.Tensor) -> _StackedRollout | None:
@@ -339,14 +339,19 @@ class _StackedRollout:
         return weights
 
     def _buffers_for(self, k: int, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
-        if self._buffers is None or self._buffers[0] != (k, horizon):
-            act = torch.empty(self.rows, k)  # one shape at a time: an MPC keeps its K and H
+        """The activation and prediction buffers for K candidates over H blocks, kept per shape (an
+        MPC step evaluates its K candidates and, for CEM and MPPI, one more plan)."""
+        key = (k, horizon)
+        if key not in self._buffers:
+            if len(self._buffers) >= 4:  # shapes of an earlier configuration
+                self._buffers.clear()
+            act = torch.empty(self.rows, k)
             for r in (0, self.o2, self.rows - 1):
                 act[r] = 1.0
             preds = torch.empty(horizon, 1 + 2 * self.out, k)
             preds[:, 0] = 1.0
-            self._buffers = ((k, horizon), act, preds)
-        return self._buffers[1], self._buffers[2]
+            self._buffers[key] = (act, preds)
+        return self._buffers[key]
 
     def run(self, hidden: torch.Tensor, state_out: torch.Tensor, v: torch.Tensor, held_force: torch.Tensor,
             horizon: int) -> torch.Tensor:

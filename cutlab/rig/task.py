@@ -36,6 +36,7 @@ OUTCOMES = (CUT_THROUGH, TIME_LIMIT, PROTECTIVE_STOP, NUMERICAL_FAULT)
 
 
 def new_metrics() -> np.ndarray:
+    """A trial's metrics before its first sample (``M_*`` slots)."""
     m = np.zeros(9)
     m[[M_CONTACT, M_STOPPED_EARLY, M_END]] = np.nan
     return m
