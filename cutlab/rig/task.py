@@ -22,6 +22,8 @@ TIME_LIMIT = "time_limit"
 PROTECTIVE_STOP = "protective_stop"
 NUMERICAL_FAULT = "numerical_fault"
 OUTCOMES = (CUT_THROUGH, TIME_LIMIT, PROTECTIVE_STOP, NUMERICAL_FAULT)
+#: :func:`task_update`'s codes of the outcomes: 1 + their index in OUTCOMES (0: going on).
+END_CUT_THROUGH, END_TIME_LIMIT, END_PROTECTIVE_STOP, END_NUMERICAL_FAULT = 1, 2, 3, 4
 
 
 #: Slots of the running metrics (SI units; NaN: not yet): first contact (s, when the material first
@@ -30,7 +32,7 @@ OUTCOMES = (CUT_THROUGH, TIME_LIMIT, PROTECTIVE_STOP, NUMERICAL_FAULT)
 #: last advanced by ``stall_progress``, when a stalled trial was ended early (s), and the end (s).
 (M_CONTACT, M_PEAK, M_CRITICAL, M_OVER_STOP, M_STOPS, M_PROGRESS_DEPTH, M_PROGRESS_TIME, M_STOPPED_EARLY,
  M_END) = range(9)
-#: Slots of the limits vector (:meth:`CuttingTask.limits`).
+#: Slots of the limits vector (:attr:`CuttingTask.limits`).
 (L_DT, L_CRITICAL, L_STOP_FORCE, L_STOP_DURATION, L_TIME_LIMIT, L_CUT_THROUGH_Z, L_STALL_WINDOW,
  L_STALL_PROGRESS) = range(8)
 
@@ -57,7 +59,7 @@ def task_update(t: float, force: np.ndarray, healthy: bool, in_contact: bool, ed
     f = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
     if not (math.isfinite(f) and healthy):
         m[M_END] = t
-        return 4  # numerical_fault
+        return END_NUMERICAL_FAULT
     if math.isnan(m[M_CONTACT]) and in_contact:
         m[M_CONTACT] = t
     if f > m[M_PEAK]:
@@ -67,14 +69,14 @@ def task_update(t: float, force: np.ndarray, healthy: bool, in_contact: bool, ed
     m[M_OVER_STOP] = m[M_OVER_STOP] + dt if f > limits[L_STOP_FORCE] else 0.0
     if edge_height <= limits[L_CUT_THROUGH_Z]:
         m[M_END] = t
-        return 1  # cut_through
+        return END_CUT_THROUGH
     if m[M_OVER_STOP] >= limits[L_STOP_DURATION] - 1e-9:
         m[M_STOPS] += 1.0
         m[M_END] = t
-        return 3  # protective_stop
+        return END_PROTECTIVE_STOP
     if t >= limits[L_TIME_LIMIT] - 1e-9:
         m[M_END] = t
-        return 2  # time_limit
+        return END_TIME_LIMIT
     if limits[L_STALL_WINDOW] > 0.0 and not math.isnan(m[M_CONTACT]):
         # Stalled: the cut has advanced by less than stall_progress over stall_window.
         if depth >= m[M_PROGRESS_DEPTH] + limits[L_STALL_PROGRESS] or m[M_PROGRESS_TIME] < m[M_CONTACT]:
@@ -84,7 +86,7 @@ def task_update(t: float, force: np.ndarray, healthy: bool, in_contact: bool, ed
             # this depth. It ends now with the outcome and the clock it would have ended with.
             m[M_STOPPED_EARLY] = t
             m[M_END] = limits[L_TIME_LIMIT]
-            return 2  # time_limit
+            return END_TIME_LIMIT
     return 0
 
 
