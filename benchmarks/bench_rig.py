@@ -101,6 +101,7 @@ def main() -> None:
     physics = rig(False)  # as a trial starts
     rtf: dict[str, list[float]] = {name: [] for name, *_ in loops}
     writes: list[float] = []
+    unwritten: list[float] = []  # the compiled trial recorded in memory, its file not written
     bares: list[float] = []
     kerns: list[float] = []
     steps: dict[str, list[float]] = {mode: [] for *_, mode in loops}
@@ -115,6 +116,8 @@ def main() -> None:
                 out = result.outcome
                 rtf[name].append(out.sim_time_s / out.wall_time_s)
                 stepping.physics_steps, stepping.fixed_trial = compiled, trial_loop
+            out = run_trial(cls, FixedTrajectoryController(), seed, config).outcome
+            unwritten.append(out.sim_time_s / out.wall_time_s)
             t0 = time.perf_counter()
             write_trial(os.path.join(tmp, "again.mcap"), result.record, mjcf=result.mjcf)
             writes.append((time.perf_counter() - t0) / (len(result.record) * config.substeps))
@@ -136,10 +139,14 @@ def main() -> None:
               f"physics step {per_step:.2f} us = physics {phys:.2f} (mj_step {1e6 / bare:.2f} + cutting "
               f"and dispatch {phys - 1e6 / bare:.2f}) + the log's write {write_us:.2f} + control, sensor, "
               f"task and buffers {per_step - phys - write_us:.2f}")
+    best = float(max(unwritten))
+    print(f"compiled trial loop, recorded, no file written: {best:.0f}x realtime, ratio to bare "
+          f"{best / bare_rtf:.2f} ({1e6 / (best * config.physics_rate):.2f} us per physics step)")
     print(f"cutting kernel alone, called from Python: {1e6 / kern:.2f} us")
     best = float(max(rtf["compiled trial loop"]))
     print("target: >= 100x realtime for a full logged trial:", "met" if best >= 100 else "NOT met")
-    print("target: ratio to bare mj_step >= 0.6:", "met" if best / bare_rtf >= 0.6 else "NOT met")
+    print("target: ratio of a logged trial to bare mj_step >= 0.6:",
+          "met" if best / bare_rtf >= 0.6 else "NOT met")
 
 
 if __name__ == "__main__":
