@@ -25,6 +25,7 @@ dead worker, which Ray retries). The rig's models do not come near the arena's l
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import glob
 import hashlib
@@ -105,9 +106,25 @@ def _fingerprint() -> str:
     return digest.hexdigest()[:12]
 
 
+_FINGERPRINT = _fingerprint()
+
+
 def _cached(fn: Callable[..., Any]) -> Callable[..., Any]:
-    fn.__qualname__ = f"{fn.__name__}_{_fingerprint()}"  # the cache file's name
+    fn.__qualname__ = f"{fn.__name__}_{_FINGERPRINT}"  # the cache file's name
+    _forget_other_versions(fn.__name__)
     return njit(cache=True)(fn)
+
+
+def _forget_other_versions(name: str) -> None:
+    """Remove the cache files of ``name`` compiled from other sources beside this file (numba
+    never prunes its cache: each edit would leave two more files). Best effort: a cache elsewhere
+    or a read-only folder is left as it is."""
+    folder = os.path.join(os.path.dirname(__file__), "__pycache__")
+    stem = os.path.splitext(os.path.basename(__file__))[0]
+    for path in glob.glob(os.path.join(folder, f"{stem}.{name}_*.nb[ci]")):
+        if f"{name}_{_FINGERPRINT}-" not in os.path.basename(path):
+            with contextlib.suppress(OSError):
+                os.remove(path)
 
 
 #: The address of MuJoCo's ``mj_step`` for the loops below, or None (use Python: the library was
