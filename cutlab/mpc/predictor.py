@@ -268,9 +268,9 @@ class _StackedRollout:
     buffer, and its tanh runs on contiguous rows, in place. Rows:
     ``[1 | g_en | 1 | z | h_1 .. h_L | s | i | 1]`` (``g_en``: FC_en's first layer, ``z``: the
     latent, ``h_l``: RNN layer l, ``s``: FC_state, ``i``: FC_input). The predictions, ``(H,
-    1 + 2 M*3, K)``, are per block a row of ones (the first layers' input with the block), the
-    normalised block (fed back) and the block in metres: FC_out's rows twice, the second time
-    scaled by the statistics, so that no pass de-normalises them.
+    1 + M*3, K)``, are per block a row of ones (the first layers' input with the block) and the
+    normalised block (fed back), de-normalised in one pass at the end. (Computing the metres as
+    FC_out's rows a second time, scaled, measured slower: it doubles the largest product.)
     """
 
     def __init__(self, net: DynamicsNet, mean: torch.Tensor, scale: torch.Tensor):
@@ -286,6 +286,7 @@ class _StackedRollout:
         self.rows = self.i + self.ib + 1  # the head's ones row last
         self.out = 3 * c.block_size
         self._weights: tuple | None = None
+        self._params = list(net.parameters())  # walking the module tree each rollout costs 0.1 ms
         self._buffers: dict[tuple[int, int], tuple[torch.Tensor, torch.Tensor]] = {}
 
     @classmethod
@@ -303,7 +304,7 @@ class _StackedRollout:
     def _stacked_weights(self) -> tuple:
         """The layers' stacked weights, rebuilt when a parameter has changed (its ``_version``)."""
         net = self.net
-        version = tuple(p._version for p in net.parameters())
+        version = tuple(p._version for p in self._params)
         if self._weights is not None and self._weights[0] == version:
             return self._weights[1]
         m = net.config.block_size
@@ -327,12 +328,8 @@ class _StackedRollout:
                 # Layer l reads [1 | z | h_1 .. h_l]: zero columns for what lies before its input.
                 skip = torch.zeros(self.u, 0 if layer == 0 else self.h[layer - 1] - self.z)
                 cells.append(torch.cat([b, skip, wi, wh], dim=1))
-            # FC_out reads [h_L | s | i | 1]: its columns are in that slot order already. Its rows
-            # twice: the normalised prediction (fed back), and de-normalised, in metres.
+            # FC_out reads [h_L | s | i | 1]: its columns are in that slot order already.
             head = torch.cat([net.out.weight, net.out.bias[:, None]], dim=1)
-            metres = head * self.scale[:, None]
-            metres[:, -1] += self.mean
-            head = torch.cat([head, metres])
             fc_in = net.input_fc[0]
             weights = (first, first_force, first_bias, latent, cells, head, fc_in.weight, fc_in.bias[:, None])
         self._weights = (version, weights)
@@ -348,7 +345,7 @@ class _StackedRollout:
             act = torch.empty(self.rows, k)
             for r in (0, self.o2, self.rows - 1):
                 act[r] = 1.0
-            preds = torch.empty(horizon, 1 + 2 * self.out, k)
+            preds = torch.empty(horizon, 1 + self.out, k)
             preds[:, 0] = 1.0
             self._buffers[key] = (act, preds)
         return self._buffers[key]
@@ -381,7 +378,7 @@ class _StackedRollout:
         for b in range(1, horizon):
             if inputs.shape[0] > 1:
                 act[i] = inputs[b]
-            g = torch.mm(first, preds[b - 1, :1 + self.out])
+            g = torch.mm(first, preds[b - 1])
             torch.tanh(g[:e], out=act[1:1 + e])
             torch.tanh(g[e:], out=act[s])
             z = act[self.z:self.h[0]]
@@ -390,4 +387,4 @@ class _StackedRollout:
                 at = self.h[layer]
                 torch.tanh(torch.mm(w, act[self.o2:at + u]), out=act[at:at + u])
             torch.mm(head, act[top:], out=preds[b, 1:])
-        return preds[:, 1 + self.out:]
+        return torch.addcmul(self.mean[:, None], preds[:, 1:], self.scale[:, None])
