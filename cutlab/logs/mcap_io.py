@@ -86,8 +86,10 @@ _MESSAGE_HEAD = np.dtype(
 )
 _MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.itemsize  # 31
 _MESSAGE_FIXED = _MESSAGE_HEAD_SIZE - 9  # record body before the payload: 22 bytes
-_MESSAGE_FIXED_NB = _MESSAGE_FIXED  # the same, as a global the compiled writer freezes in
-assert int(Opcode.MESSAGE) == 0x05 and _MESSAGE_HEAD_SIZE == 31  # the compiled writer's layout
+# The head's layout as the compiled writer writes it: opcode, and each field's byte offset.
+_OP_MESSAGE = int(Opcode.MESSAGE)
+_AT_LENGTH, _AT_CHANNEL, _AT_SEQUENCE, _AT_LOG_TIME, _AT_PUBLISH_TIME = (
+    _MESSAGE_HEAD.fields[f][1] for f in ("length", "channel_id", "sequence", "log_time", "publish_time"))
 
 PathLike = str | os.PathLike
 
@@ -227,16 +229,13 @@ def _place_records(out, channel, starts, log_time, first, payloads):  # pragma: 
         s = channel[m] - 1
         rows = payloads[s]
         at, width = starts[m], rows.shape[1]
-        out[at] = 0x05  # Opcode.MESSAGE
-        _put_le(out, at + 1, _MESSAGE_FIXED_NB + width, 8)
-        _put_le(out, at + 9, s + 1, 2)
-        _put_le(out, at + 11, (first[s] + taken[s]) & 0xFFFFFFFF, 4)
-        _put_le(out, at + 15, log_time[m], 8)
-        _put_le(out, at + 23, log_time[m], 8)
-        row = rows[taken[s]]
-        body = at + 31
-        for i in range(width):
-            out[body + i] = row[i]
+        out[at] = _OP_MESSAGE
+        _put_le(out, at + _AT_LENGTH, _MESSAGE_FIXED + width, 8)
+        _put_le(out, at + _AT_CHANNEL, s + 1, 2)
+        _put_le(out, at + _AT_SEQUENCE, (first[s] + taken[s]) & 0xFFFFFFFF, 4)
+        _put_le(out, at + _AT_LOG_TIME, log_time[m], 8)
+        _put_le(out, at + _AT_PUBLISH_TIME, log_time[m], 8)
+        out[at + _MESSAGE_HEAD_SIZE:at + _MESSAGE_HEAD_SIZE + width] = rows[taken[s]]
         taken[s] += 1
 
 

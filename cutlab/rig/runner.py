@@ -219,7 +219,8 @@ class TrialSession:
         self.fk_edge[k] = physics.kinematic_edge_position()
         self.steps = k + 1
         self._obs = None
-        if self.task.after_step(physics, obs.t, obs.force) is not None or self.steps >= self.n_max:
+        ended = self.task.after_step(physics, obs.t, obs.force, self.cut_depth[k]) is not None
+        if ended or self.steps >= self.n_max:
             if self.task.outcome is None:
                 self.task._end("time_limit", obs.t)
             return True

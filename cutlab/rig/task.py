@@ -129,10 +129,10 @@ class CuttingTask:
         top = c.table_height + self.instance.object_class.shape.height
         return np.array([0.0, 0.0, top + c.start_clearance]) + offset
 
-    def after_step(self, physics: RigPhysics, t: float, force: np.ndarray) -> str | None:
+    def after_step(self, physics: RigPhysics, t: float, force: np.ndarray, depth: float) -> str | None:
         """Update the metrics with the sample at time ``t`` (s) and return an outcome if the
-        trial ends here (``None`` to go on). ``force`` is the measured ``F_s`` (N)."""
-        depth = physics.cut.cut_depth() if self.config.stall_window > 0.0 else 0.0
+        trial ends here (``None`` to go on). ``force`` is the measured ``F_s`` (N), ``depth`` the
+        cut depth now (m, ``physics.cut.cut_depth()``: the caller logs it anyway)."""
         code = task_update(t, np.asarray(force, dtype=float), physics.healthy(),
                            physics.cut.state[S_IN_CONTACT] > 0.0, physics.edge_height(), depth,
                            self.limits, self.metrics)

@@ -39,20 +39,23 @@ def test_the_compiled_loop_gives_the_python_loops_bits(name):
     assert fused.data.time == python.data.time
 
 
-# Each case ends its own way: cut through, the time limit with the force bound clipping, a stall
-# ended early, a protective stop; and the time limit at another control rate.
+# Each case ends its own way (its outcome and whether it was ended early as stalled): cut through,
+# the time limit with the force bound clipping, a stall ended early, a protective stop; and the time
+# limit at another control rate.
 TRIALS = [
-    ("cake", 1, {"z_decrement": 0.02}, {"time_limit": 20.0}),
-    ("zucchini", 2, {"force_bound": 2.0, "descent": "stepped", "z_decrement": 0.02}, {"time_limit": 8.0}),
-    ("carrot", 3, {"z_decrement": 0.02}, {"time_limit": 15.0, "stall_window": 1.0}),
-    ("cheese", 4, {"z_decrement": 0.03}, {"time_limit": 8.0, "stop_force": 3.0}),
-    ("bell_pepper", 5, {"k_a": 0.008, "z_decrement": 0.03}, {"time_limit": 4.0, "control_rate": 50.0}),
+    ("cake", 1, {"z_decrement": 0.02}, {"time_limit": 20.0}, ("cut_through", False)),
+    ("zucchini", 2, {"force_bound": 2.0, "descent": "stepped", "z_decrement": 0.02}, {"time_limit": 8.0},
+     ("time_limit", False)),
+    ("carrot", 3, {"z_decrement": 0.02}, {"time_limit": 15.0, "stall_window": 1.0}, ("time_limit", True)),
+    ("cheese", 4, {"z_decrement": 0.03}, {"time_limit": 8.0, "stop_force": 3.0}, ("protective_stop", False)),
+    ("bell_pepper", 5, {"k_a": 0.008, "z_decrement": 0.03}, {"time_limit": 4.0, "control_rate": 50.0},
+     ("time_limit", False)),
 ]
 
 
 @pytest.mark.skipif(fixed_trial is None, reason="MuJoCo's shared library was not found")
-@pytest.mark.parametrize(("name", "seed", "params", "rig"), TRIALS, ids=[t[0] for t in TRIALS])
-def test_the_compiled_trial_gives_the_python_trials_log(tmp_path, monkeypatch, name, seed, params, rig):
+@pytest.mark.parametrize(("name", "seed", "params", "rig", "ends"), TRIALS, ids=[t[0] for t in TRIALS])
+def test_the_compiled_trial_gives_the_python_trials_log(tmp_path, monkeypatch, name, seed, params, rig, ends):
     """A fixed-controller trial run by the compiled loop writes the log, byte for byte, and the
     outcome that the Python loop of observe, act and apply gives."""
     config = RigConfig(**rig)
@@ -68,13 +71,5 @@ def test_the_compiled_trial_gives_the_python_trials_log(tmp_path, monkeypatch, n
     assert dataclasses.replace(compiled.outcome, wall_time_s=None) == dataclasses.replace(python.outcome,
                                                                                          wall_time_s=None)
     assert compiled.outcome.peak_force_n > 0.5  # it touched: the comparison covered the cutting model
-
-
-def test_the_cases_end_as_named():
-    """The cases above cover every way a trial ends (so the comparison covers every exit)."""
-    outcomes = []
-    for name, seed, params, rig in TRIALS:
-        o = run_trial(get_object(name), make_controller("fixed", params), seed, RigConfig(**rig)).outcome
-        outcomes.append((o.outcome, o.stopped_early_s is not None))
-    assert outcomes == [("cut_through", False), ("time_limit", False), ("time_limit", True),
-                        ("protective_stop", False), ("time_limit", False)]
+    # The cases together cover every way out of the loop.
+    assert (compiled.outcome.outcome, compiled.outcome.stopped_early_s is not None) == ends
