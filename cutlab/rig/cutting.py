@@ -64,9 +64,9 @@ N_PRESS, N_PRESS_MUS, N_PRESS_MUK, N_VISC, N_PRESS_DWELL, N_PRESS_TAU, N_TOUGH =
  P_DT, P_ENABLED, P_TAU_CONTACT, P_HOLDER_DAMPING) = range(14)
 N_PARAMS = 14
 # Slots of the state vector.
-(S_BRISTLE_Y, S_BRISTLE_Z, S_DWELL, S_FRACTURE_ENERGY, S_FRICTION_WORK, S_NORMAL,
- S_FZ_EDGE, S_FY_EDGE, S_FY_FACE, S_FZ_FACE, S_IN_CONTACT, S_DAMPING) = range(12)
-N_STATE = 12
+(S_BRISTLE_Y, S_BRISTLE_Z, S_DWELL, S_FRICTION_WORK, S_NORMAL, S_FZ_EDGE, S_FY_EDGE, S_FY_FACE,
+ S_FZ_FACE, S_IN_CONTACT, S_DAMPING) = range(11)
+N_STATE = 11
 NO_MATERIAL = -1.0e9  # "no material below" marker in the run-top table
 
 
@@ -194,27 +194,26 @@ def make_params(tables: CuttingTables, config: RigConfig) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _node_index(z, dz, nz):
-    """Node index and weight for linear interpolation at height z (object frame)."""
-    s = z / dz
+def _node_span(s, nz):
+    """The node pair ``j, j + 1`` and weight ``w`` that interpolate at ``s = z / dz``, clamped to
+    the grid's ends by a weight of 0 or 1: ``(1 - w) a + w b`` is then exactly the end node (the
+    tables are finite), so the interpolation needs no branch on ``w``."""
     if s <= 0.0:
         return 0, 0.0
     if s >= nz:
-        return nz, 0.0
+        return nz - 1, 1.0
     j = int(s)
     return j, s - j
 
 
-@njit(cache=True, inline="always")
-def _node_value(nodes, i, j, w, row):
-    if w == 0.0:
-        return nodes[i, j, row]
-    return nodes[i, j, row] * (1.0 - w) + nodes[i, j + 1, row] * w
-
-
 # error_model="numpy": a division by zero gives IEEE inf/NaN instead of numba checking every
 # divisor to raise Python's ZeroDivisionError; the same bits for every other division.
-@njit(cache=True, error_model="numpy")
+# _nrt=False: the kernel allocates nothing and keeps no array, so it needs none of numba's
+# reference counting, which otherwise costs an atomic increment and decrement of each of its eleven
+# array arguments per call (~0.13 us of a ~1 us step in a trial's states). ``_nrt`` is numba's
+# own target option (numba.core.options.DefaultOptions), underscored and not in its user guide:
+# numba is pinned below 1.0, and the rig's tests fail loudly if a release drops it.
+@njit(cache=True, error_model="numpy", _nrt=False)
 def cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc, dof_damping):
     """Advance the cut by one physics step and write the force on the knife into ``xfrc``.
 
@@ -222,8 +221,9 @@ def cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
         cells, nodes, top: :class:`CuttingTables` arrays.
         zc: ``ny`` crack-front heights above the table (m); updated in place (only decreases).
         params: ``N_PARAMS`` vector (``P_*`` slots).
-        state: ``N_STATE`` vector (``S_*`` slots): bristle deflection (m), dwell time (s), energy
-            accounting (J) and the last step's force components (N); updated in place.
+        state: ``N_STATE`` vector (``S_*`` slots): bristle deflection (m), dwell time (s), the
+            friction's work (J) and the last step's force components (N); updated in place. (The
+            fracture energy is the crack profile's: :meth:`CuttingModel.fracture_energy`.)
         qpos, qvel: MuJoCo ``qpos``/``qvel`` views (joints in ``mjcf.JOINTS`` order).
         com: knife centre of mass in the world (m), 3 (MuJoCo ``xipos`` row).
         edge_dz: z of the edge relative to the knife body frame (m).
@@ -267,9 +267,18 @@ def cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
     press_tau = 0.0
     y_moment_face = 0.0
     z_moment_face = 0.0
-    fracture = 0.0
     y_lo = ey - params[P_HALF_BLADE]
     y_hi = ey + params[P_HALF_BLADE]
+    tau_contact = params[P_TAU_CONTACT]
+    s_edge = z_edge / dz  # the edge's Z node, the same for every column
+    growth_unit = dt * v_ref  # crack growth (m) in a step that matches the descent
+    # The yield and tangential forces depend on the step's slicing ratio and the cell's material
+    # only: neighbouring columns mostly cut the same layer, so they are computed once per run of
+    # equal (toughness, friction) (NaN: nothing computed yet).
+    m_tough = np.nan
+    m_mu = np.nan
+    q_yield = 0.0
+    qt_full = 0.0
     for i in range(ny):
         yi = params[P_Y0] + (i + 0.5) * dy
         if yi < y_lo or yi > y_hi:
@@ -279,63 +288,77 @@ def cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
             continue
         # Front: the highest material at or below the crack depth.
         zci = zc[i]
-        k = int(zci / dz - 1e-9)
-        if k >= nz:
-            k = nz - 1
+        s_c = zci / dz
+        k_c = int(s_c - 1e-9)
+        k = k_c if k_c < nz else nz - 1
         if k < 0:
             front = NO_MATERIAL
+            s_f = 0.0
+            kf = 0
         elif cells[C_MATERIAL, i, k] > 0.0:
             front = zci
+            s_f = s_c
+            kf = k_c
         else:
             front = cells[C_RUN_TOP, i, k]
+            s_f = front / dz
+            kf = int(s_f - 1e-9)  # material cell just below the front
         if front > z_edge:
-            kf = int(front / dz - 1e-9)  # material cell just below the front
             tough = cells[C_TOUGH, i, kf]
             stiff = cells[C_STIFF, i, kf]
             mu = cells[C_MUK, i, kf]
+            if tough != m_tough or mu != m_mu:
+                m_tough = tough
+                m_mu = mu
+                xie2 = xi * xi / (1.0 + mu * mu * xi * xi)
+                q_yield = tough / (1.0 + xie2)
+                qt_full = tough * xi / ((1.0 + mu * mu * xi * xi) * (1.0 + xie2))
             # Kelvin-Voigt edge contact: spring plus the tissue's viscous relaxation.
-            q_damp = -stiff * params[P_TAU_CONTACT] * vz
+            q_damp = -stiff * tau_contact * vz
             q = stiff * (front - z_edge) + q_damp
             if q < 0.0:
                 q = 0.0
-            xie2 = xi * xi / (1.0 + mu * mu * xi * xi)
-            q_yield = tough / (1.0 + xie2)
-            raw_growth = 0.0
             if q > q_yield:
                 rest = q_yield - q_damp
                 z_new = z_edge + (rest if rest > 0.0 else 0.0) / stiff
                 if z_new < zci:
-                    j1, w1 = _node_index(z_new, dz, nz)
-                    j0, w0 = _node_index(zci, dz, nz)
-                    fracture += (_node_value(nodes, i, j1, w1, N_TOUGH)
-                                 - _node_value(nodes, i, j0, w0, N_TOUGH)) * dy
                     zc[i] = z_new
-                    raw_growth = (zci - z_new) / (dt * v_ref)
+                    # Tangential share of the fracture work, for a crack that grows with the
+                    # descent; scaled by how fast the crack grows relative to the descent (at
+                    # most 1), so it fades continuously as growth stops and never spikes on a
+                    # jump. (A growth of a whole unit or more needs no division: its ratio is
+                    # at least 1.)
+                    grown = zci - z_new
+                    rate = 1.0 if grown >= growth_unit else grown / growth_unit
+                    if rate > 0.0:
+                        fy_edge -= sgn_vy * qt_full * rate * dy
                 q = q_yield
-            # Tangential share of the fracture work, for a crack that grows with the descent;
-            # scaled by how fast the crack actually grows relative to the descent (at most 1),
-            # so it fades continuously as growth stops and never spikes on a jump.
-            if raw_growth > 0.0:
-                qt = tough * xi / ((1.0 + mu * mu * xi * xi) * (1.0 + xie2))
-                fy_edge -= sgn_vy * qt * (raw_growth if raw_growth < 1.0 else 1.0) * dy
             fz_edge += q * dy
             y_moment_edge += q * dy * yi
             w_edge += q * dy
+            s_face = s_f
             z_face = front
         else:
+            s_face = s_edge
             z_face = z_edge
         # Cut faces from z_face up to the column top press on the blade.
-        j, w = _node_index(z_face, dz, nz)
-        pr = _node_value(nodes, i, j, w, N_PRESS)
+        j, w = _node_span(s_face, nz)
+        v = 1.0 - w
+        pr = nodes[i, j, N_PRESS] * v + nodes[i, j + 1, N_PRESS] * w
+        p_mus = nodes[i, j, N_PRESS_MUS] * v + nodes[i, j + 1, N_PRESS_MUS] * w
+        p_muk = nodes[i, j, N_PRESS_MUK] * v + nodes[i, j + 1, N_PRESS_MUK] * w
+        p_visc = nodes[i, j, N_VISC] * v + nodes[i, j + 1, N_VISC] * w
+        p_dwell = nodes[i, j, N_PRESS_DWELL] * v + nodes[i, j + 1, N_PRESS_DWELL] * w
+        p_tau = nodes[i, j, N_PRESS_TAU] * v + nodes[i, j + 1, N_PRESS_TAU] * w
         if pr > 0.0:
             press += pr * dy
-            press_mus += _node_value(nodes, i, j, w, N_PRESS_MUS) * dy
-            press_muk += _node_value(nodes, i, j, w, N_PRESS_MUK) * dy
-            press_dwell += _node_value(nodes, i, j, w, N_PRESS_DWELL) * dy
-            press_tau += _node_value(nodes, i, j, w, N_PRESS_TAU) * dy
+            press_mus += p_mus * dy
+            press_muk += p_muk * dy
+            press_dwell += p_dwell * dy
+            press_tau += p_tau * dy
             y_moment_face += pr * dy * yi
             z_moment_face += pr * dy * 0.5 * (z_face + col_top)
-        visc += _node_value(nodes, i, j, w, N_VISC) * dy
+        visc += p_visc * dy
 
     # Face friction (both faces): LuGre bristles in the Y-Z plane.
     normal = 2.0 * press
@@ -398,7 +421,6 @@ def cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
 
     fy = fy_edge + fy_face
     fz = fz_edge + fz_face
-    state[S_FRACTURE_ENERGY] += fracture
     state[S_FRICTION_WORK] -= ((fy_face - damping * qvel[3]) * vy + (fz_face - damping * qvel[4]) * vz) * dt
     state[S_NORMAL] = normal
     state[S_FZ_EDGE] = fz_edge
@@ -423,6 +445,17 @@ def cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
 
 
 @njit(cache=True)
+def _toughness_above(nodes, zc, dz):
+    """Toughness integrated over each column from ``zc`` to its top (N), ``ny``."""
+    nz = nodes.shape[1] - 1
+    out = np.empty(zc.shape[0])
+    for i in range(zc.shape[0]):
+        j, w = _node_span(zc[i] / dz, nz)
+        out[i] = nodes[i, j, N_TOUGH] * (1.0 - w) + nodes[i, j + 1, N_TOUGH] * w
+    return out
+
+
+@njit(cache=True)
 def _cut_depth(zc, top, object_top):
     lowest = object_top
     for i in range(zc.shape[0]):
@@ -438,6 +471,7 @@ class CuttingModel:
         self.tables = build_tables(instance, config)
         self.params = make_params(self.tables, config)
         self.zc = np.where(self.tables.top > NO_MATERIAL, self.tables.top, 0.0).astype(np.float64)
+        self._zc0 = self.zc.copy()
         self.state = np.zeros(N_STATE)
         self.object_top = float(np.max(self.tables.top))  # m above the table
 
@@ -445,6 +479,15 @@ class CuttingModel:
         """How far below the object's top the crack has reached (m): the top minus the lowest
         front among the columns that have been cut (0 before the first cut)."""
         return _cut_depth(self.zc, self.tables.top, self.object_top)
+
+    def fracture_energy(self) -> float:
+        """Energy the cut has taken to create its crack surface so far (J): over each column, the
+        toughness integrated from the front's start to where it is now, times the column width.
+        Read off the crack profile, it is what a sum of every step's growth would give, without
+        the kernel paying for it each step."""
+        t = self.tables
+        grown = _toughness_above(t.nodes, self.zc, t.dz) - _toughness_above(t.nodes, self._zc0, t.dz)
+        return float(np.sum(grown) * t.dy)
 
     def crack_profile(self) -> np.ndarray:
         """Crack-front heights above the table per cell (m), ``ny`` (a copy)."""

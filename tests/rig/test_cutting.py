@@ -7,7 +7,7 @@ import pytest
 
 from cutlab.rig.config import RigConfig
 from cutlab.rig.cutting import S_FRICTION_WORK, build_tables
-from cutlab.rig.objects import builtin_objects, sample_instance
+from cutlab.rig.objects import builtin_objects, parse_object, sample_instance
 from tests.conftest import block_class
 from tests.rig.helpers import drive, make_physics
 
@@ -38,6 +38,33 @@ def test_quasi_static_press_does_fracture_work_toughness_times_area():
     stored = 0.5 * R ** 2 / k_edge * width
     assert float(out["work"]) == pytest.approx(R * area + stored, rel=0.02)
     assert float(out["work"]) == pytest.approx(R * area, rel=0.05)
+    # The fracture energy read off the crack profile is R * A to rounding in a homogeneous block.
+    assert ph.cut.fracture_energy() == pytest.approx(R * area, rel=1e-9)
+
+
+def test_fracture_energy_integrates_each_layers_toughness():
+    """Through a box with a core three times as tough (the inner half), a straight press's work is
+    the fracture energy of the crack profile plus the friction's work and the elastic energy at
+    the front, and that energy lies between the outer and the core toughness times the area."""
+    layer = {"indentation_stiffness": 2.0e6, "face_pressure": 1.5e4, "static_friction": 0.5,
+             "kinetic_friction": 0.3, "viscosity": 10.0}
+    cls = parse_object({
+        "name": "cored",
+        "shape": {"kind": "box", "width": 0.04, "height": 0.03},
+        "variation": {"size_rel_std": 0.0, "position_std": 0.0, "material_rel_std": 0.0},
+        "layers": [{"name": "outer", "rho_inner": 0.5, "toughness": 400.0, **layer},
+                   {"name": "core", "rho_inner": 0.0, "toughness": 1200.0, **layer}],
+    }, "<test cored block>")
+    ph = make_physics(cls)
+    scale = ph.config.toughness_scale
+    out = drive(ph, lambda t: np.array([0.0, 0.0, DOWN_SLOW]), duration=22.0)
+    area = _cut_area(ph)
+    energy = ph.cut.fracture_energy()
+    assert 400.0 * scale * area * 1.1 < energy < 1200.0 * scale * area * 0.9  # both layers cut
+    friction = float(ph.cut.state[S_FRICTION_WORK])
+    k_edge = 2.0e6 / (1.0 + 2.0e6 / ph.config.support_stiffness)
+    stored = 0.5 * (1200.0 * scale) ** 2 / k_edge * cls.shape.width  # at most (the core's front)
+    assert energy + friction <= float(out["work"]) <= energy + friction + stored * 1.05
 
 
 def test_friction_work_is_accounted_for():
