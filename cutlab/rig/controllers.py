@@ -137,8 +137,10 @@ class FixedTrajectoryConfig:
 # The law and the trajectory are compiled (numba): the rig's trial loop for this controller runs
 # them without returning to Python (cutlab.rig.stepping), and the controller's own act() calls the
 # same functions, so both paths compute the same numbers.
+# _nrt=False: these allocate nothing, so they skip numba's reference counting of their array
+# arguments (see cutlab.rig.cutting.cutting_step).
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def quintic(tau: float) -> tuple[float, float]:
     """Minimum-jerk 5th-order polynomial ``s(tau)`` and ``ds/dtau`` for ``tau`` in [0, 1]
     (clamped outside): ``s = 10 tau^3 - 15 tau^4 + 6 tau^5``."""
@@ -155,7 +157,7 @@ def quintic(tau: float) -> tuple[float, float]:
 TR_STROKE, TR_RANGE, TR_DECREMENT, TR_STEADY, TR_DURATION, TR_Z_FINAL = range(6)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def sawing_reference(t: float, start: np.ndarray, traj: np.ndarray, pd: np.ndarray, vd: np.ndarray) -> None:
     """Desired position ``pd`` (m) and velocity ``vd`` (m/s) at ``t`` s after reset, written in
     place (3 each), from the start position (3) and a trajectory vector (``TR_*`` slots)."""
@@ -191,7 +193,7 @@ def sawing_reference(t: float, start: np.ndarray, traj: np.ndarray, pd: np.ndarr
 GA_KP, GA_FD, GA_KA, GA_BOUND = 0, 3, 6, 7
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def admittance(position: np.ndarray, force: np.ndarray, pd: np.ndarray, vd: np.ndarray, gains: np.ndarray,
                u: np.ndarray, f_r: np.ndarray) -> None:
     """The admittance law around ``(pd, vd)``: ``u`` (m/s) and ``F_r`` (N) written in place, 3 each.

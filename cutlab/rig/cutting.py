@@ -455,7 +455,7 @@ def _toughness_above(nodes, zc, dz):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # allocates nothing (see cutting_step)
 def _cut_depth(zc, top, object_top):
     lowest = object_top
     for i in range(zc.shape[0]):

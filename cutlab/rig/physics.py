@@ -21,27 +21,29 @@ _KERNEL_READY = False
 
 # The per-control-step reads and writes, compiled: the rig's compiled trial loop
 # (cutlab.rig.stepping) calls them between physics steps, and RigPhysics's methods call the same.
+# _nrt=False: these allocate nothing, so they skip numba's reference counting of their array
+# arguments (see cutlab.rig.cutting.cutting_step).
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def edge_position_into(qpos: np.ndarray, edge_dz: float, out: np.ndarray) -> None:
     """Knife edge centre in the world (m) into ``out`` (3): wrist plus holder deflection."""
     out[0], out[1], out[2] = qpos[0], qpos[1] + qpos[3], qpos[2] + qpos[4] + edge_dz
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def kinematic_edge_into(qpos: np.ndarray, edge_dz: float, out: np.ndarray) -> None:
     """The edge as the arm's forward kinematics sees it (m, 3), blind to the holder's deflection."""
     out[0], out[1], out[2] = qpos[0], qpos[1], qpos[2] + edge_dz
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def applied_force_into(xfrc: np.ndarray, damping: float, qvel: np.ndarray, out: np.ndarray) -> None:
     """The cutting model's force on the knife in the last step (N, 3): its explicit part plus the
     friction damping the integrator applied on the holder joints."""
     out[0], out[1], out[2] = xfrc[0], xfrc[1] - damping * qvel[3], xfrc[2] - damping * qvel[4]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def knife_wrench(sensordata: np.ndarray, force_adr: int, torque_adr: int, rotation: np.ndarray,
                  rotates: bool, damping: float, qvel: np.ndarray, force: np.ndarray,
                  torque: np.ndarray) -> None:
@@ -64,7 +66,7 @@ def knife_wrench(sensordata: np.ndarray, force_adr: int, torque_adr: int, rotati
     torque[0], torque[1], torque[2] = t0, t1, t2
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def servo_command(u: np.ndarray, ctrl: np.ndarray, act: np.ndarray, qpos: np.ndarray, lag: float) -> None:
     """Set the servos' velocity command ``u`` (m/s, 3) and hold their position references
     (``act``) within ``lag`` (m) of the wrist (anti-windup, see :meth:`RigPhysics.set_velocity_command`)."""
@@ -77,7 +79,7 @@ def servo_command(u: np.ndarray, ctrl: np.ndarray, act: np.ndarray, qpos: np.nda
             act[i] = hi
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def is_healthy(qpos: np.ndarray, qvel: np.ndarray, warnings: np.ndarray, bad_qacc: int) -> bool:
     """False after a numerical fault: a non-finite state (a NaN anywhere reaches the wrist's z
     within a step: it is coupled to everything) or MuJoCo's bad-acceleration warning."""

@@ -13,7 +13,8 @@ SE_DRIFT, SE_FORCE_NOISE, SE_TORQUE_NOISE = range(3)
 NOISE_WIDTH, NOISE_BLOCK = 9, 1024
 
 
-@njit(cache=True)
+# _nrt=False: allocates nothing (see cutlab.rig.cutting.cutting_step).
+@njit(cache=True, _nrt=False)
 def sensor_sample(raw_force: np.ndarray, raw_torque: np.ndarray, offset_force: np.ndarray,
                   offset_torque: np.ndarray, bias: np.ndarray, z: np.ndarray, levels: np.ndarray,
                   force: np.ndarray, torque: np.ndarray) -> None:

@@ -109,10 +109,14 @@ def _fingerprint() -> str:
 _FINGERPRINT = _fingerprint()
 
 
-def _cached(fn: Callable[..., Any]) -> Callable[..., Any]:
+def _cached(fn: Callable[..., Any] | None = None, *, nrt: bool = True) -> Any:
+    """njit with an on-disk cache named by :data:`_FINGERPRINT`; ``nrt=False`` for a loop that
+    allocates nothing (no reference counting of its arguments, see cutlab.rig.cutting)."""
+    if fn is None:
+        return lambda f: _cached(f, nrt=nrt)
     fn.__qualname__ = f"{fn.__name__}_{_FINGERPRINT}"  # the cache file's name
     _forget_other_versions(fn.__name__)
-    return njit(cache=True)(fn)
+    return njit(cache=True, _nrt=nrt)(fn)
 
 
 def _forget_other_versions(name: str) -> None:
@@ -132,7 +136,7 @@ def _forget_other_versions(name: str) -> None:
 MJ_STEP = _mj_step()
 
 
-@_cached
+@_cached(nrt=False)
 def _physics_steps(mj_step, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
                    xfrc, dof_damping, n):  # pragma: no cover - compiled
     for _ in range(n):

@@ -44,7 +44,8 @@ def new_metrics() -> np.ndarray:
     return m
 
 
-@njit(cache=True)
+# _nrt=False: allocates nothing (see cutlab.rig.cutting.cutting_step).
+@njit(cache=True, _nrt=False)
 def task_update(t: float, force: np.ndarray, healthy: bool, in_contact: bool, edge_height: float,
                 depth: float, limits: np.ndarray, m: np.ndarray) -> int:
     """One control step's sample at ``t`` (s): update the metrics ``m`` in place and return 0 to go
