@@ -93,7 +93,8 @@ class TrialStates:
         return (time.perf_counter() - t0) / len(self.qpos)
 
 
-@njit(cache=True)
+# Not cached: numba's cache would not notice an edit of the kernel it inlines.
+@njit
 def _replay(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc, damping):
     for s in range(qpos.shape[0]):
         cutting_step(cells, nodes, top, zc, params, state, qpos[s], qvel[s], com[s], edge_dz, xfrc, damping)
