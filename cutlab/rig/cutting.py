@@ -197,8 +197,10 @@ def make_params(tables: CuttingTables, config: RigConfig) -> np.ndarray:
 def _node_span(s, nz):
     """The node pair ``j, j + 1`` and weight ``w`` that interpolate at ``s = z / dz``, clamped to
     the grid's ends by a weight of 0 or 1: ``(1 - w) a + w b`` is then exactly the end node (the
-    tables are finite), so the interpolation needs no branch on ``w``."""
-    if s <= 0.0:
+    tables are finite), so the interpolation needs no branch on ``w``. A NaN height (a state gone
+    non-finite, which the rig's health check ends the trial on) reads the first node, never
+    outside the table."""
+    if not s > 0.0:
         return 0, 0.0
     if s >= nz:
         return nz - 1, 1.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cutlab.rig.config import RigConfig
-from cutlab.rig.cutting import S_FRICTION_WORK, build_tables
+from cutlab.rig.cutting import S_FRICTION_WORK, build_tables, cutting_step
 from cutlab.rig.objects import builtin_objects, parse_object, sample_instance
 from tests.conftest import block_class
 from tests.rig.helpers import drive, make_physics
@@ -162,3 +162,19 @@ def test_hollow_layer_has_no_material_in_tables():
     # Material at the bottom and the top, a cavity in between.
     assert column[0] == 1.0 and column[-1] == 1.0
     assert column[len(column) // 2] == 0.0
+
+
+def test_a_non_finite_knife_state_leaves_the_cut_alone():
+    """A NaN knife height (a state gone non-finite) cuts nothing and reports a non-finite force,
+    so the rig's health check ends the trial; the crack profile stays as it was."""
+    ph = make_physics(block_class(face_pressure=2.0e4))
+    drive(ph, lambda t: np.array([0.0, 0.0, DOWN_SLOW]), duration=4.0)  # embedded, cutting
+    before = ph.cut.crack_profile()
+    assert (before < ph.cut.tables.top).any()
+    qpos = ph.data.qpos.copy()
+    qpos[2] = np.nan
+    c, t, xfrc = ph.cut, ph.cut.tables, np.zeros(6)
+    cutting_step(t.cells, t.nodes, t.top, c.zc, c.params, c.state, qpos, ph.data.qvel.copy(),
+                 ph.data.xipos[ph.knife_id].copy(), ph.edge_dz, xfrc, ph.model.dof_damping.copy())
+    assert np.array_equal(ph.cut.crack_profile(), before)
+    assert not np.isfinite(xfrc[1:]).all()
