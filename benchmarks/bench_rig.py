@@ -45,14 +45,15 @@ def bare_mj_step_rate(session: TrialSession, steps: int = 50_000) -> float:
 
 def compiled_mj_step_rate(session: TrialSession, steps: int = 50_000) -> float:
     """Steps per second of ``mj_step`` as the compiled loops call it (the cutting model off)."""
-    p = session.physics
-    params = p.cut.params.copy()
+    params = session.physics.cut.params  # the array the compiled steps read
+    enabled = params[P_ENABLED]
     params[P_ENABLED] = 0.0
-    args = list(p._fused_args)
-    args[7] = params  # physics_steps' cutting parameters
-    t0 = time.perf_counter()
-    stepping.physics_steps(*args, steps)
-    return steps / (time.perf_counter() - t0)
+    try:
+        t0 = time.perf_counter()
+        session.physics.step(steps)
+        return steps / (time.perf_counter() - t0)
+    finally:
+        params[P_ENABLED] = enabled
 
 
 class TrialStates:
@@ -64,15 +65,15 @@ class TrialStates:
         session = TrialSession(cls, seed, config, controller.start_offset())
         p = session.physics
         self.physics, self.zc, self.state = p, p.cut.zc.copy(), p.cut.state.copy()
-        self.damping = p._dof_damping.copy()
+        self.damping = p.model.dof_damping.copy()
         qpos, qvel, com = [], [], []
         step = p.step
 
         def recording_step(n: int) -> None:
             for _ in range(n):
-                qpos.append(p._qpos.copy())
-                qvel.append(p._qvel.copy())
-                com.append(p._com.copy())
+                qpos.append(p.data.qpos.copy())
+                qvel.append(p.data.qvel.copy())
+                com.append(p.data.xipos[p.knife_id].copy())
                 step(1)
 
         obs = session.observe()
