@@ -177,9 +177,8 @@ def _fixed_trial(mj_step, model, data, cells, nodes, top, zc, params, state, qpo
         if code != 0 or k >= n_max:
             return k, code, row
         servo_command(u, ctrl, act, qpos, lag)
-        for _ in range(substeps):
-            cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc, dof_damping)
-            _call_void2(mj_step, model, data)
+        _physics_steps(mj_step, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
+                       xfrc, dof_damping, substeps)
 
 
 #: ``physics_steps(MJ_STEP, model_address, data_address, *cutting_arrays, n)`` and
