@@ -45,7 +45,7 @@ from cutlab.mpc.controller import MpcConfig, MpcController
 from cutlab.mpc.cost import CostWeights, trajectory_cost
 from cutlab.mpc.predictor import BlockPredictor, _expand
 from cutlab.preprocess.manifest import CHANNELS, ChannelStats, Stats
-from cutlab.rig.controllers import Observation, TaskContext
+from cutlab.rig.interface import Observation, TaskContext
 
 TARGET_P99_MS = 10.0
 TARGET_RATIO = 0.25  # issue 14: the shooting step's median at most this fraction of pytorch_mppi's

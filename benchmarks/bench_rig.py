@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from cutlab.logs.trial_mcap import write_trial
-from cutlab.rig import stepping
+from cutlab.rig import kernels, stepping
 from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import FixedTrajectoryController
 from cutlab.rig.cutting import P_ENABLED, cutting_step
@@ -108,9 +108,9 @@ def main() -> None:
     args = ap.parse_args()
     config = RigConfig()
     cls = get_object(args.object)
-    if stepping.physics_steps is None:
+    if kernels.physics_steps is None:
         raise SystemExit("MuJoCo's shared library was not found: the compiled loops are off here")
-    compiled, trial_loop = stepping.physics_steps, stepping.fixed_trial
+    compiled, trial_loop = kernels.physics_steps, stepping.fixed_trial
     # (label, compiled physics steps, compiled trial loop)
     loops = (("Python loop", False, False), ("compiled physics, Python control", True, False),
              ("compiled trial loop", True, True))
@@ -127,13 +127,13 @@ def main() -> None:
         run_trial(cls, FixedTrajectoryController(), 0, config, log_path=os.path.join(tmp, "w.mcap"))
         for seed in range(args.trials):
             for name, fused, whole in loops:  # interleaved: the machine's speed drifts
-                stepping.physics_steps = compiled if fused else None
+                kernels.physics_steps = compiled if fused else None
                 stepping.fixed_trial = trial_loop if whole else None
                 result = run_trial(cls, FixedTrajectoryController(), seed, config,
                                    log_path=os.path.join(tmp, f"{seed}.mcap"))
                 out = result.outcome
                 rtf[name].append(out.sim_time_s / out.wall_time_s)
-                stepping.physics_steps, stepping.fixed_trial = compiled, trial_loop
+                kernels.physics_steps, stepping.fixed_trial = compiled, trial_loop
             out = run_trial(cls, FixedTrajectoryController(), seed, config).outcome
             unwritten.append(out.sim_time_s / out.wall_time_s)
             t0 = time.perf_counter()

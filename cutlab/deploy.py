@@ -39,7 +39,8 @@ import numpy as np
 from cutlab.errors import InputError
 from cutlab.mpc.controller import MpcConfig, MpcController, MpcStep
 from cutlab.paths import Home
-from cutlab.rig.controllers import FixedTrajectoryConfig, Observation, TaskContext
+from cutlab.rig.controllers import FixedTrajectoryConfig
+from cutlab.rig.interface import Observation, TaskContext
 from cutlab.trial import TrialLog
 
 

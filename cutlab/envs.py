@@ -31,8 +31,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from cutlab.rig import admittance
 from cutlab.rig.config import RigConfig
-from cutlab.rig.controllers import Action, FixedTrajectoryController
+from cutlab.rig.controllers import FixedTrajectoryController
+from cutlab.rig.interface import Action
 from cutlab.rig.objects import get_object
 from cutlab.rig.runner import TrialSession
 
@@ -57,7 +59,8 @@ class CuttingEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(self, object_name: str = "cucumber", rig: RigConfig | None = None,
-                 action: str = "reference_force", k_a: float = 0.005, kp_x: float = 2.0,
+                 action: str = "reference_force", k_a: float = admittance.K_A,
+                 kp_x: float = admittance.KP_X,
                  force_bound: float = 8.0, max_velocity: float = 0.05, force_penalty: float = 0.1,
                  cut_bonus: float = 10.0, log_dir: str | Path | None = None,
                  objects_files: tuple[str, ...] = ()):
@@ -105,10 +108,7 @@ class CuttingEnv(gym.Env):
         obs = self.session.observe()
         f_r = np.zeros(3)
         f_r[1:] = np.clip(a.reshape(2), -self.force_bound, self.force_bound)
-        u = np.empty(3)
-        u[0] = -self.kp_x * (obs.position[0] - self.x0)
-        u[1:] = self.k_a * (obs.force[1:] - f_r[1:])
-        return Action(cmd_vel=u, reference_force=f_r)
+        return admittance.reference_action(obs, f_r, self.x0, self.k_a, self.kp_x)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.session is None:

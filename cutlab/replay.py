@@ -30,7 +30,7 @@ from cutlab.errors import InputError
 from cutlab.model.evaluate import Evaluation, evaluate_windows, format_table
 from cutlab.mpc.controller import MpcConfig
 from cutlab.paths import Home
-from cutlab.rig.controllers import TaskContext
+from cutlab.rig.interface import TaskContext
 from cutlab.trial import TrialLog
 
 

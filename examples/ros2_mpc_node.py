@@ -31,7 +31,7 @@ from cutlab.errors import InputError
 from cutlab.model.runs import run_dir_of
 from cutlab.mpc.controller import load_mpc
 from cutlab.paths import Home
-from cutlab.rig.controllers import TaskContext
+from cutlab.rig.interface import TaskContext
 
 
 def _ns(stamp) -> int:

@@ -17,8 +17,9 @@ import numpy as np
 
 from cutlab.errors import InputError
 from cutlab.gains import GainSource, IdentifiedController, identify
+from cutlab.rig import admittance
 from cutlab.rig.config import RigConfig
-from cutlab.rig.controllers import Action, Observation, TaskContext
+from cutlab.rig.interface import Action, Observation, TaskContext
 from cutlab.rig.objects import ObjectClass
 from cutlab.rig.runner import run_trial
 from cutlab.trial import TrialLog, TrialRecord
@@ -92,7 +93,7 @@ class ReplayController:
 
     name = "replay"
 
-    def __init__(self, run: RealRun, y_offset: float, z_offset: float, kp_x: float = 2.0):
+    def __init__(self, run: RealRun, y_offset: float, z_offset: float, kp_x: float = admittance.KP_X):
         self.run = run
         self.y_offset = y_offset
         self.z_offset = z_offset
@@ -101,8 +102,8 @@ class ReplayController:
         self._t = run.desired_t
         self._yd = run.desired_y + y_offset
         self._yd_dot = np.gradient(self._yd, self._t) if len(self._t) > 1 else np.zeros(1)
-        self._k = np.array([c.k_p, c.k_p])
-        self._fd = np.array([c.fd_y, 0.0])
+        # The tracking form of the law: K_p on Y and Z as identified, the X set point held at kp_x.
+        self._gains = admittance.tracking_gains(c.k_a, (kp_x, c.k_p, c.k_p), (0.0, c.fd_y, 0.0))
         self._x0 = 0.0
 
     def start_offset(self) -> np.ndarray:
@@ -123,16 +124,12 @@ class ReplayController:
         return yd, ydd, zd, -c.vz
 
     def act(self, obs: Observation) -> Action:
-        c = self.run.controller
         yd, ydd, zd, zdd = self.desired(obs.t)
-        p = obs.position
-        track = np.array([ydd - c.k_p * (p[1] - yd), zdd - c.k_p * (p[2] - zd)])
-        u = np.empty(3)
-        u[0] = -self.kp_x * (p[0] - self._x0)
-        u[1:] = track + c.k_a * (obs.force[1:] - self._fd)
-        f_r = np.zeros(3)
-        f_r[1:] = self._fd - track / c.k_a
-        return Action(cmd_vel=u, reference_force=f_r, desired_position=np.array([self._x0, yd, zd]))
+        pd, vd = np.array([self._x0, yd, zd]), np.array([0.0, ydd, zdd])
+        u, f_r = np.empty(3), np.empty(3)
+        admittance.tracking_command(np.asarray(obs.position, dtype=float), np.asarray(obs.force, dtype=float),
+                                    pd, vd, self._gains, u, f_r)
+        return Action(cmd_vel=u, reference_force=f_r, desired_position=pd)
 
 
 def replay(run: RealRun, obj: ObjectClass, seed: int = 0, config: RigConfig | None = None

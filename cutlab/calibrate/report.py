@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cutlab.atomic import write_text_atomic
+from cutlab.calibrate.document import CalibrationDoc, RunRatios
 from cutlab.calibrate.replay import METRICS, RealRun, replay
 from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import ObjectClass
-
-if TYPE_CHECKING:
-    from cutlab.calibrate.run import CalibrationDoc, RunRatios
 
 # Pipes escaped: these are Markdown table headers (an unescaped | splits the cell).
 _LABELS = {"descent_rate": "descent rate", "peak_fz": "peak \\|F_z\\|", "peak_fy": "peak \\|F_y\\|",

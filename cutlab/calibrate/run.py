@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from cutlab import __version__
+from cutlab.calibrate.document import CalibrationDoc, ClassResult, Medians, RunGain, RunRatios, Transfer
 from cutlab.calibrate.fit import RIG_FACTORS, ClassRuns, FitResult, Problem, evaluate, fit, split_runs
 from cutlab.calibrate.replay import METRICS, RealRun, real_run
-from cutlab.calibrate.spread import ParameterSpread, bootstrap
+from cutlab.calibrate.spread import bootstrap
 from cutlab.calibrate.toml import object_toml, rig_toml
-from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.gains import GainSource, gain_conflict
 from cutlab.parallel import Backend
@@ -29,8 +29,6 @@ from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import Calibration, ObjectClass, get_object
 from cutlab.store.datasets import resolve_version
 from cutlab.store.trials import TrialStore
-
-Medians = dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -65,97 +63,6 @@ class CalibrateConfig:
     transfer: bool = False
     rig_factors: tuple[str, ...] = RIG_FACTORS  # which rig-wide factors a rig fit frees
     rig: RigConfig = field(default_factory=RigConfig)  # the rig the fit starts from
-
-
-@dataclass(frozen=True)
-class RunRatios:
-    """One run replayed: sim/real ratios of the four figures and the trace differences."""
-
-    run: str
-    object: str
-    split: str  # fit | check
-    descent_rate_ratio: float
-    peak_fz_ratio: float
-    peak_fy_ratio: float
-    y_amplitude_ratio: float
-    rms_fz_n: float
-    rms_fy_n: float
-    real_fy_asymmetry: float
-    sim_fy_asymmetry: float
-    real: dict[str, float]
-    sim: dict[str, float]
-
-
-@dataclass(frozen=True)
-class RunGain:
-    """The K_a a run was replayed with, and what identified it."""
-
-    run: str
-    object: str
-    source: str  # identified | described
-    k_a: float
-    k_a_identified: float | None
-    k_a_described: float | None
-    r2: float
-    tracking: float | None
-    conflict: str | None
-
-
-@dataclass(frozen=True)
-class ClassResult:
-    """One class of a calibration."""
-
-    fit_runs: list[str]
-    check_runs: list[str]
-    skipped: list[str]
-    median_ratio: Medians  # held-out runs, fitted (or the prior, check-only)
-    median_ratio_fit: Medians | None = None
-    median_ratio_prior: Medians | None = None  # held-out runs, literature prior
-    multipliers: dict[str, float] | None = None  # of the class's own values
-    toml: str | None = None
-
-
-@dataclass(frozen=True)
-class Transfer:
-    """Leave-one-class-out: rig-wide factors fitted on ``fitted_on`` alone, checked on ``checked``
-    (its literature prior, held-out runs)."""
-
-    fitted_on: str
-    checked: str
-    rig_factors: dict[str, float]
-    median_ratio: Medians
-
-
-@dataclass(frozen=True)
-class CalibrationDoc(Document):
-    """``calibration.json`` in the report folder: everything a calibration measured."""
-
-    FILE = "calibration.json"
-    FORMAT = 1
-
-    mode: str  # fit | check-only
-    dataset: str
-    seed: int
-    gain: str
-    fit_rig: bool
-    classes: dict[str, ClassResult]
-    runs: list[RunRatios]
-    gains: list[RunGain]
-    cutlab_version: str
-    loss: float | None = None
-    prior_loss: float | None = None
-    evaluations: int | None = None
-    rig_factors: dict[str, float] | None = None  # multipliers of RigConfig's values
-    rig_values: dict[str, float] | None = None  # the resulting RigConfig values
-    rig_toml: str | None = None
-    spread: dict[str, ParameterSpread] = field(default_factory=dict)
-    transfer: list[Transfer] = field(default_factory=list)
-    report: str = ""
-    format: int = FORMAT
-
-    @property
-    def conflicts(self) -> list[RunGain]:
-        return [g for g in self.gains if g.conflict]
 
 
 def load_runs(store: TrialStore, ref: str, object_name: str, runs: tuple[str, ...] = (),

@@ -5,15 +5,13 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from cutlab import __version__
 from cutlab.atomic import write_text_atomic
+from cutlab.calibrate.document import CalibrationDoc
 from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import ObjectClass
-
-if TYPE_CHECKING:
-    from cutlab.calibrate.run import CalibrationDoc
 
 
 def _toml_value(v: Any) -> str:

@@ -94,3 +94,8 @@ def fail(ctx: typer.Context, error: CutlabError) -> None:
 def parse_params(items: list[str] | None, flag: str = "--param") -> dict[str, Any]:
     """``KEY=VALUE`` items (values TOML literals, else bare words) as a table of dotted keys."""
     return parse_assignments(items or [], flag)
+
+
+def csv_items(text: str | None) -> tuple[str, ...]:
+    """``"a, b,,c"`` -> ``("a", "b", "c")``: a comma-separated option's items."""
+    return tuple(x.strip() for x in (text or "").split(",") if x.strip())

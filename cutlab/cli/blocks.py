@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from cutlab.cli._progress import progress_bars
 from cutlab.cli._state import emit, fail, state, stderr
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
@@ -32,16 +33,14 @@ def preprocess_command(
         "(the paper's; on the rig its MPC does not cut, docs/mpc.md).")] = "reference_force",
 ) -> None:
     """Resample, cut into blocks, split by trial, normalise, write parquet shards (pre-<hash>/)."""
-    from cutlab.cli.evaluate import phase_ticker
-    from cutlab.cli.store import _progress
     from cutlab.preprocess import PreprocessConfig, preprocess
     from cutlab.store.trials import TrialStore, require_store
 
     try:
         cfg = PreprocessConfig(block_size=block_size, rate_hz=rate, split=split, split_file=split_file,
                                folds=folds, seed=seed, input_kind=input_kind)
-        with TrialStore(require_store(Home(state(ctx).home))) as store, _progress(ctx) as bar:
-            summary = preprocess(store, ref, cfg, phase_ticker(bar))
+        with TrialStore(require_store(Home(state(ctx).home))) as store, progress_bars(ctx) as tick:
+            summary = preprocess(store, ref, cfg, tick)
     except CutlabError as exc:
         fail(ctx, exc)
     parts = ", ".join(f"{s} {d['blocks']} blocks ({d['trials']} trials)" for s, d in summary.splits.items())

@@ -7,9 +7,9 @@ from typing import Annotated
 import typer
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
+from cutlab.cli._progress import progress_bars
 from cutlab.cli._state import emit, fail, state
-from cutlab.cli.evaluate import phase_ticker, result_lines
-from cutlab.cli.store import _progress
+from cutlab.cli.evaluate import result_lines
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
@@ -30,8 +30,8 @@ def demo_command(
     home = Home(state(ctx).home)
     try:
         cfg = dataclasses.replace(cfg, backend=backend_of(backend, workers, address))
-        with _progress(ctx) as bar:
-            out = run_demo(cfg, home, phase_ticker(bar))
+        with progress_bars(ctx) as tick:
+            out = run_demo(cfg, home, tick)
     except CutlabError as exc:
         fail(ctx, exc)
     st = out.steps

@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.progress import Progress, TaskID
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
-from cutlab.cli._state import emit, fail, parse_params, state, stderr
+from cutlab.cli._progress import progress_bars
+from cutlab.cli._state import csv_items, emit, fail, parse_params, state, stderr
 from cutlab.cli._track import TrackOption, TrackUriOption, tracked_lines, tracking_of
-from cutlab.cli.store import _csv, _progress
 from cutlab.config import to_table
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
@@ -85,7 +83,7 @@ def eval_command(
     try:
         tracking = tracking_of(track, track_uri)
         files = tuple(str(p) for p in objects_file or [])
-        names = tuple(builtin_objects()) if objects.strip() == "all" else _csv(objects)
+        names = tuple(builtin_objects()) if objects.strip() == "all" else csv_items(objects)
         cfg = CampaignConfig(
             runs=tuple(run), objects=names, trials=trials, controllers=parse_controllers(controllers),
             name=name,
@@ -95,8 +93,8 @@ def eval_command(
             mpc=_mpc_config(mpc_config, parse_params(mpc, "--mpc")), tune_mpc=not no_tune_mpc,
             tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(param)), objects_files=files,
             baseline_force_bound=baseline_force_bound)
-        with _progress(ctx) as bar:
-            summary = run_campaign(cfg, home, phase_ticker(bar))
+        with progress_bars(ctx) as tick:
+            summary = run_campaign(cfg, home, tick)
         tracked = track_campaign(home, summary.folder, tracking)
     except CutlabError as exc:
         fail(ctx, exc)
@@ -105,18 +103,6 @@ def eval_command(
     head = f"campaign {summary.campaign}: {summary.ran} trials run, {summary.skipped} already there"
     emit(ctx, {**to_table(summary), "tracked": tracked},
          "\n".join([head, *result_lines(summary), *tracked_lines(tracked)]))
-
-
-def phase_ticker(bar: Progress, prefix: str = "") -> Callable[[str, int, int], None]:
-    """A ``progress(phase, done, total)`` callback (:mod:`cutlab.progress`) with one bar per phase."""
-    tasks: dict[str, TaskID] = {}
-
-    def tick(phase: str, done: int, total: int) -> None:
-        if phase not in tasks:
-            tasks[phase] = bar.add_task(prefix + phase, total=total)
-        bar.update(tasks[phase], completed=done, total=total)
-
-    return tick
 
 
 def rate_table_lines(summary: Any, faster: dict[str, str | None]) -> list[str]:

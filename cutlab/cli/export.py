@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from cutlab.cli._progress import progress_bars
 from cutlab.cli._state import emit, fail, state
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
@@ -28,16 +29,14 @@ def export_lerobot_command(
 ) -> None:
     """One LeRobot v3.0 episode per trial (observation.state: position m and wrist force N;
     action: the reference force N), the object class as the task; see docs/lerobot.md."""
-    from cutlab.cli.evaluate import phase_ticker
-    from cutlab.cli.store import _progress
     from cutlab.export.lerobot import LeRobotExportConfig, export_lerobot
     from cutlab.store.trials import require_store
 
     try:
         home = require_store(Home(state(ctx).home))
-        with _progress(ctx) as bar:
+        with progress_bars(ctx) as tick:
             cfg = LeRobotExportConfig(dataset=dataset, out=out, fps=fps, skip_no_action=skip_no_action)
-            done = export_lerobot(home, cfg, phase_ticker(bar))
+            done = export_lerobot(home, cfg, tick)
     except CutlabError as exc:
         fail(ctx, exc)
     verb = "wrote" if done.status == "written" else "already there:"

@@ -7,8 +7,8 @@ from typing import Annotated
 import typer
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
-from cutlab.cli._state import emit, fail, parse_params, state
-from cutlab.cli.store import _csv, _progress
+from cutlab.cli._progress import progress_bars
+from cutlab.cli._state import csv_items, emit, fail, parse_params, state
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
@@ -48,14 +48,12 @@ def improve_command(
     try:
         cfg = FlywheelConfig(
             run=run, rounds=rounds, name=name, mpc_trials=mpc_trials, explore_trials=explore_trials,
-            eval_objects=() if objects.strip() == "all" else _csv(objects), eval_trials=trials,
+            eval_objects=() if objects.strip() == "all" else csv_items(objects), eval_trials=trials,
             tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds, method=tuning_method),
             mpc=MpcConfig.from_dict(parse_params(mpc, "--mpc")), horizon=horizon,
             backend=backend_of(backend, workers, address), rig=rig_config(parse_params(param)))
-        from cutlab.cli.evaluate import phase_ticker
-
-        with _progress(ctx) as bar:
-            doc, folder = improve(cfg, Home(state(ctx).home), phase_ticker(bar))
+        with progress_bars(ctx) as tick:
+            doc, folder = improve(cfg, Home(state(ctx).home), tick)
     except CutlabError as exc:
         fail(ctx, exc)
     n = len(doc.rounds) - 1

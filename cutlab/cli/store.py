@@ -7,10 +7,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
-from cutlab.cli._state import emit, fail, parse_params, state, stderr
+from cutlab.cli._progress import progress_bars
+from cutlab.cli._state import csv_items, emit, fail, parse_params, state, stderr
 from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home
 from cutlab.trial import ROLE_WIDTHS
@@ -29,15 +29,6 @@ def _store_home(ctx: typer.Context) -> Home:
     from cutlab.store.trials import require_store
 
     return require_store(_home(ctx))
-
-
-def _progress(ctx: typer.Context) -> Progress:
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeRemainingColumn(), console=stderr, transient=False)
-
-
-def _csv(text: str | None) -> tuple[str, ...]:
-    return tuple(x.strip() for x in (text or "").split(",") if x.strip())
 
 
 def collect_command(
@@ -62,19 +53,18 @@ def collect_command(
         "--objects-file", help="Extra object classes (TOML).")] = None,
 ) -> None:
     """Collect training trials on the rig with randomised controller gains (resumable)."""
-    from cutlab.cli.evaluate import phase_ticker
     from cutlab.collect import CollectConfig, ParameterRanges, collect
     from cutlab.rig.config import rig_config
 
     try:
         ranges = ParameterRanges().with_overrides(parse_params(range_, "--range"))
-        cfg = CollectConfig(objects=_csv(objects), trials_per_object=trials_per_object, seed=seed,
+        cfg = CollectConfig(objects=csv_items(objects), trials_per_object=trials_per_object, seed=seed,
                             ranges=ranges, policy=policy, out=out,
                             backend=backend_of(backend, workers, address),
                             rig=rig_config(parse_params(param)),
                             objects_files=tuple(str(p) for p in objects_file or []))
-        with _progress(ctx) as bar:
-            summary = collect(cfg, phase_ticker(bar))
+        with progress_bars(ctx) as tick:
+            summary = collect(cfg, tick)
     except CutlabError as exc:
         fail(ctx, exc)
     human = (f"{summary.ran} trials run, {summary.skipped} already there "
@@ -157,16 +147,14 @@ def ingest_command(
 
         options = IngestOptions(topic_map=tmap, descriptions=desc, object_name=object_name,
                                 tf_frames=parse_frames(tf) if tf is not None else None, aux_topics=aux_map)
-        from cutlab.cli.evaluate import phase_ticker
-
-        with TrialStore(_home(ctx)) as store, _progress(ctx) as bar:
+        with TrialStore(_home(ctx)) as store, progress_bars(ctx) as tick:
             def rejected(result) -> None:
                 if result.status == "rejected":
                     stderr.print(f"rejected {result.path}: {result.reason}", markup=False)
                 elif result.warning:
                     stderr.print(f"warning: {result.warning}", markup=False)
 
-            summary = ingest(store, paths, options, phase_ticker(bar), rejected)
+            summary = ingest(store, paths, options, tick, rejected)
     except CutlabError as exc:
         fail(ctx, exc)
     counts = summary.counts()
@@ -196,7 +184,7 @@ def trials_list(
 
     try:
         with TrialStore(_store_home(ctx), read_only=True) as store:
-            rows = store.catalog.trials(list(_csv(object_name)) or None, source, controller)
+            rows = store.catalog.trials(list(csv_items(object_name)) or None, source, controller)
     except CutlabError as exc:
         fail(ctx, exc)
     header = f"{'id':<12}  {'object':<12} {'src':<5} {'ctrl':<8} {'duration':>10} {'samples':>7}  format"
@@ -270,10 +258,8 @@ def trials_rebuild_catalog(ctx: typer.Context) -> None:
 
     try:
         home = _home(ctx)
-        with _progress(ctx) as bar:
-            from cutlab.cli.evaluate import phase_ticker
-
-            result = rebuild_catalog(home, phase_ticker(bar))
+        with progress_bars(ctx) as tick:
+            result = rebuild_catalog(home, tick)
     except CutlabError as exc:
         fail(ctx, exc)
     lines = [f"rebuilt {result.catalog}: {result.trials} trials, {result.relabelled} relabelled, "
@@ -329,8 +315,9 @@ def dataset_create(
     from cutlab.store.trials import TrialStore
 
     try:
-        sel = Selection(objects=_csv(object_name), source=source, trial_refs=_csv(trials), base=base,
-                        exclude=_csv(exclude), add=_csv(add), include_unknown=include_unknown)
+        sel = Selection(objects=csv_items(object_name), source=source, trial_refs=csv_items(trials),
+                        base=base, exclude=csv_items(exclude), add=csv_items(add),
+                        include_unknown=include_unknown)
         with TrialStore(_store_home(ctx)) as store:
             doc = create_version(store, name, sel)
     except CutlabError as exc:

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
+from cutlab.cli._progress import progress_bars
 from cutlab.cli._state import emit, fail, state
 from cutlab.cli._track import TrackOption, TrackUriOption, tracked_lines, tracking_of
 from cutlab.errors import CutlabError, InputError
@@ -46,8 +47,6 @@ def train_command(
     When the full stage ran and the data has a test split (or, with --cv, a held-out fold) the run is
     evaluated there: evaluation.json and error_vs_horizon.png."""
     from cutlab.cli.blocks import pre_folder
-    from cutlab.cli.evaluate import phase_ticker
-    from cutlab.cli.store import _progress
     from cutlab.model.cv import CvDoc, create_cv, train_cv
     from cutlab.model.evaluate import EvaluationDoc
     from cutlab.model.replicas import parse_seeds, train_replicas
@@ -71,9 +70,9 @@ def train_command(
             if seeds is not None:
                 if cv:
                     raise InputError("--seeds and --cv: train the replicas of one split, or cross-validate")
-                with _progress(ctx) as bar:
+                with progress_bars(ctx, "replica ") as tick:
                     docs = train_replicas(home, folder, RunConfig(mcfg, tcfg), order, name,
-                                          parse_seeds(seeds), threads, phase_ticker(bar, "replica "))
+                                          parse_seeds(seeds), threads, tick)
                 tracked = [track_training(home, home.runs / d.run_id, tracking) for d in docs]
                 emit(ctx, {"runs": docs, "tracked": tracked}, "\n".join(
                     f"{d.run_id} (seed {d.seed}): " + ", ".join(
@@ -86,8 +85,7 @@ def train_command(
                 run_dir = create_run(home, folder, RunConfig(mcfg, tcfg), order, name, parent=warm_start)
             else:
                 run_dir = create(home, folder, RunConfig(mcfg, tcfg), order, name)
-        with _progress(ctx) as bar:
-            tick = phase_ticker(bar, "stage ")
+        with progress_bars(ctx, "stage ") as tick:
             if RunDoc.load(run_dir).kind == "cv":
                 doc = train_cv(home, run_dir, progress=tick, threads=threads)
             else:

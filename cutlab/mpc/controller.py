@@ -33,13 +33,9 @@ from cutlab.model.package import ModelPackage
 from cutlab.mpc.cost import CostWeights, trajectory_cost
 from cutlab.mpc.optimizers import Solution, make_optimizer
 from cutlab.mpc.predictor import BlockPredictor
-from cutlab.rig.controllers import (
-    Action,
-    FixedTrajectoryConfig,
-    FixedTrajectoryController,
-    Observation,
-    TaskContext,
-)
+from cutlab.rig import admittance
+from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
+from cutlab.rig.interface import Action, Observation, TaskContext
 from cutlab.trial import Plans, Series
 
 OPTIMIZERS = ("shooting", "cem", "mppi")
@@ -53,8 +49,8 @@ class MpcConfig:
     samples: int = 1000  # K, candidates per MPC step (the same budget for every optimizer)
     horizon_blocks: int = 0  # H_b; 0: the model's training horizon
     force_bound: float = 8.0  # N, |F_r| limit on Y and Z (the paper's 8 N)
-    k_a: float = 0.005  # m/(s N), compliance of the admittance law on Y and Z
-    kp_x: float = 2.0  # 1/s, set-point stiffness on X
+    k_a: float = admittance.K_A  # m/(s N), compliance of the admittance law on Y and Z
+    kp_x: float = admittance.KP_X  # 1/s, set-point stiffness on X
     weights: CostWeights = field(default_factory=CostWeights)
     contact_force: float = 0.5  # N, |F_s| that counts as contact for the start-up
     # m below the task's nominal object top at which the edge also counts as in contact (0: force
@@ -222,10 +218,7 @@ class MpcController:
         if self.pending is not None and obs.t + 1e-12 >= self.pending[0]:
             self.f_r = self.pending[1]
             self.pending = None
-        u = np.empty(3)
-        u[0] = -c.kp_x * (obs.position[0] - self.x0)
-        u[1:] = c.k_a * (obs.force[1:] - self.f_r[1:])
-        return Action(cmd_vel=u, reference_force=self.f_r.copy())
+        return admittance.reference_action(obs, self.f_r, self.x0, c.k_a, c.kp_x)
 
     # -- planning --------------------------------------------------------------------------------
     def _block(self, end: int) -> tuple[torch.Tensor, np.ndarray]:

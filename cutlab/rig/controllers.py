@@ -1,12 +1,8 @@
-"""Controllers behind one interface, and the paper's fixed-trajectory admittance controller.
+"""The paper's fixed-trajectory admittance controller (its data-collection controller).
 
-A controller is reset once with the first observation and the task's context, then asked for one
-:class:`Action` per control step. The velocity-controlled arm takes ``u``; ``F_r`` and ``p_d`` are
-logged.
-
-The admittance law (paper, Eq. 1-2; DESIGN.md): ``u = K_a (F_s - F_r)`` with
-``F_r = F_d - K_a^-1 (pd_dot - K_p e_p)``, i.e. ``u = K_a (F_s - F_d) + pd_dot - K_p e_p``;
-axes with zero compliance use ``u = pd_dot - K_p e_p`` (X: set-point stiffness).
+Admittance control (:mod:`cutlab.rig.admittance`, the tracking form) around a sawing trajectory:
+quintic strokes making a triangular wave on Y, a steady or stepped descent on Z. It implements the
+controller interface of :mod:`cutlab.rig.interface`.
 """
 
 from __future__ import annotations
@@ -14,73 +10,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numba import njit
 
 from cutlab.errors import InputError
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the controller sees at a control step.
-
-    Attributes:
-        t: time since the trial's start (s).
-        position: knife edge centre, world (m), 3.
-        force: ``F_s`` (N), tared, world, 3.
-        torque: wrist torque (N m), 3.
-    """
-
-    t: float
-    position: np.ndarray
-    force: np.ndarray
-    torque: np.ndarray
-
-
-@dataclass(frozen=True)
-class Action:
-    """One control step's output: ``u`` (m/s, 3), ``F_r`` (N, 3), and ``p_d`` (m, 3) or None."""
-
-    cmd_vel: np.ndarray
-    reference_force: np.ndarray
-    desired_position: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class TaskContext:
-    """What a controller may know about the task (not the object's hidden parameters).
-
-    Attributes:
-        table_height: world z of the table (m).
-        saw_centre_y: nominal Y of the object's centre (m), the sawing centre.
-        object_top: nominal z of the object's top (m).
-        control_dt: control period (s).
-    """
-
-    table_height: float
-    saw_centre_y: float
-    object_top: float
-    control_dt: float
-
-
-class Controller(Protocol):
-    """The controller interface shared by the fixed-trajectory controller and the MPC."""
-
-    name: str
-
-    def start_offset(self) -> np.ndarray:
-        """Where the edge starts relative to (saw centre, object top + clearance), m, 3."""
-        ...
-
-    def params(self) -> dict[str, Any]:
-        """The controller's parameters, for the trial's metadata."""
-        ...
-
-    def reset(self, obs: Observation, context: TaskContext) -> None: ...
-
-    def act(self, obs: Observation) -> Action: ...
+from cutlab.rig import admittance
+from cutlab.rig.interface import Action, Observation, TaskContext
 
 
 @dataclass(frozen=True)
@@ -94,8 +31,8 @@ class FixedTrajectoryConfig:
     R^2 > 0.998, and the Z reference descends by one decrement per stroke.
     """
 
-    k_a: float = 0.005  # m/(s N), compliance on Y and Z
-    kp_x: float = 2.0  # 1/s, set-point stiffness on X (zero compliance)
+    k_a: float = admittance.K_A  # m/(s N), compliance on Y and Z
+    kp_x: float = admittance.KP_X  # 1/s, set-point stiffness on X (zero compliance)
     kp_y: float = 1.0  # 1/s
     kp_z: float = 1.0  # 1/s
     fd_y: float = 0.0  # N, desired force on Y
@@ -116,9 +53,9 @@ class FixedTrajectoryConfig:
     force_bound: float = 0.0
 
     def gains(self) -> np.ndarray:
-        """The law's gains as :func:`admittance` reads them (``GA_*`` slots)."""
-        return np.array([self.kp_x, self.kp_y, self.kp_z, 0.0, self.fd_y, self.fd_z, self.k_a,
-                         self.force_bound])
+        """The law's gains as :func:`cutlab.rig.admittance.tracking_command` reads them."""
+        return admittance.tracking_gains(self.k_a, (self.kp_x, self.kp_y, self.kp_z),
+                                         (0.0, self.fd_y, self.fd_z), self.force_bound)
 
     def validate(self) -> FixedTrajectoryConfig:
         if self.descent not in ("steady", "stepped"):
@@ -134,8 +71,8 @@ class FixedTrajectoryConfig:
         return self
 
 
-# The law and the trajectory are compiled (numba): the rig's trial loop for this controller runs
-# them without returning to Python (cutlab.rig.stepping), and the controller's own act() calls the
+# The trajectory is compiled (numba), as the law is: the rig's trial loop for this controller runs
+# both without returning to Python (cutlab.rig.stepping), and the controller's own act() calls the
 # same functions, so both paths compute the same numbers.
 # _nrt=False: these allocate nothing, so they skip numba's reference counting of their array
 # arguments (see cutlab.rig.cutting.cutting_step).
@@ -188,35 +125,6 @@ def sawing_reference(t: float, start: np.ndarray, traj: np.ndarray, pd: np.ndarr
     vd[0], vd[1], vd[2] = 0.0, vy, vz
 
 
-#: Slots of a gain vector (:meth:`FixedTrajectoryConfig.gains`): K_p (3, 1/s), F_d (3, N), K_a,
-#: the force bound (N).
-GA_KP, GA_FD, GA_KA, GA_BOUND = 0, 3, 6, 7
-
-
-@njit(cache=True, _nrt=False)
-def admittance(position: np.ndarray, force: np.ndarray, pd: np.ndarray, vd: np.ndarray, gains: np.ndarray,
-               u: np.ndarray, f_r: np.ndarray) -> None:
-    """The admittance law around ``(pd, vd)``: ``u`` (m/s) and ``F_r`` (N) written in place, 3 each.
-
-    ``track = pd_dot - K_p e_p``; X (zero compliance): ``u = track``, ``F_r = F_d``; Y and Z:
-    ``u = track + K_a (F_s - F_d)``, ``F_r = F_d - track / K_a``; with a force bound ``b > 0`` and
-    ``|F_r|`` above it on Y or Z, ``F_r`` is clipped to ``[-b, b]`` and ``u = K_a (F_s - F_r)``.
-    """
-    k_a, b = gains[GA_KA], gains[GA_BOUND]
-    for i in range(3):
-        track = vd[i] - gains[GA_KP + i] * (position[i] - pd[i])
-        fd = gains[GA_FD + i]
-        if i == 0:
-            u[i], f_r[i] = track, fd
-        else:
-            u[i] = track + k_a * (force[i] - fd)
-            f_r[i] = fd - track / k_a
-    if b > 0.0 and (abs(f_r[1]) > b or abs(f_r[2]) > b):
-        for i in range(1, 3):
-            f_r[i] = min(max(f_r[i], -b), b)
-            u[i] = k_a * (force[i] - f_r[i])
-
-
 class SawingTrajectory:
     """Desired Y/Z of the fixed controller: a triangular sawing wave of quintic strokes on Y (a
     repetition is out and back) and a descent of one Z decrement per stroke, steady or stepped,
@@ -267,8 +175,8 @@ class FixedTrajectoryController:
             raise RuntimeError("reset() must be called before act()")
         pd, pd_dot = self.trajectory(obs.t)
         u, f_r = np.empty(3), np.empty(3)
-        admittance(np.asarray(obs.position, dtype=float), np.asarray(obs.force, dtype=float), pd, pd_dot,
-                   self.gains, u, f_r)
+        admittance.tracking_command(np.asarray(obs.position, dtype=float), np.asarray(obs.force, dtype=float),
+                                    pd, pd_dot, self.gains, u, f_r)
         return Action(cmd_vel=u, reference_force=f_r, desired_position=pd)
 
 

@@ -31,13 +31,9 @@ from typing import Any
 import numpy as np
 
 from cutlab.errors import InputError
-from cutlab.rig.controllers import (
-    Action,
-    FixedTrajectoryConfig,
-    FixedTrajectoryController,
-    Observation,
-    TaskContext,
-)
+from cutlab.rig import admittance
+from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
+from cutlab.rig.interface import Action, Observation, TaskContext
 
 SHAPES = ("hold", "ramp", "saw", "pause")
 
@@ -59,8 +55,8 @@ class ReferenceForceConfig:
         seed: draws the sequence (collect sets one per trial).
     """
 
-    k_a: float = 0.005
-    kp_x: float = 2.0
+    k_a: float = admittance.K_A
+    kp_x: float = admittance.KP_X
     force_bound: float = 8.0
     z_range: tuple[float, float] = (-2.0, 8.0)
     block_steps: int = 10
@@ -186,9 +182,7 @@ class ReferenceForceController:
             f_r[1:] = np.clip(obs.force[1:], -c.force_bound, c.force_bound)
         else:
             f_r[1], f_r[2] = f
-        u = np.empty(3)
-        u[0] = -c.kp_x * (obs.position[0] - self.x0)
-        u[1:] = c.k_a * (obs.force[1:] - f_r[1:])
-        if not math.isfinite(u[1] + u[2]):
-            u[1:] = 0.0
-        return Action(cmd_vel=u, reference_force=f_r)
+        action = admittance.reference_action(obs, f_r, self.x0, c.k_a, c.kp_x)
+        if not math.isfinite(action.cmd_vel[1] + action.cmd_vel[2]):
+            action.cmd_vel[1:] = 0.0
+        return action

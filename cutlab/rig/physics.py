@@ -9,81 +9,24 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from numba import njit
 
+from cutlab.rig import kernels
 from cutlab.rig.config import RigConfig
 from cutlab.rig.cutting import N_PARAMS, N_STATE, S_DAMPING, CuttingModel, cutting_step
+from cutlab.rig.kernels import (
+    ArmViews,
+    PhysicsViews,
+    applied_force_into,
+    edge_position_into,
+    is_healthy,
+    kinematic_edge_into,
+    knife_wrench,
+    servo_command,
+)
 from cutlab.rig.mjcf import ACTUATORS, JOINTS, build_mjcf, edge_offset_z
 from cutlab.rig.objects import ObjectInstance
 
 _KERNEL_READY = False
-
-
-# The per-control-step reads and writes, compiled: the rig's compiled trial loop
-# (cutlab.rig.stepping) calls them between physics steps, and RigPhysics's methods call the same.
-# _nrt=False: these allocate nothing, so they skip numba's reference counting of their array
-# arguments (see cutlab.rig.cutting.cutting_step).
-
-@njit(cache=True, _nrt=False)
-def edge_position_into(qpos: np.ndarray, edge_dz: float, out: np.ndarray) -> None:
-    """Knife edge centre in the world (m) into ``out`` (3): wrist plus holder deflection."""
-    out[0], out[1], out[2] = qpos[0], qpos[1] + qpos[3], qpos[2] + qpos[4] + edge_dz
-
-
-@njit(cache=True, _nrt=False)
-def kinematic_edge_into(qpos: np.ndarray, edge_dz: float, out: np.ndarray) -> None:
-    """The edge as the arm's forward kinematics sees it (m, 3), blind to the holder's deflection."""
-    out[0], out[1], out[2] = qpos[0], qpos[1], qpos[2] + edge_dz
-
-
-@njit(cache=True, _nrt=False)
-def applied_force_into(xfrc: np.ndarray, damping: float, qvel: np.ndarray, out: np.ndarray) -> None:
-    """The cutting model's force on the knife in the last step (N, 3): its explicit part plus the
-    friction damping the integrator applied on the holder joints."""
-    out[0], out[1], out[2] = xfrc[0], xfrc[1] - damping * qvel[3], xfrc[2] - damping * qvel[4]
-
-
-@njit(cache=True, _nrt=False)
-def knife_wrench(sensordata: np.ndarray, force_adr: int, torque_adr: int, rotation: np.ndarray,
-                 rotates: bool, damping: float, qvel: np.ndarray, force: np.ndarray,
-                 torque: np.ndarray) -> None:
-    """The raw wrench on the knife (N, N m; 3 each, into ``force``, ``torque``): the sensor's
-    reading negated, rotated into the world (``rotation``: the site's 9 row-major, where the
-    frame ``rotates``), and the face friction's damping, run as holder-joint damping, moved back
-    from the holder to the object (see :meth:`RigPhysics.wrench_on_knife`)."""
-    f0, f1, f2 = -sensordata[force_adr], -sensordata[force_adr + 1], -sensordata[force_adr + 2]
-    t0, t1, t2 = -sensordata[torque_adr], -sensordata[torque_adr + 1], -sensordata[torque_adr + 2]
-    if rotates:
-        r = rotation
-        f0, f1, f2 = (r[0] * f0 + r[1] * f1 + r[2] * f2, r[3] * f0 + r[4] * f1 + r[5] * f2,
-                      r[6] * f0 + r[7] * f1 + r[8] * f2)
-        t0, t1, t2 = (r[0] * t0 + r[1] * t1 + r[2] * t2, r[3] * t0 + r[4] * t1 + r[5] * t2,
-                      r[6] * t0 + r[7] * t1 + r[8] * t2)
-    if damping != 0.0:
-        f1 -= damping * qvel[3]
-        f2 -= damping * qvel[4]
-    force[0], force[1], force[2] = f0, f1, f2
-    torque[0], torque[1], torque[2] = t0, t1, t2
-
-
-@njit(cache=True, _nrt=False)
-def servo_command(u: np.ndarray, ctrl: np.ndarray, act: np.ndarray, qpos: np.ndarray, lag: float) -> None:
-    """Set the servos' velocity command ``u`` (m/s, 3) and hold their position references
-    (``act``) within ``lag`` (m) of the wrist (anti-windup, see :meth:`RigPhysics.set_velocity_command`)."""
-    for i in range(3):
-        ctrl[i] = u[i]
-        lo, hi = qpos[i] - lag, qpos[i] + lag
-        if act[i] < lo:
-            act[i] = lo
-        elif act[i] > hi:
-            act[i] = hi
-
-
-@njit(cache=True, _nrt=False)
-def is_healthy(qpos: np.ndarray, qvel: np.ndarray, warnings: np.ndarray, bad_qacc: int) -> bool:
-    """False after a numerical fault: a non-finite state (a NaN anywhere reaches the wrist's z
-    within a step: it is coupled to everything) or MuJoCo's bad-acceleration warning."""
-    return np.isfinite(qpos[2]) and np.isfinite(qvel[2]) and warnings[bad_qacc] == 0
 
 
 def _warm_up_kernel() -> None:
@@ -140,24 +83,18 @@ class RigPhysics:
         self._xfrc = self.data.xfrc_applied[self.knife_id]
         self._dof_damping = self.model.dof_damping
         _warm_up_kernel()
-        from cutlab.rig.stepping import MJ_STEP, physics_steps
-
-        self._fused = physics_steps
+        self._fused = kernels.physics_steps
         t = self.cut.tables
         # The cutting model keeps these arrays for the trial (it updates them in place).
-        self._fused_args = (MJ_STEP, self.model._address, self.data._address, t.cells, t.nodes, t.top,
-                            self.cut.zc, self.cut.params, self.cut.state, self._qpos, self._qvel, self._com,
-                            self.edge_dz, self._xfrc, self._dof_damping)
-
-    def loop_args(self) -> tuple:
-        """What a compiled trial loop reads and writes of the physics, in
-        :data:`cutlab.rig.stepping.fixed_trial`'s order: ``mj_step`` and the physics steps'
-        arguments, then the sensor, servo and health views and the object's top (m above the
-        table)."""
+        #: What the compiled physics steps read and write (:class:`cutlab.rig.kernels.PhysicsViews`).
+        self.views = PhysicsViews(kernels.MJ_STEP or 0, self.model._address, self.data._address, t.cells,
+                                  t.nodes, t.top, self.cut.zc, self.cut.params, self.cut.state, self._qpos,
+                                  self._qvel, self._com, self.edge_dz, self._xfrc, self._dof_damping)
         d = self.data
-        return (*self._fused_args, self._sensordata, self._force_adr, self._torque_adr, self._site_rotation,
-                self._sensor_rotates, d.ctrl, d.act, self._windup_lag, self._warnings, self._badqacc,
-                self.cut.object_top)
+        #: The sensor, servo and health views of a compiled trial loop (:class:`cutlab.rig.kernels.ArmViews`).
+        self.arm_views = ArmViews(self._sensordata, self._force_adr, self._torque_adr, self._site_rotation,
+                                  self._sensor_rotates, d.ctrl, d.act, self._windup_lag, self._warnings,
+                                  self._badqacc, self.cut.object_top)
 
     # -- state --------------------------------------------------------------------------------
 
@@ -245,9 +182,9 @@ class RigPhysics:
 
     def step(self, n: int) -> None:
         """Advance ``n`` physics steps, applying the cutting model before each (in one compiled
-        loop, :mod:`cutlab.rig.stepping`, where MuJoCo's library is found)."""
+        loop, :data:`cutlab.rig.kernels.physics_steps`, where MuJoCo's library is found)."""
         if self._fused is not None:
-            self._fused(*self._fused_args, n)
+            self._fused(*self.views, n)
             return
         self.step_python(n)
 

@@ -16,7 +16,8 @@ import numpy as np
 from cutlab import __version__
 from cutlab.config import to_table
 from cutlab.rig.config import RigConfig
-from cutlab.rig.controllers import Action, Controller, FixedTrajectoryController, Observation
+from cutlab.rig.controllers import FixedTrajectoryController
+from cutlab.rig.interface import Action, Controller, Observation
 from cutlab.rig.objects import ObjectClass, sample_instance
 from cutlab.rig.physics import RigPhysics
 from cutlab.rig.sensor import ForceTorqueSensor
@@ -244,11 +245,13 @@ class TrialSession:
             raise RuntimeError("reset() must be called before run_fixed()")
         sensor, task = self.sensor, self.task
         noise = sensor.noise_ahead(self.n_max - self.steps)
-        k, code, used = stepping.fixed_trial(
-            *self.physics.loop_args(), self.steps, self.n_max, self.substeps, self.dt, sensor.offset_force,
-            sensor.offset_torque, sensor.bias, noise, sensor.levels, controller.trajectory.start,
-            controller.trajectory.vector, controller.gains, task.limits, task.metrics, self.pos, self.force,
-            self.torque, self.f_ref, self.u_log, self.p_d, self.cut_depth, self.cut_force, self.fk_edge)
+        log = stepping.TrialLog(self.pos, self.force, self.torque, self.f_ref, self.u_log, self.p_d,
+                                self.cut_depth, self.cut_force, self.fk_edge)
+        k, code, used = stepping.fixed_trial(stepping.FixedTrial(
+            self.physics.views, self.physics.arm_views, self.steps, self.n_max, self.substeps, self.dt,
+            sensor.offset_force, sensor.offset_torque, sensor.bias, noise, sensor.levels,
+            controller.trajectory.start, controller.trajectory.vector, controller.gains, task.limits,
+            task.metrics, log))
         sensor.used(used)
         self.steps, self.has_pd, self._obs = k, True, None
         if task.ended(code) is None:  # at the step limit

@@ -1,188 +1,127 @@
-"""The rig's compiled loops: the physics steps between two control steps (the cutting model and
-``mj_step``, called from numba without returning to Python), and a whole trial under the
-fixed-trajectory controller (sensor, law, logging buffers, task and physics in one loop).
+"""A whole rig trial under the fixed-trajectory controller in one compiled loop.
 
-A Python loop pays, per physics step, numba's dispatch of the cutting kernel (its twelve
-arguments are type-checked on every call) and the bindings' dispatch of ``mj_step``, about as
-much again as the kernel's own work (``benchmarks/bench_rig.py`` prints the split). Here numba
-calls MuJoCo's C ``mj_step`` directly, on the addresses of the bindings' own ``mjModel`` and
-``mjData``, from the shared library the bindings loaded; the results are bit-identical to the
-Python loop (a test), which stays as the fallback where the library cannot be found. ``mj_step``
-travels as an argument (its address in the library), so numba can cache the compiled loops on
-disk like the cutting kernel: a process loads them in a fraction of a second instead of compiling
-them for seconds.
-
-The trial loop (:data:`fixed_trial`) runs the per-control-step functions the Python objects call
-(:mod:`cutlab.rig.controllers`, :mod:`~cutlab.rig.sensor`, :mod:`~cutlab.rig.physics`,
-:mod:`~cutlab.rig.task`) in the order :class:`cutlab.rig.runner.TrialSession` does, so a trial's log
-is the same byte for byte (a test); it saves the Python work of each control step, most of a
-logged trial's time beside the physics (``benchmarks/bench_rig.py``).
-
-One thing differs: a fatal MuJoCo error (``mju_error``, e.g. an exhausted arena) inside the
-compiled loop cannot become a Python exception; it ends the process (a worker: the stage sees a
-dead worker, which Ray retries). The rig's models do not come near the arena's limits.
+The loop (:data:`fixed_trial`) runs the per-control-step functions the Python objects call (the law
+of :mod:`cutlab.rig.admittance`, the trajectory of :mod:`cutlab.rig.controllers`, the sample of
+:mod:`cutlab.rig.sensor`, the kernels of :mod:`cutlab.rig.kernels`, the update of
+:mod:`cutlab.rig.task`) in the order :class:`cutlab.rig.runner.TrialSession` does, so a trial's log is
+the same byte for byte (a test); it saves the Python work of each control step, most of a logged
+trial's time beside the physics (``benchmarks/bench_rig.py``). Its arguments are one typed record,
+:class:`FixedTrial`, built once per trial from the records the physics, sensor and task own.
 """
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import glob
-import hashlib
 import math
-import os
-import sys
-from collections.abc import Callable
-from typing import Any
+from typing import NamedTuple
 
-import mujoco
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
 
-from cutlab.rig.controllers import admittance, sawing_reference
-from cutlab.rig.cutting import S_DAMPING, S_IN_CONTACT, _cut_depth, cutting_step
-from cutlab.rig.physics import (
+from cutlab.rig.admittance import tracking_command
+from cutlab.rig.controllers import sawing_reference
+from cutlab.rig.cutting import S_DAMPING, S_IN_CONTACT, _cut_depth
+from cutlab.rig.kernels import (
+    MJ_STEP,
+    ArmViews,
+    PhysicsViews,
     applied_force_into,
+    cached_loop,
     edge_position_into,
     is_healthy,
     kinematic_edge_into,
     knife_wrench,
     servo_command,
+    steps_of,
 )
 from cutlab.rig.sensor import sensor_sample
 from cutlab.rig.task import task_update
 
 
-def _library() -> str | None:
-    """The MuJoCo shared library shipped with the bindings (None if not found)."""
-    folder = os.path.dirname(mujoco.__file__)
-    for pattern in (f"libmujoco.so.{mujoco.__version__}", "libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
-        found = sorted(glob.glob(os.path.join(folder, pattern)))
-        if found:
-            return found[0]
-    return None
+class TrialLog(NamedTuple):
+    """The trial's per-control-step buffers the loop writes (``n_max`` rows each): edge position (m),
+    ``F_s`` (N), torque (N m), ``F_r`` (N), ``u`` (m/s), ``p_d`` (m), cut depth (m), the cutting
+    model's force (N) and the forward-kinematics edge (m)."""
+
+    pos: np.ndarray
+    force: np.ndarray
+    torque: np.ndarray
+    f_ref: np.ndarray
+    u_log: np.ndarray
+    p_d: np.ndarray
+    depth: np.ndarray
+    cut_force: np.ndarray
+    fk_edge: np.ndarray
 
 
-def _mj_step() -> int | None:
-    """The address of MuJoCo's C ``mj_step`` in the library the bindings loaded (None: not found)."""
-    path = _library()
-    if path is None:
-        return None
-    try:
-        lib = ctypes.CDLL(path)  # already loaded by the bindings: the same instance
-        return ctypes.cast(lib.mj_step, ctypes.c_void_p).value
-    except (OSError, AttributeError):
-        return None
+class FixedTrial(NamedTuple):
+    """Everything :data:`fixed_trial` reads and writes.
+
+    Attributes:
+        physics, arm: the physics' views (:attr:`RigPhysics.views`, :attr:`RigPhysics.arm_views`).
+        k, n_max, substeps, dt: the first control step to run, the step limit, physics steps per
+            control step, the control period (s).
+        offset_force, offset_torque, bias, noise, levels: the sensor's tare, bias (walked in place),
+            noise rows ahead and levels (:class:`cutlab.rig.sensor.ForceTorqueSensor`).
+        start, traj, gains: the controller's start position, trajectory vector and gain vector.
+        limits, metrics: the task's limits and running metrics (updated in place).
+        log: the trial's buffers.
+    """
+
+    physics: PhysicsViews
+    arm: ArmViews
+    k: int
+    n_max: int
+    substeps: int
+    dt: float
+    offset_force: np.ndarray
+    offset_torque: np.ndarray
+    bias: np.ndarray
+    noise: np.ndarray
+    levels: np.ndarray
+    start: np.ndarray
+    traj: np.ndarray
+    gains: np.ndarray
+    limits: np.ndarray
+    metrics: np.ndarray
+    log: TrialLog
 
 
-@intrinsic
-def _call_void2(typingctx, function, a, b):  # pragma: no cover - compiled
-    """Call the C function at address ``function`` with two pointer-sized integers, ``void f(a, b)``
-    (``mj_step(const mjModel*, mjData*)`` with the bindings' ``_address`` values: pointers are
-    machine integers in the C calling convention). The address is an argument, not a constant, so
-    the loops calling it can be cached."""
-    sig = types.void(types.intp, types.intp, types.intp)
-
-    def codegen(context, builder, signature, args):
-        word = context.get_value_type(types.intp)
-        fn = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [word, word]).as_pointer())
-        builder.call(fn, [args[1], args[2]])
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
-def _fingerprint() -> str:
-    """A digest of the sources the loops compile in. numba keys its cache on this file alone, and
-    the loops inline functions of five other modules; the digest in the cached name makes an edit
-    of any of them compile afresh instead of running stale code."""
-    digest = hashlib.sha256()
-    for name in ("cutlab.rig.controllers", "cutlab.rig.cutting", "cutlab.rig.physics", "cutlab.rig.sensor",
-                 "cutlab.rig.task", __name__):
-        with open(sys.modules[name].__file__ or "", "rb") as f:
-            digest.update(f.read())
-    return digest.hexdigest()[:12]
-
-
-_FINGERPRINT = _fingerprint()
-
-
-def _cached(fn: Callable[..., Any] | None = None, *, nrt: bool = True) -> Any:
-    """njit with an on-disk cache named by :data:`_FINGERPRINT`; ``nrt=False`` for a loop that
-    allocates nothing (no reference counting of its arguments, see cutlab.rig.cutting)."""
-    if fn is None:
-        return lambda f: _cached(f, nrt=nrt)
-    fn.__qualname__ = f"{fn.__name__}_{_FINGERPRINT}"  # the cache file's name
-    _forget_other_versions(fn.__name__)
-    return njit(cache=True, _nrt=nrt)(fn)
-
-
-def _forget_other_versions(name: str) -> None:
-    """Remove the cache files of ``name`` compiled from other sources beside this file (numba
-    never prunes its cache: each edit would leave two more files). Best effort: a cache elsewhere
-    or a read-only folder is left as it is."""
-    folder = os.path.join(os.path.dirname(__file__), "__pycache__")
-    stem = os.path.splitext(os.path.basename(__file__))[0]
-    for path in glob.glob(os.path.join(folder, f"{stem}.{name}_*.nb[ci]")):
-        if f"{name}_{_FINGERPRINT}-" not in os.path.basename(path):
-            with contextlib.suppress(OSError):
-                os.remove(path)
-
-
-#: The address of MuJoCo's ``mj_step`` for the loops below, or None (use Python: the library was
-#: not found).
-MJ_STEP = _mj_step()
-
-
-@_cached(nrt=False)
-def _physics_steps(mj_step, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
-                   xfrc, dof_damping, n):  # pragma: no cover - compiled
-    for _ in range(n):
-        cutting_step(cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc, dof_damping)
-        _call_void2(mj_step, model, data)
-
-
-@_cached
-def _fixed_trial(mj_step, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz, xfrc,
-                 dof_damping, sensordata, force_adr, torque_adr, rotation, rotates, ctrl, act, lag, warnings,
-                 bad_qacc, object_top, k, n_max, substeps, dt, offset_force, offset_torque, bias, noise,
-                 levels, start, traj, gains, limits, metrics, pos, force, torque, f_ref, u_log, p_d, depth,
-                 cut_force, fk_edge):  # pragma: no cover - compiled
+@cached_loop
+def _fixed_trial(a: FixedTrial) -> tuple[int, int, int]:  # pragma: no cover - compiled
+    """Run from step ``a.k`` until the task ends or ``a.n_max``; returns (steps, end code, noise rows
+    used)."""
+    p, arm, log = a.physics, a.arm, a.log
     edge, raw_f, raw_t = np.empty(3), np.empty(3), np.empty(3)
     f, tq, pd, vd, u, fr = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    row = 0
+    k, row = a.k, 0
     while True:
         # observe
-        t = k * dt
-        edge_position_into(qpos, edge_dz, edge)
-        knife_wrench(sensordata, force_adr, torque_adr, rotation, rotates, state[S_DAMPING], qvel, raw_f,
-                     raw_t)
-        sensor_sample(raw_f, raw_t, offset_force, offset_torque, bias, noise[row], levels, f, tq)
+        t = k * a.dt
+        edge_position_into(p.qpos, p.edge_dz, edge)
+        knife_wrench(arm.sensordata, arm.force_adr, arm.torque_adr, arm.rotation, arm.rotates,
+                     p.state[S_DAMPING], p.qvel, raw_f, raw_t)
+        sensor_sample(raw_f, raw_t, a.offset_force, a.offset_torque, a.bias, a.noise[row], a.levels, f, tq)
         row += 1
         # act
-        sawing_reference(t, start, traj, pd, vd)
-        admittance(edge, f, pd, vd, gains, u, fr)
+        sawing_reference(t, a.start, a.traj, pd, vd)
+        tracking_command(edge, f, pd, vd, a.gains, u, fr)
         # apply: log, end check, then the physics under the command
         if not math.isfinite(u[0] + u[1] + u[2]):
             u[:] = 0.0
-        pos[k], force[k], torque[k], f_ref[k], u_log[k], p_d[k] = edge, f, tq, fr, u, pd
-        depth[k] = _cut_depth(zc, top, object_top)
-        applied_force_into(xfrc, state[S_DAMPING], qvel, cut_force[k])
-        kinematic_edge_into(qpos, edge_dz, fk_edge[k])
+        log.pos[k], log.force[k], log.torque[k] = edge, f, tq
+        log.f_ref[k], log.u_log[k], log.p_d[k] = fr, u, pd
+        log.depth[k] = _cut_depth(p.zc, p.top, arm.object_top)
+        applied_force_into(p.xfrc, p.state[S_DAMPING], p.qvel, log.cut_force[k])
+        kinematic_edge_into(p.qpos, p.edge_dz, log.fk_edge[k])
         k += 1
-        healthy = is_healthy(qpos, qvel, warnings, bad_qacc)
-        code = task_update(t, f, healthy, state[S_IN_CONTACT] > 0.0, edge[2], depth[k - 1], limits, metrics)
-        if code != 0 or k >= n_max:
+        healthy = is_healthy(p.qpos, p.qvel, arm.warnings, arm.bad_qacc)
+        code = task_update(t, f, healthy, p.state[S_IN_CONTACT] > 0.0, edge[2], log.depth[k - 1], a.limits,
+                           a.metrics)
+        if code != 0 or k >= a.n_max:
             return k, code, row
-        servo_command(u, ctrl, act, qpos, lag)
-        _physics_steps(mj_step, model, data, cells, nodes, top, zc, params, state, qpos, qvel, com, edge_dz,
-                       xfrc, dof_damping, substeps)
+        servo_command(u, arm.ctrl, arm.act, p.qpos, arm.lag)
+        steps_of(p, a.substeps)
 
 
-#: ``physics_steps(MJ_STEP, model_address, data_address, *cutting_arrays, n)`` and
-#: ``fixed_trial(MJ_STEP, ...)`` (:meth:`cutlab.rig.runner.TrialSession.run_fixed`), or None
-#: where MuJoCo's library is not found.
-physics_steps = _physics_steps if MJ_STEP is not None else None
+#: ``fixed_trial(FixedTrial(...))`` (:meth:`cutlab.rig.runner.TrialSession.run_fixed`), or None where
+#: MuJoCo's library is not found.
 fixed_trial = _fixed_trial if MJ_STEP is not None else None

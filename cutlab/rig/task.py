@@ -12,8 +12,8 @@ import numpy as np
 from numba import njit
 
 from cutlab.rig.config import RigConfig
-from cutlab.rig.controllers import TaskContext
 from cutlab.rig.cutting import S_IN_CONTACT
+from cutlab.rig.interface import TaskContext
 from cutlab.rig.objects import ObjectInstance
 from cutlab.rig.physics import RigPhysics
 

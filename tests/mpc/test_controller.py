@@ -13,7 +13,7 @@ from cutlab.mpc import controller as mpc_controller
 from cutlab.mpc.controller import MpcConfig, MpcController
 from cutlab.mpc.predictor import BlockPredictor, _expand
 from cutlab.rig.config import RigConfig
-from cutlab.rig.controllers import Observation, TaskContext
+from cutlab.rig.interface import Observation, TaskContext
 from cutlab.rig.objects import get_object
 from cutlab.rig.runner import run_trial
 from tests.mpc.helpers import tiny_meta, tiny_net

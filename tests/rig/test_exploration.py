@@ -8,8 +8,8 @@ import pytest
 
 from cutlab.errors import InputError
 from cutlab.rig.config import RigConfig
-from cutlab.rig.controllers import Observation, TaskContext
 from cutlab.rig.exploration import SHAPES, ReferenceForceConfig, ReferenceForceController, draw_segments
+from cutlab.rig.interface import Observation, TaskContext
 from cutlab.rig.objects import get_object
 from cutlab.rig.runner import run_trial
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cutlab.rig.config import RigConfig, SensorConfig
-from cutlab.rig.controllers import Action, Observation, TaskContext
+from cutlab.rig.interface import Action, Observation, TaskContext
 from cutlab.rig.objects import builtin_objects
 from cutlab.rig.runner import run_trial
 from cutlab.rig.sensor import ForceTorqueSensor

@@ -11,10 +11,11 @@ import pytest
 from cutlab.rig import stepping
 from cutlab.rig.config import RigConfig
 from cutlab.rig.controllers import make_controller
+from cutlab.rig.kernels import physics_steps
 from cutlab.rig.objects import get_object, sample_instance
 from cutlab.rig.physics import RigPhysics
 from cutlab.rig.runner import run_trial
-from cutlab.rig.stepping import fixed_trial, physics_steps
+from cutlab.rig.stepping import fixed_trial
 
 
 @pytest.mark.skipif(physics_steps is None, reason="MuJoCo's shared library was not found")
