@@ -18,12 +18,12 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from cutlab.collect import CollectConfig, collect
+from cutlab.ingest.run import IngestOptions, ingest
 from cutlab.logs.trial_mcap import read_metadata
 from cutlab.paths import Home
 from cutlab.rig.objects import BUILTIN_NAMES
-from cutlab.store.ingest import IngestOptions, ingest
 from cutlab.store.trials import TrialStore
+from cutlab.workflows.collect import CollectConfig, collect
 
 PAPER_SAMPLES = 513_587
 

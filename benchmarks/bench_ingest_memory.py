@@ -87,8 +87,8 @@ def write_bag(folder: Path, messages: int) -> Path:
 
 
 def _child(bag: Path, home: Path) -> None:
+    from cutlab.ingest.run import IngestOptions, ingest
     from cutlab.paths import Home
-    from cutlab.store.ingest import IngestOptions, ingest
     from cutlab.store.trials import TrialStore
 
     t0 = time.perf_counter()

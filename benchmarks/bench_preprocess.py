@@ -18,10 +18,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_ingest import _samples, ensure_collection
 
+from cutlab.ingest.run import IngestOptions, ingest
 from cutlab.paths import Home
 from cutlab.preprocess import PreprocessConfig, preprocess
 from cutlab.store.datasets import Selection, create_version
-from cutlab.store.ingest import IngestOptions, ingest
 from cutlab.store.trials import TrialStore
 
 

@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_ingest import _samples, ensure_collection
 
+from cutlab.ingest.run import IngestOptions, ingest
 from cutlab.model.runs import create_run
 from cutlab.model.stages import STAGES, RunConfig, TrainConfig, load_config, stage_horizon
 from cutlab.model.threads import torch_threads
@@ -30,7 +31,6 @@ from cutlab.model.train import train_run
 from cutlab.paths import Home
 from cutlab.preprocess import PreprocessConfig, preprocess
 from cutlab.store.datasets import Selection, create_version
-from cutlab.store.ingest import IngestOptions, ingest
 from cutlab.store.trials import TrialStore
 
 TARGET_S = 15 * 60

@@ -1,7 +1,7 @@
 """An example ROS 2 node running a trained cutlab MPC on a robot (rclpy; not a cutlab dependency).
 
 UNTESTED AGAINST ROS: cutlab's machines have no ROS 2. What is tested is the API it calls
-(``cutlab.deploy.Deployment``, tests/deploy): fed a recorded rig trial's samples it gives the rig's
+(``cutlab.mpc.deploy.Deployment``, tests/deploy): fed a recorded rig trial's samples it gives the rig's
 own commands. Check frames, signs and units on your arm before letting it move, with the knife in
 free air first.
 
@@ -26,10 +26,10 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped
 from rclpy.node import Node
 
-from cutlab.deploy import Deployment
 from cutlab.errors import InputError
 from cutlab.model.runs import run_dir_of
 from cutlab.mpc.controller import load_mpc
+from cutlab.mpc.deploy import Deployment
 from cutlab.paths import Home
 from cutlab.rig.interface import TaskContext
 

@@ -8,8 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cutlab.cli import app
-from cutlab.collect import CollectConfig, ParameterRanges, plan
 from cutlab.logs.trial_mcap import read_metadata
+from cutlab.workflows.collect import CollectConfig, ParameterRanges, plan
 
 runner = CliRunner()
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from cutlab.demo import TRAINING_CLASSES, DemoConfig, run_demo
 from cutlab.eval.tuning import TuningConfig
 from cutlab.model.stages import TrainConfig
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig
+from cutlab.workflows.demo import TRAINING_CLASSES, DemoConfig, run_demo
 
 
 def test_demo_runs_then_reuses_everything(tmp_path):

@@ -17,10 +17,10 @@ from cutlab import doctor
 from cutlab.cli import app as cutlab_app
 from cutlab.cli import root
 from cutlab.cli.doctor import doctor_command
+from cutlab.ingest.run import IngestOptions, ingest
 from cutlab.logs.trial_mcap import write_trial
 from cutlab.model.runs import FORMAT
 from cutlab.paths import Home
-from cutlab.store.ingest import IngestOptions, ingest
 from cutlab.store.trials import TrialStore
 from cutlab.trial import TrialRecord
 

@@ -9,7 +9,6 @@ from typer.testing import CliRunner
 
 from cutlab.cli import app
 from cutlab.eval.tuning import TuningConfig
-from cutlab.flywheel import FlywheelConfig, FlywheelDoc, improve
 from cutlab.model.runs import RunDoc, create_run, run_dir_of
 from cutlab.model.stages import RunConfig, load_config
 from cutlab.model.train import train_run
@@ -17,6 +16,7 @@ from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig
+from cutlab.workflows.improve import FlywheelConfig, FlywheelDoc, improve
 from tests.store.fixtures import sim_trial
 
 runner = CliRunner()

@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from cutlab.collect import CollectDoc
 from cutlab.errors import InputError
-from cutlab.eval.campaign import CampaignDoc
+from cutlab.eval.protocol import CampaignDoc
 from cutlab.model.evaluate import EvaluationDoc
 from cutlab.model.package import load_model
 from cutlab.model.runs import RunDoc
 from cutlab.preprocess.manifest import Manifest, Stats
 from cutlab.rig.config import RigConfig
+from cutlab.workflows.collect import CollectDoc
 
 OLD = Path(__file__).parent / "data" / "home-0.1.0"
 

@@ -13,7 +13,7 @@ import pytest
 
 from cutlab.config import ConfigError
 from cutlab.errors import InputError
-from cutlab.eval.campaign import CampaignConfig, run_campaign
+from cutlab.eval.protocol import CampaignConfig, run_campaign
 from cutlab.eval.tuning import TuningConfig
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend, run_ordered, run_unordered
@@ -96,8 +96,8 @@ def test_ray_retries_a_task_whose_worker_died(local_ray, tmp_path):
 
 
 def test_a_shipped_model_needs_no_folder(tmp_path):
-    from cutlab.eval import controllers
-    from cutlab.eval.controllers import ControllerSpec, build, install_models, ship_models
+    from cutlab.eval import specs as controllers
+    from cutlab.eval.specs import ControllerSpec, build, install_models, ship_models
 
     home = tmp_path / "home"
     tiny_run(home)
@@ -140,7 +140,7 @@ def test_a_campaign_on_ray_killed_and_resumed_writes_the_process_pools_rows(loca
 
 
 def test_a_collection_on_ray_writes_the_same_log_bytes(local_ray, tmp_path):
-    from cutlab.collect import CollectConfig, collect
+    from cutlab.workflows.collect import CollectConfig, collect
 
     def logs(out: Path, backend: Backend) -> dict[str, bytes]:
         collect(CollectConfig(objects=("zucchini", "cake"), trials_per_object=1, seed=3, out=out,

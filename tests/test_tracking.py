@@ -13,7 +13,7 @@ from cutlab.errors import InputError
 from cutlab.model.stages import STAGES, RunConfig, load_config
 from cutlab.model.train import train_run
 from cutlab.paths import Home
-from cutlab.tracking import TrackingConfig, track_campaign, track_training, tracking_uri
+from cutlab.workflows.tracking import TrackingConfig, track_campaign, track_training, tracking_uri
 from tests.model.helpers import synthetic_pre
 
 mlflow_tracking = pytest.importorskip("mlflow.tracking")
@@ -80,7 +80,7 @@ def test_tracking_again_replaces_the_mlflow_run(trained):
 
 
 def test_campaign_reads_back(tmp_path):
-    from cutlab.eval.campaign import CampaignConfig, run_campaign
+    from cutlab.eval.protocol import CampaignConfig, run_campaign
     from cutlab.parallel import Backend
     from cutlab.rig.config import RigConfig
     from tests.eval.campaign_helpers import tiny_run

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cutlab.calibrate.replay import METRICS, RealRun, compare, replay
+from cutlab.calibrate.rig_replay import METRICS, RealRun, compare, replay
 from cutlab.parallel import Backend, run_ordered
 from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import ObjectClass, scaled_class

@@ -8,7 +8,7 @@ import numpy as np
 
 from cutlab.atomic import write_text_atomic
 from cutlab.calibrate.document import CalibrationDoc, RunRatios
-from cutlab.calibrate.replay import METRICS, RealRun, replay
+from cutlab.calibrate.rig_replay import METRICS, RealRun, replay
 from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import ObjectClass
 

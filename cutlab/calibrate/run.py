@@ -19,7 +19,7 @@ import numpy as np
 from cutlab import __version__
 from cutlab.calibrate.document import CalibrationDoc, ClassResult, Medians, RunGain, RunRatios, Transfer
 from cutlab.calibrate.fit import RIG_FACTORS, ClassRuns, FitResult, Problem, evaluate, fit, split_runs
-from cutlab.calibrate.replay import METRICS, RealRun, real_run
+from cutlab.calibrate.rig_replay import METRICS, RealRun, real_run
 from cutlab.calibrate.spread import bootstrap
 from cutlab.calibrate.toml import object_toml, rig_toml
 from cutlab.errors import InputError

@@ -18,7 +18,6 @@ from typer.core import TyperGroup
 from cutlab import __version__
 from cutlab.cli import (
     _help,
-    blocks,
     calibrate,
     campaigns,
     demo,
@@ -27,6 +26,7 @@ from cutlab.cli import (
     export,
     improve,
     objects,
+    preprocess,
     replay,
     rig,
     store,
@@ -72,8 +72,8 @@ app.add_typer(store.trials_app, name="trials",
               help="Stored trials: list, show, verify, relabel, rebuild-catalog.")
 app.add_typer(store.dataset_app, name="dataset", help="Immutable dataset versions NAME@vK.")
 app.command("calibrate")(calibrate.calibrate_command)
-app.command("preprocess")(blocks.preprocess_command)
-app.add_typer(blocks.blocks_app, name="blocks", help="Preprocessed blocks: show.")
+app.command("preprocess")(preprocess.preprocess_command)
+app.add_typer(preprocess.blocks_app, name="blocks", help="Preprocessed blocks: show.")
 app.command("train")(train.train_command)
 app.add_typer(train.runs_app, name="runs", help="Training runs: list, show, evaluate.")
 app.command("eval")(evaluate.eval_command)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cutlab.tracking import TrackedRun, TrackingConfig, ready
+from cutlab.workflows.tracking import TrackedRun, TrackingConfig, ready
 
 TrackOption = Annotated[str, typer.Option(
     "--track", envvar="CUTLAB_TRACK", help="Also log to a tracking store: none or mlflow (params, "

@@ -11,7 +11,7 @@ from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
 if TYPE_CHECKING:
-    from cutlab.eval.campaigns import RateCell
+    from cutlab.eval.stored import RateCell
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -26,7 +26,7 @@ def _rate(cell: RateCell | None) -> str:
 @app.command("list")
 def campaigns_list(ctx: typer.Context) -> None:
     """Evaluation campaigns: id, trials done of planned, objects, controllers, runs, last update."""
-    from cutlab.eval.campaigns import list_campaigns
+    from cutlab.eval.stored import list_campaigns
 
     try:
         infos = list_campaigns(Home(state(ctx).home))
@@ -48,7 +48,7 @@ def campaigns_show(ctx: typer.Context, campaign: Annotated[str, typer.Argument(
     """A campaign's protocol, tuned controllers, rate table, who was faster, and its files."""
     from cutlab.cli.evaluate import rate_table_lines
     from cutlab.config import flatten
-    from cutlab.eval.campaigns import show_campaign
+    from cutlab.eval.stored import show_campaign
 
     try:
         view = show_campaign(Home(state(ctx).home), campaign)
@@ -90,7 +90,7 @@ def campaigns_compare(ctx: typer.Context, campaigns: Annotated[list[str], typer.
     """Campaigns side by side: each controller's cutting rate per class (mm/s, mean ± std
     [completed/trials]), the paired difference to the first campaign on the shared seeds, and the
     protocol keys whose values differ."""
-    from cutlab.eval.campaigns import compare_campaigns
+    from cutlab.eval.stored import compare_campaigns
 
     try:
         cmp = compare_campaigns(Home(state(ctx).home), campaigns)

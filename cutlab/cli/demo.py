@@ -24,7 +24,7 @@ def demo_command(
     """Collect, ingest, preprocess, train, tune and evaluate on the rig (reuses what is there)."""
     import dataclasses
 
-    from cutlab.demo import DemoConfig, run_demo
+    from cutlab.workflows.demo import DemoConfig, run_demo
 
     cfg = DemoConfig.quick() if quick else DemoConfig.full()
     home = Home(state(ctx).home)

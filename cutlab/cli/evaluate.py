@@ -72,12 +72,12 @@ def eval_command(
 ) -> None:
     """Tune the baseline and the MPC on tuning seeds, run objects x seeds x controllers (resumable),
     write results, report and Rerun recording to reports/<campaign-id>/."""
-    from cutlab.eval.campaign import CampaignConfig, run_campaign
-    from cutlab.eval.controllers import parse_controllers
+    from cutlab.eval.protocol import CampaignConfig, run_campaign
+    from cutlab.eval.specs import parse_controllers
     from cutlab.eval.tuning import TuningConfig
     from cutlab.rig.config import rig_config
     from cutlab.rig.objects import builtin_objects
-    from cutlab.tracking import track_campaign
+    from cutlab.workflows.tracking import track_campaign
 
     home = Home(state(ctx).home)
     try:
@@ -106,7 +106,7 @@ def eval_command(
 
 
 def rate_table_lines(summary: Any, faster: dict[str, str | None]) -> list[str]:
-    """The rate table of a campaign's :class:`~cutlab.eval.campaign.SummaryRow` rows and who was faster."""
+    """The rate table of a campaign's :class:`~cutlab.eval.protocol.SummaryRow` rows and who was faster."""
     lines = [f"{'object':<12} {'controller':<10} {'done':>5} {'rate mm/s':>14}"]
     for r in summary:
         lines.append(f"{r.object:<12} {r.controller:<10} {r.completed:>2}/{r.trials:<2} "
@@ -120,7 +120,7 @@ def rate_table_lines(summary: Any, faster: dict[str, str | None]) -> list[str]:
 
 def result_lines(summary: Any) -> list[str]:
     """The campaign's rate table, who was faster, and where the report and recording are (of a
-    :class:`~cutlab.eval.campaign.CampaignResult` or the demo's result)."""
+    :class:`~cutlab.eval.protocol.CampaignResult` or the demo's result)."""
     return [*rate_table_lines(summary.summary, summary.faster),
             f"report: {summary.report_html}", f"        {summary.report_md}",
             f"rerun:  {summary.recording}  (cutlab view {summary.recording})"]

@@ -41,9 +41,9 @@ def improve_command(
     """Rounds of: the current MPC's trials (and exploration) on the training classes -> a new dataset
     version -> a warm-started run -> a campaign. Resumable: run it again to finish or extend it."""
     from cutlab.eval.tuning import TuningConfig
-    from cutlab.flywheel import FlywheelConfig, improve
     from cutlab.mpc.controller import MpcConfig
     from cutlab.rig.config import rig_config
+    from cutlab.workflows.improve import FlywheelConfig, improve
 
     try:
         cfg = FlywheelConfig(

@@ -27,8 +27,8 @@ def replay_command(
     chosen there; a report and a Rerun recording under reports/replay-<run>-<trial>/."""
     from cutlab.model.evaluate import format_table
     from cutlab.mpc.controller import MpcConfig
-    from cutlab.replay import ReplayConfig, replay
     from cutlab.store.trials import trial_log
+    from cutlab.workflows.replay import ReplayConfig, replay
 
     home = Home(state(ctx).home)
     try:

@@ -53,8 +53,8 @@ def collect_command(
         "--objects-file", help="Extra object classes (TOML).")] = None,
 ) -> None:
     """Collect training trials on the rig with randomised controller gains (resumable)."""
-    from cutlab.collect import CollectConfig, ParameterRanges, collect
     from cutlab.rig.config import rig_config
+    from cutlab.workflows.collect import CollectConfig, ParameterRanges, collect
 
     try:
         ranges = ParameterRanges().with_overrides(parse_params(range_, "--range"))
@@ -131,7 +131,7 @@ def ingest_command(
     ] = None,
 ) -> None:
     """Validate and store trials: cutlab MCAP, ROS 2 bags / MCAP, rostopic CSV run folders."""
-    from cutlab.store.ingest import IngestOptions, ingest
+    from cutlab.ingest.run import IngestOptions, ingest
     from cutlab.store.trials import TrialStore
 
     try:

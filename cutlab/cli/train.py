@@ -46,7 +46,7 @@ def train_command(
 
     When the full stage ran and the data has a test split (or, with --cv, a held-out fold) the run is
     evaluated there: evaluation.json and error_vs_horizon.png."""
-    from cutlab.cli.blocks import pre_folder
+    from cutlab.cli.preprocess import pre_folder
     from cutlab.model.cv import CvDoc, create_cv, train_cv
     from cutlab.model.evaluate import EvaluationDoc
     from cutlab.model.replicas import parse_seeds, train_replicas
@@ -54,7 +54,7 @@ def train_command(
     from cutlab.model.stages import RunConfig, load_config, parse_stages
     from cutlab.model.train import train_run
     from cutlab.preprocess.manifest import Manifest
-    from cutlab.tracking import track_training
+    from cutlab.workflows.tracking import track_training
 
     home = Home(state(ctx).home)
     try:
@@ -242,7 +242,7 @@ def runs_evaluate(
         "--save", help="Write the result to runs/<id>/evaluation-<name>-v<k>-<split>.json.")] = False,
 ) -> None:
     """Multi-step position RMSE (mm) per horizon block vs zero-motion, constant-velocity, linear ARX."""
-    from cutlab.cli.blocks import pre_folder
+    from cutlab.cli.preprocess import pre_folder
     from cutlab.model.evaluate import EvaluationDoc, evaluate
     from cutlab.model.package import package_path
     from cutlab.model.runs import RunDoc, run_dir_of

@@ -1,5 +1,5 @@
 """Loading preprocessed blocks for training (torch datasets over ``pre-<hash>/`` folders)."""
 
-from cutlab.data.blocks import BlockDataset, window_starts
+from cutlab.data.windows import BlockDataset, window_starts
 
 __all__ = ["BlockDataset", "window_starts"]

@@ -18,14 +18,7 @@ from typing import Any
 import numpy as np
 
 from cutlab.atomic import write_bytes_atomic
-from cutlab.eval.controllers import (
-    MPC_VARIANTS,
-    ControllerSpec,
-    ShippedModel,
-    build,
-    install_models,
-    ship_models,
-)
+from cutlab.eval.specs import MPC_VARIANTS, ControllerSpec, ShippedModel, build, install_models, ship_models
 from cutlab.parallel import Backend, run_unordered
 from cutlab.paths import sidecar_path
 from cutlab.rig.config import RigConfig

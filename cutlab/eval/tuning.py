@@ -37,8 +37,8 @@ from cutlab import __version__
 from cutlab.config import ConfigError, digest, with_overrides
 from cutlab.documents import Document
 from cutlab.errors import InputError
-from cutlab.eval.controllers import ControllerSpec
 from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
+from cutlab.eval.specs import ControllerSpec
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.progress import Progress, tell

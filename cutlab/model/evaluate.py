@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from cutlab.atomic import write_bytes_atomic
-from cutlab.data.blocks import BlockDataset
+from cutlab.data.windows import BlockDataset
 from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from cutlab.config import ConfigError, from_table, load_table, to_table
-from cutlab.data.blocks import BlockDataset
+from cutlab.data.windows import BlockDataset
 from cutlab.errors import InputError
 from cutlab.model.checkpoints import CHECKPOINT, load_torch, load_weights, save_torch
 from cutlab.model.network import DynamicsConfig, DynamicsNet

@@ -4,7 +4,7 @@ mbrl-lib's model environment scores action sequences): K candidate reference for
 the network in one batch and rebuilt into absolute positions.
 
 Shapes: ``K`` candidates, ``H`` horizon blocks, ``M`` samples per block. Blocks are as in
-:mod:`cutlab.preprocess.blocks`: positions relative to the previous block's last sample, forces as
+:mod:`cutlab.preprocess.blocking`: positions relative to the previous block's last sample, forces as
 measured, both normalised with the package's statistics; the input ``v`` of a predicted block is the
 candidate reference force (Y, Z), with X the latest measured force (measured-force models, as the
 paper deploys the reference force in the measured force's place) or the training mean

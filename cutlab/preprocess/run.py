@@ -27,7 +27,7 @@ from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.logs.trial_mcap import read_log
 from cutlab.preprocess import splits as splits_mod
-from cutlab.preprocess.blocks import TrialBlocks, cut_blocks
+from cutlab.preprocess.blocking import TrialBlocks, cut_blocks
 from cutlab.preprocess.manifest import (
     BlocksConfig,
     Manifest,

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cutlab.calibrate.fit import evaluate
-from cutlab.calibrate.replay import real_run
+from cutlab.calibrate.rig_replay import real_run
 from cutlab.cli import app
 from cutlab.gains import identify
 from cutlab.logs.trial_mcap import read_log

@@ -8,10 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from cutlab.deploy import Deployment, drive
 from cutlab.errors import InputError
 from cutlab.logs.trial_mcap import read_log
 from cutlab.mpc.controller import MpcConfig, MpcController
+from cutlab.mpc.deploy import Deployment, drive
 from cutlab.rig.config import RigConfig
 from cutlab.rig.objects import get_object
 from cutlab.rig.runner import run_trial

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from cutlab.cli import app
 from cutlab.config import to_table
-from cutlab.eval.campaign import RESULT_COLUMNS, CampaignConfig, run_campaign
+from cutlab.eval.protocol import RESULT_COLUMNS, CampaignConfig, run_campaign
 from cutlab.eval.tuning import TUNING_SEED_BASE, TuningConfig, baseline_candidates
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
@@ -125,8 +125,8 @@ def test_cli_eval_errors_and_json(tmp_path):
 
 
 def test_a_row_of_another_controller_is_not_done(tmp_path):
-    from cutlab.eval.campaign import _row_done
-    from cutlab.eval.controllers import ControllerSpec
+    from cutlab.eval.protocol import _row_done
+    from cutlab.eval.specs import ControllerSpec
     from cutlab.rig.controllers import FixedTrajectoryConfig
 
     tuned = ControllerSpec.baseline(FixedTrajectoryConfig(k_a=0.008))
@@ -146,7 +146,7 @@ def test_equal_settings_give_equal_campaign_ids(tmp_path):
     """The id hashes typed values: time_limit=30 and time_limit=30.0 are one campaign, 31 another; so
     are an MPC table given as integers or floats."""
     from cutlab.config import parse_assignments
-    from cutlab.eval.campaign import campaign_id, protocol
+    from cutlab.eval.protocol import campaign_id, protocol
     from cutlab.model.runs import RunDoc
 
     run = RunDoc.load(tmp_path / "runs" / tiny_run(tmp_path))

@@ -10,8 +10,8 @@ from typer.testing import CliRunner
 
 from cutlab.cli import app
 from cutlab.errors import InputError
-from cutlab.eval.campaign import CampaignConfig, run_campaign
-from cutlab.eval.campaigns import campaign_dir_of, compare_campaigns, list_campaigns, load_results
+from cutlab.eval.protocol import CampaignConfig, run_campaign
+from cutlab.eval.stored import campaign_dir_of, compare_campaigns, list_campaigns, load_results
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.paths import Home

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cutlab.eval.campaign import EVAL_SEED_BASE
+from cutlab.eval.protocol import EVAL_SEED_BASE
 from cutlab.eval.tuning import (
     BASELINE_SPACE,
     CandidateResult,

@@ -454,7 +454,7 @@ def test_nan_values_are_kept(tmp_path: Path) -> None:
 
 def test_a_folder_in_place_of_forces_txt_is_a_refused_run_not_a_silent_skip(tmp_path: Path) -> None:
     """(issue 16, defect 14) The run is found (by its file names) and refused, naming the folder."""
-    from cutlab.store.ingest import KIND_CSV, discover
+    from cutlab.ingest.run import KIND_CSV, discover
 
     run = _write_run(tmp_path / "06_05" / "07")
     (run / "forces.txt").unlink()

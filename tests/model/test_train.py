@@ -14,7 +14,7 @@ import torch
 
 from cutlab.cli import app
 from cutlab.config import to_table
-from cutlab.data.blocks import BlockDataset
+from cutlab.data.windows import BlockDataset
 from cutlab.errors import InputError
 from cutlab.model import cv as cv_mod
 from cutlab.model import evaluate as evaluate_mod

@@ -16,7 +16,7 @@ from cutlab.data import BlockDataset, window_starts
 from cutlab.errors import InputError
 from cutlab.logs.trial_mcap import read_log
 from cutlab.paths import Home
-from cutlab.preprocess.blocks import rebuild_positions
+from cutlab.preprocess.blocking import rebuild_positions
 from cutlab.preprocess.resample import resample
 from cutlab.preprocess.run import clean_stale
 from cutlab.preprocess.splits import assign_folds, assign_splits, parse_split
@@ -381,7 +381,7 @@ def test_a_version_re_created_with_other_trials_is_not_served_stale_blocks(sim_l
 def test_a_damaged_preprocessing_is_refused_by_its_users_and_rebuilt(sim_logs, tmp_path, damage):
     """Shards and stats.json are checked against the manifest's hashes where blocks are read; a
     damaged folder is moved aside and rebuilt (issue 16, defect 2)."""
-    from cutlab.data.blocks import BlockDataset
+    from cutlab.data.windows import BlockDataset
 
     home = home_with(tmp_path / "h", sim_logs)
     first = preprocess(home)

@@ -85,7 +85,7 @@ def _fixed():
 
 
 def _replay():
-    from cutlab.calibrate.replay import RealRun, ReplayController
+    from cutlab.calibrate.rig_replay import RealRun, ReplayController
     from cutlab.gains import IdentifiedController
 
     t = np.linspace(0.0, 4.0, 401)

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from cutlab.ingest.run import KIND_MCAP, IngestOptions, ingest_one
 from cutlab.logs.trial_mcap import read_log
 from cutlab.paths import Home
-from cutlab.store.ingest import KIND_MCAP, IngestOptions, ingest_one
 from cutlab.store.trials import TrialStore, sha256_file
 from tests.store.fixtures import foreign_mcap, sim_trial, store_state
 

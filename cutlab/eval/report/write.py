@@ -28,7 +28,7 @@ from cutlab.eval.stats import PairedComparison, summarise
 from cutlab.rig.config import RigConfig
 
 if TYPE_CHECKING:
-    from cutlab.eval.campaign import CampaignDoc
+    from cutlab.eval.protocol import CampaignDoc
 
 _COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_mm_s")
 _PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")

@@ -26,8 +26,8 @@ import pandas as pd
 from cutlab.atomic import remove_dead_temporaries, write_bytes_atomic, write_text_atomic
 from cutlab.config import ConfigError, digest
 from cutlab.documents import Document
-from cutlab.eval.controllers import BASELINE, MPC_VARIANTS, ControllerSpec, check_mpc_base
 from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
+from cutlab.eval.specs import BASELINE, MPC_VARIANTS, ControllerSpec, check_mpc_base
 from cutlab.eval.tuning import (
     TuningConfig,
     TuningRun,

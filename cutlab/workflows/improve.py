@@ -33,7 +33,7 @@ from cutlab.atomic import write_bytes_atomic, write_text_atomic
 from cutlab.config import ConfigError, digest
 from cutlab.documents import Document
 from cutlab.errors import InputError
-from cutlab.eval.campaign import CampaignConfig, CampaignDoc, run_campaign, seen_objects
+from cutlab.eval.protocol import CampaignConfig, CampaignDoc, run_campaign, seen_objects
 from cutlab.eval.tuning import TuningConfig
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
@@ -207,9 +207,9 @@ def _collect_round(cfg: FlywheelConfig, home: Home, fid: str, r: int, training: 
                    mpc: MpcConfig, model_dir: Path, progress: Progress | None
                    ) -> tuple[list[Path], list[Path]]:
     """The round's MPC and exploration logs (those already written are kept)."""
-    from cutlab.collect import CollectConfig, ParameterRanges, collect
-    from cutlab.eval.controllers import ControllerSpec
     from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
+    from cutlab.eval.specs import ControllerSpec
+    from cutlab.workflows.collect import CollectConfig, ParameterRanges, collect
 
     raw = home.datasets / "flywheel" / fid / f"round-{r}"
     (raw / "mpc").mkdir(parents=True, exist_ok=True)
@@ -242,7 +242,7 @@ def _collect_round(cfg: FlywheelConfig, home: Home, fid: str, r: int, training: 
 
 
 def _ingest(store: Any, paths: list[Path]) -> list[str]:
-    from cutlab.store.ingest import IngestOptions, ingest
+    from cutlab.ingest.run import IngestOptions, ingest
 
     summary = ingest(store, paths, IngestOptions())
     if summary.rejected:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cutlab.errors import InputError
-from cutlab.eval.campaign import CampaignResult, SummaryRow
+from cutlab.eval.protocol import CampaignResult, SummaryRow
 from cutlab.eval.tuning import TuningConfig
 from cutlab.model.stages import TrainConfig
 from cutlab.mpc.controller import MpcConfig
@@ -112,16 +112,16 @@ def _dataset(store: TrialStore, name: str, trial_ids: list[str]) -> str:
 
 def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> DemoResult:
     """Run (or finish) the demo under ``home``; returns what it made."""
-    from cutlab.collect import CollectConfig, ParameterRanges, collect
-    from cutlab.eval.campaign import CampaignConfig, run_campaign
+    from cutlab.eval.protocol import CampaignConfig, run_campaign
+    from cutlab.ingest.run import IngestOptions, ingest
     from cutlab.model.network import DynamicsConfig
     from cutlab.model.runs import DONE, RunDoc, create_run, find_run
     from cutlab.model.stages import RunConfig
     from cutlab.model.train import train_run
     from cutlab.preprocess import PreprocessConfig, preprocess
     from cutlab.preprocess.manifest import Manifest
-    from cutlab.store.ingest import IngestOptions, ingest
     from cutlab.store.trials import TrialStore
+    from cutlab.workflows.collect import CollectConfig, ParameterRanges, collect
 
     # The raw collection stays under datasets/ (user data, git-ignored) for a later run to resume;
     # its folder names the gain (a collection folder holds one collection: gains drawn per trial

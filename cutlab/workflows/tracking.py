@@ -252,9 +252,9 @@ def track_training(home: Home, run_dir: Path, cfg: TrackingConfig) -> TrackedRun
 
 def track_campaign(home: Home, folder: Path, cfg: TrackingConfig) -> TrackedRun | None:
     """Copy the campaign in ``folder`` (``reports/<id>/``) into MLflow (None when tracking is off)."""
-    from cutlab.eval.campaign import RESULTS, CampaignDoc, summary_table
-    from cutlab.eval.campaigns import load_results
+    from cutlab.eval.protocol import RESULTS, CampaignDoc, summary_table
     from cutlab.eval.report.write import FIGURES, REPORT_HTML, REPORT_MD
+    from cutlab.eval.stored import load_results
 
     cfg = ready(cfg)
     if not cfg.enabled:

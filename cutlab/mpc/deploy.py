@@ -3,7 +3,7 @@
 A robot's driver feeds the samples it receives, each with its own time stamp, and asks for a
 command once per control period of the model (its ``rate_hz``, 100 Hz for the paper's model)::
 
-    from cutlab.deploy import Deployment
+    from cutlab.mpc.deploy import Deployment
     from cutlab.rig.controllers import TaskContext
 
     mpc = Deployment.from_run(home, "potato-20261216-112616",

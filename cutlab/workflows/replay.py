@@ -9,7 +9,7 @@ Two questions about a log the model has not driven (a real run, an ingested bag,
   table ``cutlab runs evaluate`` gives on the same windows (the ARX fitted on the run's own
   training data).
 * **What would the MPC have chosen?** The log's pose and wrench samples are streamed through the
-  run's MPC (:mod:`cutlab.deploy`) at the model's rate: each plan's reference force, predicted edge
+  run's MPC (:mod:`cutlab.mpc.deploy`) at the model's rate: each plan's reference force, predicted edge
   path, cost and latency, as if it had been running on that robot (open loop: the robot did not
   follow these plans).
 
@@ -81,8 +81,8 @@ def log_windows(log: TrialLog, block_size: int, rate_hz: float, input_kind: str,
                 ) -> tuple[np.ndarray, np.ndarray]:
     """The windows of ``horizon + 1`` consecutive blocks of one log, as preprocessing cuts them:
     states ``(N, H+1, M, 6)`` (relative position m, force N), inputs ``(N, H+1, M, 3)`` (N)."""
-    from cutlab.data.blocks import window_starts
-    from cutlab.preprocess.blocks import cut_blocks
+    from cutlab.data.windows import window_starts
+    from cutlab.preprocess.blocking import cut_blocks
     from cutlab.preprocess.resample import resample
 
     if input_kind == "reference_force" and len(log.series.get("reference_force") or ()) < 2:
@@ -150,7 +150,7 @@ def _plans(home: Home, cfg: ReplayConfig, log: TrialLog, rate_hz: float, out: Pa
     """Stream the log through the run's MPC; the plans as a sidecar and a recording."""
     import io
 
-    from cutlab.deploy import Deployment, drive
+    from cutlab.mpc.deploy import Deployment, drive
     from cutlab.viz.recording import TrialEntry, trial_root, write_recording
 
     context = cfg.context or estimated_context(log, 1.0 / rate_hz, cfg.mpc.contact_force)

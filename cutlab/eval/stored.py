@@ -1,6 +1,6 @@
 """The evaluation campaigns under ``reports/``: list, show and compare them (``cutlab campaigns``).
 
-A campaign folder is one holding a ``campaign.json`` (:class:`~cutlab.eval.campaign.CampaignDoc`);
+A campaign folder is one holding a ``campaign.json`` (:class:`~cutlab.eval.protocol.CampaignDoc`);
 ``reports/tuning/`` (the tuning cache) and flywheel folders have none and are not campaigns.
 Campaigns of one cutlab evaluate the same instance seeds (10 000, 10 001, ...), so two campaigns'
 trials of a controller on a class pair up by seed: :func:`compare_campaigns` compares them as the
@@ -21,9 +21,9 @@ import pyarrow.parquet as pq
 
 from cutlab.config import differing, flatten, to_table
 from cutlab.errors import InputError
-from cutlab.eval.campaign import RECORDING, RESULTS, TRIALS, CampaignDoc, SummaryRow, summary_table
-from cutlab.eval.controllers import BASELINE, MPC_VARIANTS
+from cutlab.eval.protocol import RECORDING, RESULTS, TRIALS, CampaignDoc, SummaryRow, summary_table
 from cutlab.eval.report.write import REPORT_HTML, REPORT_MD
+from cutlab.eval.specs import BASELINE, MPC_VARIANTS
 from cutlab.eval.stats import PairedComparison, controller_comparisons, paired_difference
 from cutlab.paths import Home, check_name
 
