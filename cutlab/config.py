@@ -4,7 +4,9 @@
 - :func:`from_table` builds a frozen dataclass from a table, recursively and strictly: an unknown
   key, or a value of the wrong kind, is a :class:`ConfigError` naming the key (``rig.time_limit``).
   Values are coerced to the field's declared type (an integer for a float field becomes a float),
-  so equal settings are equal objects.
+  so equal settings are equal objects. A field typed by a registry's base class (one with a
+  ``subclass_for`` classmethod, e.g. the MPC's optimizers) takes the kind its table names; a class
+  with an ``upgrade_table`` classmethod reads tables of its older layouts.
 - :func:`parse_assignments` reads ``KEY=VALUE`` items (every command's override syntax): the value
   is a TOML literal (``30``, ``30.0``, ``true``, ``"text"``, ``[1, 2]``) or else a bare word.
 - :func:`with_overrides` applies dotted-key overrides to a dataclass, coerced the same way.
@@ -151,8 +153,14 @@ def coerce(value: Any, tp: Any, key: str) -> Any:
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
+        # A registry's base (e.g. the MPC's optimizers): the table, or a bare name, says which kind.
+        choose = getattr(tp, "subclass_for", None)
+        if choose is not None and isinstance(value, str | Mapping):
+            tp, value = choose(value, key)
         if isinstance(value, Mapping):
-            return from_table(tp, value, key)
+            # A table of an older layout, read as the current one (the class knows how).
+            upgrade = getattr(tp, "upgrade_table", None)
+            return from_table(tp, upgrade(value) if upgrade is not None else value, key)
         raise ConfigError(key, f" = {value!r}: expected a table")
     if tp is bool:
         if isinstance(value, bool):
@@ -225,9 +233,15 @@ def with_overrides(obj: T, overrides: Mapping[str, Any], where: str) -> T:
         if head not in names:
             raise ConfigError(key, f": unknown key (known: {', '.join(sorted(names))})")
         current = getattr(obj, head)
-        if dataclasses.is_dataclass(current):
+        registry = getattr(hints[head], "subclass_for", None) is not None
+        if registry and (isinstance(value, str) or (isinstance(value, Mapping)
+                                                    and value.get("name", current.name) != current.name)):
+            changes[head] = coerce(value, hints[head], key)  # another kind: its settings from its defaults
+        elif dataclasses.is_dataclass(current):
             if not isinstance(value, Mapping):
                 raise ConfigError(key, f" = {value!r}: a group of keys (set {head}.KEY=VALUE)")
+            if registry:  # the same kind, named again
+                value = {k: v for k, v in value.items() if k != "name"}
             changes[head] = with_overrides(current, value, key)
         else:
             if isinstance(value, Mapping) and typing.get_origin(hints[head]) is not dict:

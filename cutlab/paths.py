@@ -15,6 +15,7 @@ from cutlab.errors import InputError
 # \Z, not $: "$" also matches before a trailing newline ("nl\n" would pass).
 _NAME_RE = re.compile(r"[a-z0-9][a-z0-9_\-]{0,63}\Z")
 _TRIAL_ID_RE = re.compile(r"[0-9a-f]{64}\Z")
+_REF_RE = re.compile(r"^(?P<name>[^@]+)(?:@v(?P<version>[0-9]+))?$")
 
 
 def check_name(name: str, what: str = "dataset name") -> str:
@@ -32,6 +33,27 @@ def check_object_name(name: str) -> str:
     if not isinstance(name, str):
         raise InputError(f"object name {name!r} is not a string")
     return check_name(name, "object name")
+
+
+@dataclass(frozen=True)
+class DatasetRef:
+    name: str
+    version: int | None  # None: the latest
+
+    def __str__(self) -> str:
+        return f"{self.name}@v{self.version}" if self.version else self.name
+
+
+def parse_ref(text: str) -> DatasetRef:
+    """``NAME`` or ``NAME@vK``."""
+    m = _REF_RE.match(text.strip())
+    if not m:
+        raise InputError(f"dataset {text!r}: expected NAME or NAME@vK")
+    name = check_name(m.group("name"))
+    v = m.group("version")
+    if v is not None and int(v) < 1:
+        raise InputError(f"dataset {text!r}: versions start at v1")
+    return DatasetRef(name, int(v) if v is not None else None)
 
 
 def sidecar_path(log_path: str | Path) -> Path:

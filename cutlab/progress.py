@@ -16,3 +16,10 @@ def tell(progress: Progress | None, phase: str, done: int, total: int) -> None:
     """Call ``progress`` if there is one."""
     if progress is not None:
         progress(phase, done, total)
+
+
+def prefixed(progress: Progress | None, prefix: str) -> Progress | None:
+    """``progress`` with ``prefix`` before every phase's name (None stays None)."""
+    if progress is None:
+        return None
+    return lambda phase, done, total: progress(prefix + phase, done, total)

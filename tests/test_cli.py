@@ -95,3 +95,27 @@ def test_rig_run_json_outcome_and_log_reads_back_with_the_official_readers(tmp_p
     assert json.loads(trial_meta["outcome"])["outcome"] == "time_limit"
     assert atts["rig.xml"].decode().startswith('<mujoco model="cutlab_rig">')
     assert attachments["rig.xml"] == atts["rig.xml"]
+
+
+def test_a_bad_config_value_names_the_option_that_set_it(tmp_path):
+    """The flag is found from the command's own options (its parameter named like the key), or from
+    the KEY=VALUE option that set the key's section: no table of keys to flags to keep."""
+    out = str(tmp_path / "out")
+    cases = [
+        (["eval", "--run", "r", "--tuning-candidates", "0"], "tuning.candidates", "--tuning-candidates"),
+        (["collect", "--objects", "cake", "--trials-per-object", "0", "--out", out],
+         "collect.trials_per_object", "--trials-per-object"),
+        (["collect", "--objects", "cake", "--trials-per-object", "1", "--out", out, "--param", "bogus=1"],
+         "rig.bogus", "--param KEY=VALUE"),
+        (["collect", "--objects", "cake", "--trials-per-object", "1", "--out", out, "--range", "k_a=2:1"],
+         "collect.range.k_a", "--range KEY=VALUE"),
+        (["rig", "run", "--object", "cake", "--param", "controller.bogus=1"], "controller.bogus",
+         "--param controller.KEY=VALUE"),
+        (["eval", "--run", "r", "--mpc", "samples=abc"], "mpc.samples", "--mpc KEY=VALUE"),
+        (["preprocess", "x@v1"], "home", "--home"),  # a root option
+        (["improve", "--run", "r", "--trials", "0"], "flywheel.eval_trials", "--trials"),
+    ]
+    for args, key, flag in cases:
+        res = runner.invoke(app, ["--home", str(tmp_path), *args])
+        assert res.exit_code == 2, (args, res.output)
+        assert key in res.stderr and f"(set by {flag})" in res.stderr, (args, res.stderr)

@@ -26,10 +26,10 @@ def test_demo_runs_then_reuses_everything(tmp_path):
     s = first.steps
     assert s.collected == 3 * len(TRAINING_CLASSES)
     assert s.ingested == 3 * len(TRAINING_CLASSES)
-    assert s.run_reused is False and s.eval_ran == 4
+    assert s.run_reused is False and first.campaign.ran == 4
     for key in ("report_html", "report_md", "recording", "results"):
-        assert Path(getattr(first, key)).exists()
-    campaign = json.loads((tmp_path / "reports" / first.campaign / "campaign.json").read_text())
+        assert Path(getattr(first.campaign, key)).exists()
+    campaign = json.loads((tmp_path / "reports" / first.campaign.campaign / "campaign.json").read_text())
     assert campaign["seen"] == sorted(TRAINING_CLASSES)  # carrot is unseen
 
     second = run_demo(cfg, home)
@@ -37,4 +37,4 @@ def test_demo_runs_then_reuses_everything(tmp_path):
     assert (s2.collected, s2.ingested, s2.ingest_duplicates) == (0, 0, 24)
     assert s2.dataset == s.dataset and s2.preprocess == "exists"
     assert (s2.run, s2.run_reused) == (s.run, True)
-    assert second.campaign == first.campaign and s2.eval_ran == 0
+    assert second.campaign.campaign == first.campaign.campaign and second.campaign.ran == 0

@@ -13,12 +13,13 @@ import pytest
 
 from cutlab.config import ConfigError
 from cutlab.errors import InputError
-from cutlab.eval.protocol import CampaignConfig, run_campaign
+from cutlab.eval.protocol import CampaignConfig
 from cutlab.eval.tuning import TuningConfig
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend, run_ordered, run_unordered
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig
+from cutlab.workflows.campaign import run_campaign
 from tests.eval.campaign_helpers import Killed, kill_after_trials, tiny_run
 
 ray = pytest.importorskip("ray")

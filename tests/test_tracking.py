@@ -80,9 +80,10 @@ def test_tracking_again_replaces_the_mlflow_run(trained):
 
 
 def test_campaign_reads_back(tmp_path):
-    from cutlab.eval.protocol import CampaignConfig, run_campaign
+    from cutlab.eval.protocol import CampaignConfig
     from cutlab.parallel import Backend
     from cutlab.rig.config import RigConfig
+    from cutlab.workflows.campaign import run_campaign
     from tests.eval.campaign_helpers import tiny_run
 
     home = Home(tmp_path)

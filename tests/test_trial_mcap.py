@@ -25,7 +25,7 @@ with warnings.catch_warnings():
     from mcap_ros2.reader import read_ros2_messages
 
 from cutlab.errors import InputError
-from cutlab.logs import cdr, mcap_io, msgdefs, topics
+from cutlab.logs import cdr, mcap_read, mcap_write, msgdefs, topics
 from cutlab.logs.trial_mcap import read_info, read_log, read_metadata, read_trial, write_log, write_trial
 from cutlab.trial import Series, TrialInfo, TrialLog, TrialRecord, record_to_log
 
@@ -671,7 +671,7 @@ def test_write_log_is_deterministic(tmp_path, log_file, trial_log, record):
 
 
 def test_many_chunks(tmp_path, trial_log, monkeypatch):
-    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 4096)
+    monkeypatch.setattr(mcap_write, "CHUNK_SIZE", 4096)
     path = tmp_path / "chunky.mcap"
     write_log(path, trial_log)
     with open(path, "rb") as f:
@@ -765,15 +765,15 @@ def test_writer_encodes_payloads_a_chunk_at_a_time(tmp_path, trial_log, monkeypa
     """A long log is never encoded whole: the writer asks each series for the rows of one chunk at
     a time (so peak memory is bounded), and the bytes are those of the eager layout: the same
     file whatever the chunk boundaries cut through."""
-    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 4096)
+    monkeypatch.setattr(mcap_write, "CHUNK_SIZE", 4096)
     asked: list[int] = []
-    real = mcap_io._records
+    real = mcap_write._records
 
     def spy(streams, order, a, b, done):
         asked.append(b - a)
         return real(streams, order, a, b, done)
 
-    monkeypatch.setattr(mcap_io, "_records", spy)
+    monkeypatch.setattr(mcap_write, "_records", spy)
     path = tmp_path / "lazy.mcap"
     write_log(path, trial_log)
     total = sum(len(s) for _, s in log_topics(trial_log).values())
@@ -782,7 +782,7 @@ def test_writer_encodes_payloads_a_chunk_at_a_time(tmp_path, trial_log, monkeypa
     assert max(asked) <= 4096 // 43 + 1
     assert_logs_equal(read_log(path), trial_log)
     # The eager reference: every payload encoded up front, one chunk (same file with CHUNK_SIZE big).
-    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 1 << 30)
+    monkeypatch.setattr(mcap_write, "CHUNK_SIZE", 1 << 30)
     one = tmp_path / "one.mcap"
     write_log(one, trial_log)
     with open(one, "rb") as f:
@@ -793,7 +793,7 @@ def test_writer_encodes_payloads_a_chunk_at_a_time(tmp_path, trial_log, monkeypa
 def test_reader_transform_sees_bounded_batches(tmp_path, trial_log, monkeypatch):
     """With a transform, read_mcap hands over one chunk's messages at a time (indexed files) or
     _LINEAR_BATCH messages at a time (files without indexes), and keeps no payloads."""
-    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 4096)
+    monkeypatch.setattr(mcap_write, "CHUNK_SIZE", 4096)
     path = tmp_path / "chunky.mcap"
     write_log(path, trial_log)
     sizes: list[int] = []
@@ -802,12 +802,12 @@ def test_reader_transform_sees_bounded_batches(tmp_path, trial_log, monkeypatch)
         sizes.append(len(log_time))
         return len(payloads)
 
-    contents = mcap_io.read_mcap(path, transform=count)
+    contents = mcap_read.read_mcap(path, transform=count)
     assert max(sizes) <= 4096 // 43 + 1
     for data in contents.channels.values():
         assert len(data.payloads) == 0 and sum(data.parts) == len(data.log_time)
     # An unindexed file (mcap's writer without indexes) is read linearly, in batches.
-    monkeypatch.setattr(mcap_io, "_LINEAR_BATCH", 7)
+    monkeypatch.setattr(mcap_read, "_LINEAR_BATCH", 7)
     bare = tmp_path / "bare.mcap"
     with open(bare, "wb") as f:
         w = Writer(f, index_types=IndexType.NONE, use_summary_offsets=False, use_chunking=False)
@@ -819,13 +819,13 @@ def test_reader_transform_sees_bounded_batches(tmp_path, trial_log, monkeypatch)
             w.add_message(cid, 10**9 + i, row.tobytes(), 10**9 + i)
         w.finish()
     sizes.clear()
-    contents = mcap_io.read_mcap(bare, transform=count)
+    contents = mcap_read.read_mcap(bare, transform=count)
     assert sizes == [7, 7, 7, 7, 2] and contents.channels[cid].parts == sizes
 
 
 def test_batch_errors_number_messages_over_the_topic(tmp_path, trial_log, monkeypatch):
     """A bad payload deep in a long topic is named by its place in the topic, not in its batch."""
-    monkeypatch.setattr(mcap_io, "CHUNK_SIZE", 4096)
+    monkeypatch.setattr(mcap_write, "CHUNK_SIZE", 4096)
     bad = TrialLog(series={"ee_pose": trial_log.series["ee_pose"], "wrench": trial_log.series["wrench"]},
                    metadata=trial_log.metadata)
     path = tmp_path / "bad.mcap"

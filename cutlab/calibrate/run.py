@@ -22,6 +22,7 @@ from cutlab.calibrate.fit import RIG_FACTORS, ClassRuns, FitResult, Problem, eva
 from cutlab.calibrate.rig_replay import METRICS, RealRun, real_run
 from cutlab.calibrate.spread import bootstrap
 from cutlab.calibrate.toml import object_toml, rig_toml
+from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.gains import GainSource, gain_conflict
 from cutlab.parallel import Backend
@@ -120,6 +121,8 @@ def _gain(run: RealRun, object_name: str) -> RunGain:
 
 
 def _check(cfg: CalibrateConfig) -> None:
+    if cfg.gain not in ("identified", "described"):
+        raise ConfigError("calibrate.gain", f" = {cfg.gain!r}: expected identified or described")
     if not cfg.objects:
         raise InputError("calibrate: name at least one object class")
     if len(set(cfg.objects)) != len(cfg.objects):

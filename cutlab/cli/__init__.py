@@ -11,7 +11,6 @@ import sqlite3
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
 from typer.core import TyperGroup
 
@@ -42,7 +41,7 @@ class _CutlabGroup(TyperGroup):
     made read-only, a file vanishing under a command) is a one-line message and exit 1, never a
     traceback. Writes are atomic, so what was there before is intact."""
 
-    def invoke(self, ctx: click.Context) -> object:
+    def invoke(self, ctx: typer.Context) -> object:
         try:
             return super().invoke(ctx)
         except OSError as exc:

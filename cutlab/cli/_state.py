@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,9 @@ class CliState:
 
     json: bool = False
     home: Path = Path(".")
+    #: Config sections set by the options of KEY=VALUE items or TOML files parsed so far, and the
+    #: option (for error messages that name a key of them).
+    sections: dict[str, str] = field(default_factory=dict)
 
 
 def state(ctx: typer.Context) -> CliState:
@@ -52,38 +55,35 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-#: The flag that sets a config key, for keys whose flag is not ``--`` + the key's last part.
-_FLAGS = {"preprocess.rate_hz": "--rate", "preprocess.input_kind": "--input",
-          "tuning.candidates": "--tuning-candidates", "tuning.seeds": "--tuning-seeds",
-          "tuning.method": "--tuning-method", "tuning.eta": "--tuning-eta",
-          "train.stages": "--stages", "dataset.source": "--source", "preprocessing": "--pre HASH",
-          "campaign.runs": "--run", "tracking.backend": "--track", "tracking.uri": "--track-uri",
-          "export.fps": "--fps",
-          "export.skip_no_action": "--skip-no-action", "train.seeds": "--seeds", "ingest.tf": "--tf",
-          "train.cv": "--cv", "home": "--home",
-          "backend": "--backend", "workers": "--workers", "address": "--address"}
-#: Config sections set by KEY=VALUE options.
-_ASSIGNED = {"rig": "--param KEY=VALUE", "controller": "--param controller.KEY=VALUE",
-             "mpc": "--mpc KEY=VALUE or --mpc-config", "model": "--config [model]",
-             "train": "--config [train]"}
+def flag_of(ctx: typer.Context, key: str) -> str | None:
+    """The option of this command line that sets config key ``key`` (``campaign.trials`` -> ``--trials``).
+
+    An option sets the key its parameter is named after: the key's last part (``trials``), or the key
+    with its dots as underscores (``tuning.candidates`` -> ``tuning_candidates``); an option of
+    ``KEY=VALUE`` items or a TOML file sets the whole section it was parsed into
+    (:func:`parse_params`, :func:`sets_section`), the longest such section that holds the key.
+    """
+    wanted = {key.replace(".", "_"), key.rsplit(".", 1)[-1]}
+    here: typer.Context | None = ctx
+    while here is not None:
+        for param in here.command.params:
+            if param.name in wanted and param.param_type_name == "option":
+                return max(param.opts, key=len)
+        here = here.parent
+    sections = state(ctx).sections
+    owner = max((s for s in sections if key == s or key.startswith(s + ".")), key=len, default=None)
+    return sections[owner] if owner is not None else None
 
 
-def flag_of(key: str) -> str | None:
-    """The option a config key comes from (``campaign.trials`` -> ``--trials``)."""
-    if key in _FLAGS:
-        return _FLAGS[key]
-    section, _, rest = key.partition(".")
-    if section in _ASSIGNED:
-        return _ASSIGNED[section]
-    if section in ("preprocess", "campaign", "collect", "flywheel") and rest:
-        return "--" + rest.split(".")[0].replace("_", "-")
-    return None
+def sets_section(ctx: typer.Context, section: str, flag: str) -> None:
+    """Note that ``flag`` sets config section ``section`` (for :func:`flag_of`)."""
+    state(ctx).sections[section] = flag
 
 
 def fail(ctx: typer.Context, error: CutlabError) -> None:
     """Report a failure on stderr (and as JSON on stdout with ``--json``) and exit. A config error
     also names the option that sets its key."""
-    if isinstance(error, ConfigError) and (flag := flag_of(error.key)):
+    if isinstance(error, ConfigError) and (flag := flag_of(ctx, error.key)):
         error = type(error)(error.key, f"{error.problem} (set by {flag})")
     stderr.print(f"error: {error}", markup=False)
     if state(ctx).json:
@@ -91,8 +91,11 @@ def fail(ctx: typer.Context, error: CutlabError) -> None:
     raise typer.Exit(code=error.exit_code)
 
 
-def parse_params(items: list[str] | None, flag: str = "--param") -> dict[str, Any]:
-    """``KEY=VALUE`` items (values TOML literals, else bare words) as a table of dotted keys."""
+def parse_params(ctx: typer.Context, items: list[str] | None, flag: str = "--param", section: str = "rig"
+                 ) -> dict[str, Any]:
+    """``KEY=VALUE`` items (values TOML literals, else bare words) as a table of dotted keys, the
+    config ``section`` they set (its errors name ``flag``)."""
+    sets_section(ctx, section, f"{flag} KEY=VALUE")
     return parse_assignments(items or [], flag)
 
 

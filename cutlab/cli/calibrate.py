@@ -10,7 +10,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._state import emit, fail, parse_params, state, stderr
-from cutlab.errors import CutlabError, InputError
+from cutlab.errors import CutlabError
 from cutlab.paths import Home
 from cutlab.rig.config import rig_config
 
@@ -50,10 +50,8 @@ def calibrate_command(
     from cutlab.calibrate.run import CalibrateConfig, calibrate
     from cutlab.store.trials import TrialStore
 
-    if gain not in ("identified", "described"):
-        fail(ctx, InputError(f"--gain {gain!r}: expected identified or described"))
     try:
-        rig = rig_config(parse_params(param))
+        rig = rig_config(parse_params(ctx, param))
         where = backend_of(backend, workers, address)
     except CutlabError as exc:
         fail(ctx, exc)

@@ -39,5 +39,5 @@ def demo_command(
             f"ingested {st.ingested} ({st.ingest_duplicates} already stored), "
             f"dataset {st.dataset}, blocks {st.preprocess}, "
             f"run {'reused' if st.run_reused else 'trained'}, "
-            f"{st.eval_ran} evaluation trials run ({st.eval_skipped} already there)")
-    emit(ctx, out, "\n".join([done, f"run:    {out.run}", *result_lines(out)]))
+            f"{out.campaign.ran} evaluation trials run ({out.campaign.skipped} already there)")
+    emit(ctx, out, "\n".join([done, f"run:    {out.run}", *result_lines(out.campaign)]))

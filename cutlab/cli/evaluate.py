@@ -10,20 +10,21 @@ import typer
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._progress import progress_bars
-from cutlab.cli._state import csv_items, emit, fail, parse_params, state, stderr
+from cutlab.cli._state import csv_items, emit, fail, parse_params, sets_section, state, stderr
 from cutlab.cli._track import TrackOption, TrackUriOption, tracked_lines, tracking_of
 from cutlab.config import to_table
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
 
-def _mpc_config(path: Path | None, params: dict[str, Any]) -> Any:
+def _mpc_config(ctx: typer.Context, path: Path | None, params: dict[str, Any]) -> Any:
     """The MPC configuration from a TOML file's ``[mpc]`` (or top level) table plus ``--mpc`` values."""
     from cutlab.config import load_table
     from cutlab.mpc.controller import MpcConfig
 
     table: dict[str, Any] = {}
-    if path is not None:
+    if path is not None:  # its keys' errors name both options
+        sets_section(ctx, "mpc", "--mpc KEY=VALUE or --mpc-config")
         doc = load_table(path)
         table = dict(doc.get("mpc", doc))
     return MpcConfig.from_dict({**table, **params})
@@ -31,7 +32,7 @@ def _mpc_config(path: Path | None, params: dict[str, Any]) -> Any:
 
 def eval_command(
     ctx: typer.Context,
-    run: Annotated[list[str], typer.Option(
+    runs: Annotated[list[str], typer.Option(
         "--run", help="Training run id (see `cutlab runs list`); repeat for several models (e.g. replicas "
         "over training seeds): each MPC variant runs with each, and the report pools and compares them.")],
     objects: Annotated[str, typer.Option("--objects", help="Comma-separated classes, or 'all'.")] = "all",
@@ -67,37 +68,37 @@ def eval_command(
         "--param", help="Rig override KEY=VALUE for every trial (repeatable).")] = None,
     objects_file: Annotated[list[Path] | None, typer.Option(
         "--objects-file", help="Extra object classes (TOML).")] = None,
-    track: TrackOption = "none",
-    track_uri: TrackUriOption = None,
+    tracking_backend: TrackOption = "none",
+    tracking_uri: TrackUriOption = None,
 ) -> None:
     """Tune the baseline and the MPC on tuning seeds, run objects x seeds x controllers (resumable),
     write results, report and Rerun recording to reports/<campaign-id>/."""
-    from cutlab.eval.protocol import CampaignConfig, run_campaign
+    from cutlab.eval.protocol import CampaignConfig
     from cutlab.eval.specs import parse_controllers
     from cutlab.eval.tuning import TuningConfig
     from cutlab.rig.config import rig_config
-    from cutlab.rig.objects import builtin_objects
-    from cutlab.workflows.tracking import track_campaign
+    from cutlab.workflows.campaign import evaluate_campaign
 
     home = Home(state(ctx).home)
     try:
-        tracking = tracking_of(track, track_uri)
+        tracking = tracking_of(tracking_backend, tracking_uri)
         files = tuple(str(p) for p in objects_file or [])
-        names = tuple(builtin_objects()) if objects.strip() == "all" else csv_items(objects)
+        names = () if objects.strip() == "all" else csv_items(objects)
         cfg = CampaignConfig(
-            runs=tuple(run), objects=names, trials=trials, controllers=parse_controllers(controllers),
+            runs=tuple(runs), objects=names, trials=trials, controllers=parse_controllers(controllers),
             name=name,
             backend=backend_of(backend, workers, address),
             tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds, method=tuning_method,
                                 eta=tuning_eta),
-            mpc=_mpc_config(mpc_config, parse_params(mpc, "--mpc")), tune_mpc=not no_tune_mpc,
-            tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(param)), objects_files=files,
+            mpc=_mpc_config(ctx, mpc_config, parse_params(ctx, mpc, "--mpc", "mpc")),
+            tune_mpc=not no_tune_mpc,
+            tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(ctx, param)), objects_files=files,
             baseline_force_bound=baseline_force_bound)
         with progress_bars(ctx) as tick:
-            summary = run_campaign(cfg, home, tick)
-        tracked = track_campaign(home, summary.folder, tracking)
+            outcome = evaluate_campaign(cfg, home, tick, tracking)
     except CutlabError as exc:
         fail(ctx, exc)
+    summary, tracked = outcome.campaign, outcome.tracked
     for warning in summary.warnings:
         stderr.print(f"[yellow]warning:[/yellow] {warning}")
     head = f"campaign {summary.campaign}: {summary.ran} trials run, {summary.skipped} already there"

@@ -30,10 +30,8 @@ def export_lerobot_command(
     """One LeRobot v3.0 episode per trial (observation.state: position m and wrist force N;
     action: the reference force N), the object class as the task; see docs/lerobot.md."""
     from cutlab.export.lerobot import LeRobotExportConfig, export_lerobot
-    from cutlab.store.trials import require_store
-
     try:
-        home = require_store(Home(state(ctx).home))
+        home = Home(state(ctx).home)
         with progress_bars(ctx) as tick:
             cfg = LeRobotExportConfig(dataset=dataset, out=out, fps=fps, skip_no_action=skip_no_action)
             done = export_lerobot(home, cfg, tick)

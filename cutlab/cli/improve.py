@@ -25,7 +25,7 @@ def improve_command(
         "--explore-trials", help="Reference-force trials per training class and round.")] = 2,
     objects: Annotated[str, typer.Option(
         "--objects", help="Classes each round evaluates, or 'all'.")] = "all",
-    trials: Annotated[int, typer.Option("--trials", help="Evaluation seeds per class.")] = 3,
+    eval_trials: Annotated[int, typer.Option("--trials", help="Evaluation seeds per class.")] = 3,
     tuning_candidates: Annotated[int, typer.Option("--tuning-candidates")] = 32,
     tuning_seeds: Annotated[int, typer.Option("--tuning-seeds")] = 3,
     tuning_method: Annotated[str, typer.Option("--tuning-method", help="random or halving.")] = "halving",
@@ -48,10 +48,10 @@ def improve_command(
     try:
         cfg = FlywheelConfig(
             run=run, rounds=rounds, name=name, mpc_trials=mpc_trials, explore_trials=explore_trials,
-            eval_objects=() if objects.strip() == "all" else csv_items(objects), eval_trials=trials,
+            eval_objects=() if objects.strip() == "all" else csv_items(objects), eval_trials=eval_trials,
             tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds, method=tuning_method),
-            mpc=MpcConfig.from_dict(parse_params(mpc, "--mpc")), horizon=horizon,
-            backend=backend_of(backend, workers, address), rig=rig_config(parse_params(param)))
+            mpc=MpcConfig.from_dict(parse_params(ctx, mpc, "--mpc", "mpc")), horizon=horizon,
+            backend=backend_of(backend, workers, address), rig=rig_config(parse_params(ctx, param)))
         with progress_bars(ctx) as tick:
             doc, folder = improve(cfg, Home(state(ctx).home), tick)
     except CutlabError as exc:

@@ -20,7 +20,7 @@ def preprocess_command(
     ctx: typer.Context,
     ref: Annotated[str, typer.Argument(help="Dataset version NAME or NAME@vK.")],
     block_size: Annotated[int, typer.Option("--block-size", help="Steps per block (M).")] = 10,
-    rate: Annotated[float, typer.Option("--rate", help="Uniform grid rate (Hz).")] = 100.0,
+    rate_hz: Annotated[float, typer.Option("--rate", help="Uniform grid rate (Hz).")] = 100.0,
     split: Annotated[str | None, typer.Option(
         "--split", help="Fractions by trial, e.g. train=0.8,val=0.1,test=0.1 (the default).")] = None,
     split_file: Annotated[Path | None, typer.Option(
@@ -33,14 +33,16 @@ def preprocess_command(
         "(the paper's; on the rig its MPC does not cut, docs/mpc.md).")] = "reference_force",
 ) -> None:
     """Resample, cut into blocks, split by trial, normalise, write parquet shards (pre-<hash>/)."""
-    from cutlab.preprocess import PreprocessConfig, preprocess
-    from cutlab.store.trials import TrialStore, require_store
+    from cutlab.preprocess import PreprocessConfig
+    from cutlab.preprocess.run import preprocess_stored
+    from cutlab.preprocess.splits import parse_split
 
     try:
-        cfg = PreprocessConfig(block_size=block_size, rate_hz=rate, split=split, split_file=split_file,
+        cfg = PreprocessConfig(block_size=block_size, rate_hz=rate_hz,
+                               split=parse_split(split) if split is not None else None, split_file=split_file,
                                folds=folds, seed=seed, input_kind=input_kind)
-        with TrialStore(require_store(Home(state(ctx).home))) as store, progress_bars(ctx) as tick:
-            summary = preprocess(store, ref, cfg, tick)
+        with progress_bars(ctx) as tick:
+            summary = preprocess_stored(Home(state(ctx).home), ref, cfg, tick)
     except CutlabError as exc:
         fail(ctx, exc)
     parts = ", ".join(f"{s} {d['blocks']} blocks ({d['trials']} trials)" for s, d in summary.splits.items())
@@ -55,17 +57,6 @@ def preprocess_command(
     emit(ctx, summary, f"{head} {summary.dataset} -> {summary.folder}: {parts}")
 
 
-def pre_folder(home: Home, ref: str, pre: str | None) -> Path:
-    """The preprocessing folder of a dataset version ``ref`` (``--pre``: a config-hash prefix)."""
-    from cutlab.preprocess.manifest import find_preprocessing
-    from cutlab.store.datasets import resolve_version
-    from cutlab.store.trials import TrialStore, require_store
-
-    with TrialStore(require_store(home), read_only=True) as store:
-        name, version = resolve_version(store, ref)
-    return find_preprocessing(home, name, version, pre)
-
-
 @blocks_app.command("show")
 def blocks_show(
     ctx: typer.Context,
@@ -74,19 +65,13 @@ def blocks_show(
         "--pre", help="Config hash (prefix) of the preprocessing.")] = None,
 ) -> None:
     """Blocks per split and object, channel statistics and the manifest of a preprocessing."""
-    from cutlab.preprocess.manifest import Manifest, Stats, split_order
+    from cutlab.preprocess.stored import describe_blocks
 
     try:
-        folder = pre_folder(Home(state(ctx).home), ref, pre)
-        manifest = Manifest.load(folder)
-        stats = Stats.load(folder)
+        view = describe_blocks(Home(state(ctx).home), ref, pre)
     except CutlabError as exc:
         fail(ctx, exc)
-    table: dict[str, dict[str, int]] = {}
-    for info in manifest.trials.values():
-        row = table.setdefault(info.split, {})
-        row[info.object] = row.get(info.object, 0) + info.blocks
-    table = {s: dict(sorted(table[s].items())) for s in sorted(table, key=split_order)}
+    folder, manifest, stats, table = view.folder, view.manifest, view.stats, view.blocks
     cfg = manifest.config.to_dict()
     lines = [f"{manifest.dataset} {folder.name}: M={cfg['block_size']} at {cfg['rate_hz']:g} Hz, "
              f"input {cfg['input']}, seed {cfg['seed']}, "

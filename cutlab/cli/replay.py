@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from cutlab.cli._state import emit, fail, parse_params, state, stderr
-from cutlab.errors import CutlabError, InputError
+from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
 
@@ -27,20 +27,16 @@ def replay_command(
     chosen there; a report and a Rerun recording under reports/replay-<run>-<trial>/."""
     from cutlab.model.evaluate import format_table
     from cutlab.mpc.controller import MpcConfig
-    from cutlab.store.trials import trial_log
     from cutlab.workflows.replay import ReplayConfig, replay
 
-    home = Home(state(ctx).home)
     try:
-        log = trial_log(home, log)
-        if horizon < 0:
-            raise InputError(f"--horizon {horizon}: must be >= 0")
         cfg = ReplayConfig(run=run, log=log, horizon=horizon, plans=plans,
-                           mpc=MpcConfig.from_dict(parse_params(mpc, "--mpc")))
+                           mpc=MpcConfig.from_dict(parse_params(ctx, mpc, "--mpc", "mpc")))
         stderr.print(f"replaying {run} on {log} ...")
-        result = replay(home, cfg)
+        result = replay(Home(state(ctx).home), cfg)
     except CutlabError as exc:
         fail(ctx, exc)
+    log = Path(result.log)
     lines = [f"{run} on {log.name}: {result.windows} windows, RMSE mm per block 1..{result.horizon}:",
              *format_table(result.horizon_rmse_mm)]
     if result.plans:

@@ -7,12 +7,9 @@ from typing import Annotated, Any
 
 import typer
 
-from cutlab.cli._state import emit, fail, parse_params, stderr
-from cutlab.errors import CutlabError, InputError
+from cutlab.cli._state import emit, fail, parse_params, sets_section, stderr
+from cutlab.errors import CutlabError
 from cutlab.rig.config import rig_config
-from cutlab.rig.controllers import make_controller
-from cutlab.rig.objects import get_object
-from cutlab.rig.runner import run_trial
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -40,17 +37,16 @@ def run(
         "--objects-file", help="Extra object classes from a TOML file (repeatable).")] = None,
 ) -> None:
     """Run one trial and print its outcome (cutting rate, peak force, protective stops, ...)."""
+    from cutlab.rig.runner import TrialRequest, run_request
+
     try:
-        if seed < 0:
-            raise InputError("--seed: must not be negative")
-        rig_params, ctrl_params = _split_params(parse_params(param))
-        config = rig_config(rig_params)
-        obj = get_object(object_name, objects_file or [])
-        ctrl = make_controller(controller, ctrl_params)
-        if log is not None and log.parent and not log.parent.exists():
-            raise InputError(f"--log {log}: folder {log.parent} does not exist")
-        stderr.print(f"running {obj.name} seed {seed} with the {controller} controller ...")
-        result = run_trial(obj, ctrl, seed, config, log_path=log)
+        sets_section(ctx, "controller", "--param controller.KEY=VALUE")
+        rig_params, ctrl_params = _split_params(parse_params(ctx, param))
+        req = TrialRequest(object=object_name, seed=seed, controller=controller,
+                           controller_params=ctrl_params, rig=rig_config(rig_params), log=log,
+                           objects_files=tuple(str(p) for p in objects_file or []))
+        stderr.print(f"running {object_name} seed {seed} with the {controller} controller ...")
+        result = run_request(req)
     except CutlabError as exc:
         fail(ctx, exc)
     out = result.outcome.to_dict()

@@ -57,11 +57,11 @@ def collect_command(
     from cutlab.workflows.collect import CollectConfig, ParameterRanges, collect
 
     try:
-        ranges = ParameterRanges().with_overrides(parse_params(range_, "--range"))
+        ranges = ParameterRanges().with_overrides(parse_params(ctx, range_, "--range", "collect.range"))
         cfg = CollectConfig(objects=csv_items(objects), trials_per_object=trials_per_object, seed=seed,
                             ranges=ranges, policy=policy, out=out,
                             backend=backend_of(backend, workers, address),
-                            rig=rig_config(parse_params(param)),
+                            rig=rig_config(parse_params(ctx, param)),
                             objects_files=tuple(str(p) for p in objects_file or []))
         with progress_bars(ctx) as tick:
             summary = collect(cfg, tick)
@@ -195,20 +195,18 @@ def trials_list(
 @trials_app.command("show")
 def trials_show(ctx: typer.Context, trial: Annotated[str, typer.Argument(help="Id or id prefix.")]) -> None:
     """Show a trial's metadata, topics, rates and outcome."""
-    from cutlab.logs.trial_mcap import read_log
-    from cutlab.store.trials import TrialStore
+    from cutlab.store.trials import show_trial
 
     try:
-        with TrialStore(_store_home(ctx), read_only=True) as store:
-            row = store.resolve(trial)
-            log = read_log(store.path_of(row.id))
+        view = show_trial(_home(ctx), trial)
     except CutlabError as exc:
         fail(ctx, exc)
+    row, log = view.row, view.log
     series = {role: {"samples": len(s), "rate_hz": round(s.rate_hz, 3),
                      "span_s": round(s.duration_s, 3)} for role, s in log.series.items()}
     extra = {f"{kind}/{name}": {"samples": len(s), "rate_hz": round(s.rate_hz, 3)}
              for kind, group in (("sim", log.sim), ("aux", log.aux)) for name, s in group.items()}
-    out = {**row.to_dict(), "path": str(store.path_of(row.id)), "topics": series, "extra": extra,
+    out = {**row.to_dict(), "path": str(view.path), "topics": series, "extra": extra,
            "attachments": sorted(log.attachments), "metadata": log.metadata}
     lines = [f"trial {row.id}", f"  object {row.object}, source {row.source}, controller "
              f"{row.controller} {json.dumps(row.params)}",

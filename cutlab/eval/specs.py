@@ -17,10 +17,12 @@ from typing import Any
 from cutlab.config import ConfigError, digest, to_table
 from cutlab.errors import InputError
 from cutlab.mpc.controller import MpcConfig
+from cutlab.mpc.optimizers import ShootingConfig, controller_name, optimizer_config, optimizer_names
 from cutlab.rig.controllers import FixedTrajectoryConfig
 
-#: Controller names a campaign knows and the MPC optimizer each stands for.
-MPC_VARIANTS = {"mpc": "shooting", "mpc-cem": "cem", "mpc-mppi": "mppi"}
+#: Controller names a campaign knows and the MPC optimizer each stands for (one per registered
+#: optimizer, :mod:`cutlab.mpc.optimizers`).
+MPC_VARIANTS = {controller_name(name): name for name in optimizer_names()}
 BASELINE = "baseline"
 KNOWN = (*MPC_VARIANTS, BASELINE)
 
@@ -48,10 +50,13 @@ class ControllerSpec:
 
     @classmethod
     def mpc(cls, name: str, config: MpcConfig, model_dir: str) -> ControllerSpec:
-        """An MPC variant: its optimizer is the one ``name`` stands for."""
+        """An MPC variant: its optimizer is the one ``name`` stands for, with ``config``'s settings
+        when ``config`` names that optimizer, else that optimizer's defaults."""
         if name not in MPC_VARIANTS:
             raise InputError(f"controller {name!r}: not an MPC variant ({', '.join(MPC_VARIANTS)})")
-        return cls(name, dataclasses.replace(config, optimizer=MPC_VARIANTS[name]), model_dir)
+        wanted = MPC_VARIANTS[name]
+        optimizer = config.optimizer if config.optimizer.name == wanted else optimizer_config(wanted)
+        return cls(name, dataclasses.replace(config, optimizer=optimizer), model_dir)
 
     def params(self) -> dict[str, Any]:
         """The configuration as a table (for documents and reports)."""
@@ -62,12 +67,14 @@ class ControllerSpec:
         return digest([self.name, self.config])[:16]
 
 
-def check_mpc_base(config: MpcConfig) -> MpcConfig:
-    """A campaign's MPC table before the variant picks the optimizer: ``optimizer`` is not the
-    table's to choose (the controller names are)."""
-    if config.optimizer != MpcConfig().optimizer:
-        raise ConfigError("mpc.optimizer", f" = {config.optimizer!r}: a campaign's optimizers are its "
-                          "controllers (mpc: shooting, mpc-cem: cem, mpc-mppi: mppi)")
+def check_mpc_base(config: MpcConfig, controllers: tuple[str, ...]) -> MpcConfig:
+    """A campaign's MPC table before each variant picks its optimizer: the controller names choose
+    the optimizers, so an optimizer the table names (for its settings) must be one of theirs."""
+    wanted = controller_name(config.optimizer.name)
+    if config.optimizer != ShootingConfig() and wanted not in controllers:
+        raise ConfigError("mpc.optimizer", f" = {config.optimizer.name!r}: its settings are for the "
+                          f"{wanted} controller, which the campaign does not run (a campaign's optimizers "
+                          f"are its controllers: {', '.join(f'{c}: {o}' for c, o in MPC_VARIANTS.items())})")
     return config
 
 

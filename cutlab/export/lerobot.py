@@ -288,11 +288,11 @@ def export_lerobot(home: Any, cfg: LeRobotExportConfig, progress: Progress | Non
     built beside it, then renamed into place). Running it again on the same folder finds the export
     there and writes nothing."""
     from cutlab.store.datasets import resolve_version
-    from cutlab.store.trials import TrialStore
+    from cutlab.store.trials import TrialStore, require_store
 
     cfg = cfg.validate()
     out = Path(cfg.out)
-    with TrialStore(home, read_only=True) as store:
+    with TrialStore(require_store(home), read_only=True) as store:
         name, version = resolve_version(store, cfg.dataset)
         ref = f"{name}@v{version}"
         ids = sorted(store.catalog.version_trials(name, version))

@@ -1,6 +1,6 @@
 """Foreign ROS 2 recordings as :class:`~cutlab.trial.TrialLog`: a bare ``.mcap`` file, or a rosbag2
 folder (``metadata.yaml`` plus storage files). Uncompressed mcap storage is read by
-:mod:`cutlab.logs.mcap_io` (memory-mapped, chunk by chunk); sqlite3 storage and zstd compression
+:mod:`cutlab.logs.mcap_read` (memory-mapped, chunk by chunk); sqlite3 storage and zstd compression
 (by file or by message) through the storage reader of ``rosbags``, which yields each message's raw
 bytes. Either way the messages are decoded here, in batches.
 
@@ -48,7 +48,7 @@ from cutlab.errors import InputError
 from cutlab.ingest.generic import aux_series_name, decode_generic, join_generic
 from cutlab.ingest.tf import TF_TYPE, TfTree, decode_tf
 from cutlab.logs import cdr, topics
-from cutlab.logs.mcap_io import McapContents, input_errors, read_mcap
+from cutlab.logs.mcap_read import McapContents, input_errors, read_mcap
 from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Series, TrialLog
 
 PathLike = str | os.PathLike

@@ -353,7 +353,7 @@ def _merge(mtype: MessageType, n: int, parts: list[tuple[np.ndarray, Decoded]]) 
 @dataclass
 class Batch:
     """One batch of a channel's messages, decoded as it was read (its payloads are not kept), for
-    readers that bound memory by decoding a chunk at a time (:func:`cutlab.logs.mcap_io.read_mcap`
+    readers that bound memory by decoding a chunk at a time (:func:`cutlab.logs.mcap_read.read_mcap`
     with a ``transform``).
 
     Attributes:

@@ -9,7 +9,7 @@ are its sample time; Float64 messages carry theirs in the log time alone.
 
 Messages of all topics are merged in log-time order, ties in the fixed topic order (roles as in
 ``ROLE_TOPICS``, then sim and aux topics by name), with the bulk numpy layout of
-:mod:`cutlab.logs.mcap_io`, so the same log always gives the same bytes. A rig trial
+:mod:`cutlab.logs.mcap_write`, so the same log always gives the same bytes. A rig trial
 (:class:`~cutlab.trial.TrialRecord`, one clock) is the special case :func:`write_trial`.
 """
 
@@ -27,16 +27,8 @@ from mcap.records import Attachment, Metadata
 from cutlab import __version__
 from cutlab.errors import InputError
 from cutlab.logs import cdr, layouts, msgdefs, topics
-from cutlab.logs.mcap_io import (
-    AttachmentData,
-    ChannelData,
-    McapContents,
-    Stream,
-    encode_mcap,
-    input_errors,
-    read_mcap,
-    write_atomic,
-)
+from cutlab.logs.mcap_read import ChannelData, McapContents, input_errors, read_mcap
+from cutlab.logs.mcap_write import AttachmentData, Stream, encode_mcap, write_atomic
 from cutlab.trial import (
     REQUIRED_ROLES,
     ROLE_WIDTHS,

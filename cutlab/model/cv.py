@@ -12,7 +12,7 @@ from cutlab.model.evaluate import EvaluationDoc, RmseTable, mean_table
 from cutlab.model.runs import DONE, INTERRUPTED, RUNNING, CvRef, RunDoc, StageRecord, new_run_dir, new_run_doc
 from cutlab.model.stages import RunConfig
 from cutlab.model.train import train_run
-from cutlab.paths import Home
+from cutlab.paths import Home, parse_ref
 from cutlab.preprocess.manifest import Manifest
 from cutlab.progress import Progress
 
@@ -55,7 +55,7 @@ def create_cv(home: Home, folder: Path, config: RunConfig, stages: tuple[str, ..
     if k is None:
         raise ConfigError("train.cv", f" is on and {manifest.dataset} {folder.name} is not a k-fold "
                           "preprocessing (cross-validation needs `cutlab preprocess NAME --folds K`)")
-    run_dir = new_run_dir(home, name or manifest.dataset.split("@")[0])
+    run_dir = new_run_dir(home, name or parse_ref(manifest.dataset).name)
     for i in range(k):
         fdoc = new_run_doc(home, f"{run_dir.name}-fold{i}", folder, manifest, config, stages, fold=i)
         fdir = fold_dir(run_dir, i)

@@ -25,6 +25,7 @@ from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet
 from cutlab.model.package import ModelPackage, load_model, package_path
 from cutlab.model.runs import EvaluationRef, RunDoc
+from cutlab.paths import parse_ref
 from cutlab.preprocess.manifest import Manifest
 
 PLOT = "error_vs_horizon.png"
@@ -61,8 +62,8 @@ class EvaluationDoc(Document):
     @staticmethod
     def file_for(dataset: str, split: str) -> str:
         """``evaluation-<name>-v<k>-<split>.json``: a run's evaluation on another dataset version."""
-        name, version = dataset.rsplit("@v", 1)
-        return f"evaluation-{name}-v{version}-{split}.json"
+        ref = parse_ref(dataset)
+        return f"evaluation-{ref.name}-v{ref.version}-{split}.json"
 
     @classmethod
     def of(cls, run_id: str, dataset: str, pre: str, ev: Evaluation) -> EvaluationDoc:

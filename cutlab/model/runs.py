@@ -17,7 +17,7 @@ from cutlab.config import ConfigError
 from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.model.stages import RunConfig
-from cutlab.paths import Home, check_name
+from cutlab.paths import Home, check_name, parse_ref
 from cutlab.preprocess.manifest import Manifest
 from cutlab.timestamps import id_stamp, utc_now
 from cutlab.versions import library_versions
@@ -199,7 +199,7 @@ def create_run(home: Home, folder: Path, config: RunConfig, stages: tuple[str, .
         package_dir = package_path(run_dir_of(home, parent))
         if not ModelPackage.exists_in(package_dir):
             raise InputError(f"run {parent}: no model package to start from (is it finished?)")
-    run_dir = new_run_dir(home, name or manifest.dataset.split("@")[0])
+    run_dir = new_run_dir(home, name or parse_ref(manifest.dataset).name)
     new_run_doc(home, run_dir.name, folder, manifest, config, stages).replace(parent=parent).save(run_dir)
     return run_dir
 

@@ -26,26 +26,38 @@ from typing import Any
 import numpy as np
 import torch
 
-from cutlab.config import ConfigError, from_table
+from cutlab.config import ConfigError, from_table, nest
 from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet
 from cutlab.model.package import ModelPackage
 from cutlab.mpc.cost import CostWeights, trajectory_cost
-from cutlab.mpc.optimizers import Solution, make_optimizer
+from cutlab.mpc.optimizers import (
+    OptimizerConfig,
+    ShootingConfig,
+    Solution,
+    controller_name,
+    optimizer_config,
+)
 from cutlab.mpc.predictor import BlockPredictor
 from cutlab.rig import admittance
 from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
 from cutlab.rig.interface import Action, Observation, TaskContext
 from cutlab.trial import Plans, Series
 
-OPTIMIZERS = ("shooting", "cem", "mppi")
+#: Flat optimizer keys of MPC tables before the optimizer registry: (optimizer, its setting's name).
+_LEGACY_OPTIMIZER_KEYS = {
+    "saw_candidates": ("shooting", "saw_fraction"), "cem_iterations": ("cem", "iterations"),
+    "cem_elite_fraction": ("cem", "elite_fraction"), "cem_init_std": ("cem", "init_std"),
+    "mppi_sigma": ("mppi", "sigma"), "mppi_lambda": ("mppi", "lam"),
+    "mppi_iterations": ("mppi", "iterations")}
 
 
 @dataclass(frozen=True)
 class MpcConfig:
     """Configuration of the MPC controller (defaults: the paper's where it gives them)."""
 
-    optimizer: str = "shooting"  # shooting (the paper's) | cem | mppi
+    # The search and its settings (:mod:`cutlab.mpc.optimizers`; the paper's shooting by default).
+    optimizer: OptimizerConfig = field(default_factory=ShootingConfig)
     samples: int = 1000  # K, candidates per MPC step (the same budget for every optimizer)
     horizon_blocks: int = 0  # H_b; 0: the model's training horizon
     force_bound: float = 8.0  # N, |F_r| limit on Y and Z (the paper's 8 N)
@@ -60,8 +72,6 @@ class MpcConfig:
     takeover_depth: float = 0.002
     stall_window: float = 5.0  # s
     stall_distance: float = 0.0005  # m of Z progress below which a window is a stall
-    # Shooting: the share of the K candidates that are sawing-shaped (0: the paper's constant forces).
-    saw_candidates: float = 0.0
     # On a detected stall, saw for escape_duration s: F_r,y a square wave of ±force_bound with
     # escape_period s, F_r,z the plan's (off, the paper's MPC: a stalled blade stays where the model
     # leaves it; docs/mpc.md, measured).
@@ -71,33 +81,24 @@ class MpcConfig:
     apply_latency: bool = False  # apply each plan only once its compute time has passed
     carry_hidden: bool = True  # carry the RNN state over measured blocks (False: zeros each step)
     seed: int = 0  # the optimizers' sampling
-    # Optimizer options (only the chosen optimizer's are used).
-    cem_iterations: int = 4
-    cem_elite_fraction: float = 0.2
-    cem_init_std: float = 4.0  # N
-    mppi_sigma: float = 2.0  # N
-    mppi_lambda: float = 0.1  # temperature relative to the batch's cost spread
-    mppi_iterations: int = 1
+
+    def __post_init__(self) -> None:
+        if isinstance(self.optimizer, str):  # MpcConfig(optimizer="cem"): that optimizer's defaults
+            object.__setattr__(self, "optimizer", optimizer_config(self.optimizer))
 
     def validate(self) -> MpcConfig:
-        if self.optimizer not in OPTIMIZERS:
-            raise InputError(f"mpc.optimizer = {self.optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
+        self.optimizer.validate()
         # Upper bounds keep a plan's batch in memory (K x H_b x M x 3 floats).
         if not 2 <= self.samples <= 1_000_000:
             raise InputError(f"mpc.samples = {self.samples!r}: must be from 2 to 1000000")
         if not 0 <= self.horizon_blocks <= 1000:
             raise InputError(f"mpc.horizon_blocks = {self.horizon_blocks!r}: must be from 0 to 1000")
-        for key in ("force_bound", "k_a", "contact_force", "stall_window", "stall_distance",
-                    "cem_init_std", "mppi_sigma", "mppi_lambda"):
+        for key in ("force_bound", "k_a", "contact_force", "stall_window", "stall_distance"):
             v = getattr(self, key)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"mpc.{key} = {v!r}: must be a positive number")
-        if not 0 < self.cem_elite_fraction <= 1:
-            raise InputError("mpc.cem_elite_fraction: must lie in (0, 1]")
         if not (math.isfinite(self.takeover_depth) and self.takeover_depth >= 0):
             raise InputError(f"mpc.takeover_depth = {self.takeover_depth!r}: must be >= 0 (m)")
-        if not 0.0 <= self.saw_candidates < 1.0:
-            raise InputError(f"mpc.saw_candidates = {self.saw_candidates!r}: must lie in [0, 1)")
         for key in ("escape_duration", "escape_period"):
             v = getattr(self, key)
             if not (math.isfinite(v) and v > 0):
@@ -109,10 +110,30 @@ class MpcConfig:
         return dataclasses.asdict(self)
 
     @classmethod
+    def upgrade_table(cls, doc: Mapping[str, Any]) -> dict[str, Any]:
+        """A table of the flat layout before the optimizer registry (``optimizer = "cem"``,
+        ``cem_iterations = 4``, ``mppi_sigma = 2.0``, ``saw_candidates = 0.3``, ...) as the current
+        one: the chosen optimizer's settings under ``optimizer`` (the others', unused, dropped)."""
+        doc = dict(doc)
+        legacy = {k: doc.pop(k) for k in list(doc) if k in _LEGACY_OPTIMIZER_KEYS}
+        if not legacy:
+            return doc
+        name = doc.pop("optimizer", "shooting")
+        if not isinstance(name, str):
+            raise ConfigError("mpc.optimizer", f" = {name!r}: beside flat optimizer keys, a name")
+        settings = {new: legacy[old] for old, (kind, new) in _LEGACY_OPTIMIZER_KEYS.items()
+                    if kind == name and old in legacy}
+        return {**doc, "optimizer": {"name": name, **settings}}
+
+    @classmethod
     def from_dict(cls, doc: Mapping[str, Any], where: str = "mpc") -> MpcConfig:
-        """From a flat or nested table (cost weights as keys of their own or a ``weights`` sub-table);
+        """From a flat, dotted or nested table (cost weights as keys of their own or a ``weights``
+        sub-table; ``optimizer`` a name or a table of its settings, ``optimizer.iterations = 6``);
         an unknown key or a wrong kind is a :class:`cutlab.config.ConfigError` naming ``where.key``."""
         doc = dict(doc)
+        if isinstance(doc.get("optimizer"), str) and any(k.startswith("optimizer.") for k in doc):
+            doc["optimizer.name"] = doc.pop("optimizer")  # optimizer=cem optimizer.iterations=6
+        doc = cls.upgrade_table(nest(doc))
         w = doc.pop("weights", None) or {}
         if not isinstance(w, Mapping):
             raise ConfigError(f"{where}.weights", ": expected a table")
@@ -148,7 +169,7 @@ class MpcController:
     def __init__(self, net: DynamicsNet, package: ModelPackage, config: MpcConfig | None = None,
                  startup: FixedTrajectoryConfig | None = None, name: str | None = None):
         self.config = c = (config or MpcConfig()).validate()
-        self.name = name or ("mpc" if c.optimizer == "shooting" else f"mpc-{c.optimizer}")
+        self.name = name or controller_name(c.optimizer.name)
         self.predictor = BlockPredictor(net, package)
         self.m = self.predictor.m
         self.horizon = c.horizon_blocks or package.horizon
@@ -175,12 +196,7 @@ class MpcController:
         self.startup.reset(obs, context)
         self.predictor.reset()
         gen = torch.Generator().manual_seed(c.seed)
-        opts = {"shooting": {"saw_fraction": c.saw_candidates},
-                "cem": {"iterations": c.cem_iterations, "elite_fraction": c.cem_elite_fraction,
-                        "init_std": c.cem_init_std},
-                "mppi": {"sigma": c.mppi_sigma, "lam": c.mppi_lambda, "iterations": c.mppi_iterations},
-                }[c.optimizer]
-        self.optimizer = make_optimizer(c.optimizer, c.samples, self.horizon, c.force_bound, gen, **opts)
+        self.optimizer = c.optimizer.build(c.samples, self.horizon, c.force_bound, gen)
         self.x0 = obs.position[0]
         self.pos: list[np.ndarray] = []
         self.force: list[np.ndarray] = []

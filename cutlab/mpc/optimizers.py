@@ -21,10 +21,15 @@ in which no candidate is finite returns ``finite=False`` for the caller's fallba
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import torch
+
+from cutlab.config import ConfigError
+from cutlab.errors import InputError
 
 Evaluate = Callable[[torch.Tensor], torch.Tensor]
 
@@ -187,10 +192,127 @@ class MPPI(_WarmStarted):
         return Solution(self.mean.clone(), float("inf"), None, finite_any)
 
 
-def make_optimizer(name: str, samples: int, horizon: int, bound: float, generator: torch.Generator,
-                   **options: float) -> Shooting | CEM | MPPI:
-    """An optimizer by name (``shooting``, ``cem``, ``mppi``) with its options."""
-    kinds = {"shooting": Shooting, "cem": CEM, "mppi": MPPI}
-    if name not in kinds:
-        raise ValueError(f"unknown optimizer {name!r} (known: {', '.join(kinds)})")
-    return kinds[name](samples, horizon, bound, generator, **options)
+# -- the registry: one typed config per optimizer ------------------------------------------------
+
+Optimizer = Shooting | CEM | MPPI
+_REGISTRY: dict[str, type[OptimizerConfig]] = {}
+
+
+def register(cls: type[OptimizerConfig]) -> type[OptimizerConfig]:
+    """Class decorator: make an optimizer's config known by its ``name`` (docs/architecture.md,
+    "Extension points": a new optimizer is a config with ``build`` and one ``@register``)."""
+    name = cls.__dataclass_fields__["name"].default
+    if name in _REGISTRY:
+        raise ValueError(f"optimizer {name!r} registered twice")
+    _REGISTRY[name] = cls
+    return cls
+
+
+def optimizer_names() -> tuple[str, ...]:
+    """The registered optimizers, in registration order (the paper's shooting first)."""
+    return tuple(_REGISTRY)
+
+
+@dataclass(frozen=True)
+class OptimizerConfig:
+    """The settings of one optimizer; ``name`` says which (the registry's key, written with the
+    settings). A table names its optimizer: ``"cem"`` (its defaults) or ``{"name": "cem",
+    "iterations": 6}``; settings without a name are the paper's shooting's."""
+
+    name: str = field(default="", init=False)
+
+    def build(self, samples: int, horizon: int, bound: float, generator: torch.Generator) -> Optimizer:
+        """The optimizer: ``samples`` candidates per solve over ``horizon`` blocks within ``±bound`` N."""
+        raise NotImplementedError
+
+    def validate(self) -> OptimizerConfig:
+        return self
+
+    @classmethod
+    def subclass_for(cls, value: Any, key: str) -> tuple[type[OptimizerConfig], dict[str, Any]]:
+        """(the config class, its settings) of a table or a bare name (:func:`cutlab.config.coerce`)."""
+        table = {"name": value} if isinstance(value, str) else dict(value)
+        name = table.pop("name", "shooting")  # settings alone: the paper's optimizer's
+        if name not in _REGISTRY:
+            raise ConfigError(f"{key}.name" if not isinstance(value, str) else key,
+                              f" = {name!r}: expected one of {', '.join(_REGISTRY)}")
+        return _REGISTRY[name], table
+
+
+def _check_positive(where: str, cfg: OptimizerConfig, *keys: str) -> None:
+    for key in keys:
+        v = getattr(cfg, key)
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise InputError(f"{where}.{key} = {v!r}: must be a positive number")
+
+
+@register
+@dataclass(frozen=True)
+class ShootingConfig(OptimizerConfig):
+    """The paper's shooting: uniform constant forces; ``saw_fraction`` of them sawing-shaped instead
+    (0: the paper's)."""
+
+    name: str = field(default="shooting", init=False)
+    saw_fraction: float = 0.0
+
+    def build(self, samples: int, horizon: int, bound: float, generator: torch.Generator) -> Shooting:
+        return Shooting(samples, horizon, bound, generator, saw_fraction=self.saw_fraction)
+
+    def validate(self) -> ShootingConfig:
+        if not 0.0 <= self.saw_fraction < 1.0:
+            raise InputError(f"mpc.optimizer.saw_fraction = {self.saw_fraction!r}: must lie in [0, 1)")
+        return self
+
+
+@register
+@dataclass(frozen=True)
+class CemConfig(OptimizerConfig):
+    """Cross-entropy method: ``iterations`` rounds, refit to the ``elite_fraction``, initial spread
+    ``init_std`` (N)."""
+
+    name: str = field(default="cem", init=False)
+    iterations: int = 4
+    elite_fraction: float = 0.2
+    init_std: float = 4.0  # N
+
+    def build(self, samples: int, horizon: int, bound: float, generator: torch.Generator) -> CEM:
+        return CEM(samples, horizon, bound, generator, iterations=self.iterations,
+                   elite_fraction=self.elite_fraction, init_std=self.init_std)
+
+    def validate(self) -> CemConfig:
+        _check_positive("mpc.optimizer", self, "iterations", "init_std")
+        if not 0 < self.elite_fraction <= 1:
+            raise InputError("mpc.optimizer.elite_fraction: must lie in (0, 1]")
+        return self
+
+
+@register
+@dataclass(frozen=True)
+class MppiConfig(OptimizerConfig):
+    """MPPI: Gaussian exploration ``sigma`` (N), temperature ``lam`` relative to the batch's cost
+    spread, ``iterations`` batches."""
+
+    name: str = field(default="mppi", init=False)
+    sigma: float = 2.0  # N
+    lam: float = 0.1
+    iterations: int = 1
+
+    def build(self, samples: int, horizon: int, bound: float, generator: torch.Generator) -> MPPI:
+        return MPPI(samples, horizon, bound, generator, sigma=self.sigma, lam=self.lam,
+                    iterations=self.iterations)
+
+    def validate(self) -> MppiConfig:
+        _check_positive("mpc.optimizer", self, "sigma", "lam", "iterations")
+        return self
+
+
+def controller_name(optimizer: str) -> str:
+    """The campaign controller of an optimizer's MPC: ``mpc`` for the paper's shooting, else
+    ``mpc-<optimizer>``."""
+    return "mpc" if optimizer == "shooting" else f"mpc-{optimizer}"
+
+
+def optimizer_config(name: str) -> OptimizerConfig:
+    """The default settings of the optimizer ``name``."""
+    cls, _ = OptimizerConfig.subclass_for(name, "mpc.optimizer")
+    return cls()

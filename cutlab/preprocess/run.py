@@ -26,6 +26,7 @@ from cutlab.atomic import pid_alive, rename_into_place
 from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.logs.trial_mcap import read_log
+from cutlab.paths import Home
 from cutlab.preprocess import splits as splits_mod
 from cutlab.preprocess.blocking import TrialBlocks, cut_blocks
 from cutlab.preprocess.manifest import (
@@ -46,16 +47,19 @@ from cutlab.store.trials import TrialStore
 from cutlab.timestamps import id_stamp
 from cutlab.versions import library_versions
 
-DEFAULT_SPLIT = "train=0.8,val=0.1,test=0.1"
+#: Fractions by trial when a preprocessing names no split, split file or folds.
+DEFAULT_SPLIT = {"train": 0.8, "val": 0.1, "test": 0.1}
 INPUT_KINDS = ("measured_force", "reference_force")
 _RATE_TOL = 1e-6
 
 
 @dataclass(frozen=True)
 class PreprocessConfig:
+    """How to cut a dataset version into blocks (``cutlab preprocess``'s options)."""
+
     block_size: int = 10  # M, samples per block
     rate_hz: float = 100.0  # Hz
-    split: str | None = None  # None: DEFAULT_SPLIT unless split_file or folds
+    split: dict[str, float] | None = None  # fractions by trial (None: DEFAULT_SPLIT, or split_file, folds)
     split_file: Path | None = None
     folds: int | None = None
     seed: int = 0
@@ -63,6 +67,17 @@ class PreprocessConfig:
     # makes the MPC push without cutting on the rig (docs/mpc.md, "Which input").
     input_kind: str = "reference_force"
     shard_rows: int = 50_000
+
+    @classmethod
+    def like(cls, blocks: BlocksConfig) -> PreprocessConfig:
+        """The configuration that made ``blocks`` (a manifest's config), for another version: the same
+        block size, rate, input, split fractions, seed and shard size. A split file or folds name
+        the trials of one version and do not carry over."""
+        if blocks.split is None:
+            raise InputError(f"{blocks.dataset}: its blocks were not split by fractions (k-fold or a split "
+                             "file); only a split by fractions applies to another version")
+        return cls(block_size=blocks.block_size, rate_hz=blocks.rate_hz, split=dict(blocks.split),
+                   seed=blocks.seed, input_kind=blocks.input, shard_rows=blocks.shard_rows)
 
 
 @dataclass(frozen=True)
@@ -141,7 +156,7 @@ def _assignment(cfg: PreprocessConfig, dataset: str, objects: dict[str, str]
         mapping = splits_mod.read_split_file(cfg.split_file, sorted(objects))
         digest = hashlib.sha256(json.dumps(mapping, sort_keys=True).encode()).hexdigest()
         return BlocksConfig(**base, split_file_sha256=digest), mapping, dict.fromkeys(mapping, -1)
-    fractions = splits_mod.parse_split(cfg.split or DEFAULT_SPLIT)
+    fractions = splits_mod.check_split(cfg.split or DEFAULT_SPLIT)
     mapping = splits_mod.assign_splits(objects, fractions, cfg.seed)
     return BlocksConfig(**base, split=fractions), mapping, dict.fromkeys(mapping, -1)
 
@@ -281,3 +296,13 @@ def _columns(sids: list[str], blocks: dict[str, TrialBlocks], objects: dict[str,
         "input": ((input_raw - mean[6:]) / std[6:]).astype(np.float32),
         "state_raw": state_raw, "input_raw": input_raw,
     }
+
+
+
+def preprocess_stored(home: Home, ref: str, cfg: PreprocessConfig, progress: Progress | None = None
+                      ) -> PreprocessResult:
+    """:func:`preprocess` of a version in ``home``'s store (which must exist)."""
+    from cutlab.store.trials import require_store
+
+    with TrialStore(require_store(home)) as store:
+        return preprocess(store, ref, cfg, progress)

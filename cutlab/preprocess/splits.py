@@ -21,7 +21,7 @@ SPLITS = ("train", "val", "test")
 
 
 def parse_split(text: str) -> dict[str, float]:
-    """``train=0.8,val=0.1,test=0.1`` -> fractions (train required, names from SPLITS, sum 1)."""
+    """``train=0.8,val=0.1,test=0.1`` -> fractions, checked by :func:`check_split`."""
     out: dict[str, float] = {}
     for item in text.split(","):
         name, sep, value = item.strip().partition("=")
@@ -30,18 +30,30 @@ def parse_split(text: str) -> dict[str, float]:
             frac = float(value)
         except ValueError:
             frac = float("nan")
-        if not sep or name not in SPLITS or name in out or not math.isfinite(frac) or frac < 0:
-            raise ConfigError("preprocess.split", f" = {text!r}: expected NAME=FRACTION,... with names from "
-                             f"{', '.join(SPLITS)} (each once) and fractions >= 0, "
-                             f"e.g. train=0.8,val=0.1,test=0.1")
+        if not sep or name in out:
+            raise ConfigError("preprocess.split", f" = {text!r}: {_EXPECTED}")
         out[name] = frac
-    if "train" not in out or out["train"] <= 0:
+    return check_split(out, repr(text))
+
+
+_EXPECTED = (f"expected NAME=FRACTION,... with names from {', '.join(SPLITS)} (each once) and fractions "
+             ">= 0, e.g. train=0.8,val=0.1,test=0.1")
+
+
+def check_split(fractions: dict[str, float], shown: str | None = None) -> dict[str, float]:
+    """Split fractions checked (names from SPLITS, fractions >= 0, train above 0, sum 1), in SPLITS
+    order; errors show ``shown`` (default the fractions)."""
+    shown = shown or ",".join(f"{k}={v:g}" for k, v in fractions.items())
+    for name, frac in fractions.items():
+        if name not in SPLITS or not isinstance(frac, int | float) or not math.isfinite(frac) or frac < 0:
+            raise ConfigError("preprocess.split", f" = {shown}: {_EXPECTED}")
+    if fractions.get("train", 0.0) <= 0:
         raise ConfigError("preprocess.split",
-                          f" = {text!r}: needs a train fraction above 0 (the scalers fit on train)")
-    total = sum(out.values())
+                          f" = {shown}: needs a train fraction above 0 (the scalers fit on train)")
+    total = sum(fractions.values())
     if abs(total - 1.0) > 1e-6:
-        raise ConfigError("preprocess.split", f" = {text!r}: fractions sum to {total:g}, not 1")
-    return {k: out[k] for k in SPLITS if k in out}
+        raise ConfigError("preprocess.split", f" = {shown}: fractions sum to {total:g}, not 1")
+    return {k: float(fractions[k]) for k in SPLITS if k in fractions}
 
 
 def _counts(n: int, fractions: dict[str, float]) -> dict[str, int]:

@@ -306,3 +306,46 @@ class TrialSession:
             result.log_sha256 = write_trial(log_path, record, mjcf=physics.mjcf)
         result.outcome = dataclasses.replace(outcome, wall_time_s=time.perf_counter() - self.wall0)
         return result
+
+
+@dataclass(frozen=True)
+class TrialRequest:
+    """One trial named as ``cutlab rig run`` names it.
+
+    Attributes:
+        object: the class's name (built-in, or from ``objects_files``).
+        seed: the trial's seed (instance and sensor noise).
+        controller: the controller's name (:func:`cutlab.rig.controllers.make_controller`) and
+            ``controller_params`` its field overrides.
+        rig: the rig.
+        log: where to write the canonical MCAP log (None: not written).
+        objects_files: extra object classes (TOML files).
+    """
+
+    object: str
+    seed: int = 0
+    controller: str = "fixed"
+    controller_params: dict[str, Any] = dataclasses.field(default_factory=dict)
+    rig: RigConfig = dataclasses.field(default_factory=RigConfig)
+    log: Path | None = None
+    objects_files: tuple[str, ...] = ()
+
+
+def run_request(req: TrialRequest) -> TrialResult:
+    """Run the trial ``req`` names.
+
+    Raises:
+        InputError: a negative seed, an unknown class or controller, a log in a folder that does not
+            exist.
+    """
+    from cutlab.errors import InputError
+    from cutlab.rig.controllers import make_controller
+    from cutlab.rig.objects import get_object
+
+    if req.seed < 0:
+        raise InputError("--seed: must not be negative")
+    obj = get_object(req.object, req.objects_files)
+    ctrl = make_controller(req.controller, req.controller_params)
+    if req.log is not None and req.log.parent and not req.log.parent.exists():
+        raise InputError(f"--log {req.log}: folder {req.log.parent} does not exist")
+    return run_trial(obj, ctrl, req.seed, req.rig, log_path=req.log)

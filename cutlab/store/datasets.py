@@ -9,7 +9,6 @@ stored trial.
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,35 +16,13 @@ from cutlab import __version__
 from cutlab.atomic import write_json_atomic
 from cutlab.config import ConfigError
 from cutlab.errors import InputError
-from cutlab.paths import check_name
+from cutlab.paths import DatasetRef, check_name, parse_ref
 from cutlab.store.trials import TrialStore
 from cutlab.timestamps import utc_now
 
-_REF_RE = re.compile(r"^(?P<name>[^@]+)(?:@v(?P<version>[0-9]+))?$")
 FORMAT_VERSION = 1
 #: The label of a trial whose object nobody named.
 UNKNOWN = "unknown"
-
-
-@dataclass(frozen=True)
-class DatasetRef:
-    name: str
-    version: int | None  # None: the latest
-
-    def __str__(self) -> str:
-        return f"{self.name}@v{self.version}" if self.version else self.name
-
-
-def parse_ref(text: str) -> DatasetRef:
-    """``NAME`` or ``NAME@vK``."""
-    m = _REF_RE.match(text.strip())
-    if not m:
-        raise InputError(f"dataset {text!r}: expected NAME or NAME@vK")
-    name = check_name(m.group("name"))
-    v = m.group("version")
-    if v is not None and int(v) < 1:
-        raise InputError(f"dataset {text!r}: versions start at v1")
-    return DatasetRef(name, int(v) if v is not None else None)
 
 
 @dataclass(frozen=True)

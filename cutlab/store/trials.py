@@ -209,3 +209,22 @@ class TrialStore:
         return {"trials": len(rows), "ok": ok, "mismatched": mismatched, "missing": missing,
                 "uncatalogued_files": stray, "versions_with_unknown_trials": unreferenced_refs,
                 "healthy": not (mismatched or missing or unreferenced_refs)}
+
+
+@dataclass(frozen=True)
+class TrialView:
+    """``trials show``: a stored trial's catalog row, where its log lies, and the log itself."""
+
+    row: TrialRow
+    path: Path
+    log: TrialLog
+
+
+def show_trial(home: Home, ref: str) -> TrialView:
+    """The stored trial whose id (or unique prefix) is ``ref``, its log read."""
+    from cutlab.logs.trial_mcap import read_log
+
+    with TrialStore(require_store(home), read_only=True) as store:
+        row = store.resolve(ref)
+        path = store.path_of(row.id)
+        return TrialView(row, path, read_log(path))

@@ -19,10 +19,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from cutlab.errors import InputError
-from cutlab.eval.protocol import CampaignResult, SummaryRow
+from cutlab.eval.protocol import CampaignConfig, CampaignResult
 from cutlab.eval.tuning import TuningConfig
 from cutlab.model.stages import TrainConfig
 from cutlab.mpc.controller import MpcConfig
@@ -30,9 +28,7 @@ from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.progress import Progress, tell
 from cutlab.rig.config import RigConfig
-
-if TYPE_CHECKING:
-    from cutlab.store.trials import TrialStore
+from cutlab.workflows.steps import find_or_train, ingest_or_raise, trial_ids, version_of
 
 TRAINING_CLASSES = ("cake", "cucumber", "zucchini", "cheese", "bell_pepper", "red_pepper", "lemon", "banana")
 UNSEEN_CLASSES = ("potato", "carrot")
@@ -82,45 +78,26 @@ class DemoSteps:
     blocks: Path
     run: str
     run_reused: bool
-    eval_ran: int
-    eval_skipped: int
 
 
 @dataclass(frozen=True)
 class DemoResult:
+    """The demo's home, its run, the campaign it ended with and what each step did."""
+
     home: Path
     run: Path
-    campaign: str
-    report_html: Path
-    report_md: Path
-    recording: Path
-    results: Path
-    faster: dict[str, str]
-    summary: tuple[SummaryRow, ...]
+    campaign: CampaignResult
     steps: DemoSteps
-
-
-def _dataset(store: TrialStore, name: str, trial_ids: list[str]) -> str:
-    """The latest version of ``name`` if it holds exactly ``trial_ids``, else a new version."""
-    from cutlab.store.datasets import Selection, create_version
-
-    latest = store.catalog.latest_version(name)
-    if latest and sorted(store.catalog.version_trials(name, latest)) == sorted(trial_ids):
-        return f"{name}@v{latest}"
-    return create_version(store, name, Selection(trial_refs=tuple(trial_ids))).ref
 
 
 def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> DemoResult:
     """Run (or finish) the demo under ``home``; returns what it made."""
-    from cutlab.eval.protocol import CampaignConfig, run_campaign
-    from cutlab.ingest.run import IngestOptions, ingest
     from cutlab.model.network import DynamicsConfig
-    from cutlab.model.runs import DONE, RunDoc, create_run, find_run
     from cutlab.model.stages import RunConfig
-    from cutlab.model.train import train_run
     from cutlab.preprocess import PreprocessConfig, preprocess
     from cutlab.preprocess.manifest import Manifest
     from cutlab.store.trials import TrialStore
+    from cutlab.workflows.campaign import run_campaign
     from cutlab.workflows.collect import CollectConfig, ParameterRanges, collect
 
     # The raw collection stays under datasets/ (user data, git-ignored) for a later run to resume;
@@ -132,35 +109,20 @@ def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> D
                                 seed=cfg.seed, out=out, backend=cfg.backend, rig=cfg.rig, ranges=ranges),
                   progress)
     with TrialStore(home) as store:
-        files = sorted(out.glob("*.mcap"))
-        summary = ingest(store, files, IngestOptions(), progress)
-        if summary.rejected:
-            bad = summary.rejected[0]
-            raise InputError(f"{bad.path}: rejected by ingest ({bad.reason})")
-        ids = [r.trial_id for r in summary.results]
+        summary = ingest_or_raise(store, sorted(out.glob("*.mcap")), progress)
         counts = summary.counts()
-        ref = _dataset(store, cfg.name, ids)
+        ref = version_of(store, cfg.name, trial_ids(summary))
         tell(progress, "preprocess", 0, 1)
         pre = preprocess(store, ref, PreprocessConfig(input_kind="reference_force", seed=cfg.seed))
         tell(progress, "preprocess", 1, 1)
 
     config = RunConfig(DynamicsConfig(block_size=Manifest.load(pre.folder).block_size), cfg.train)
-    run_dir = find_run(home, Manifest.file_sha256(pre.folder), config)
-    reused = run_dir is not None and RunDoc.load(run_dir).status == DONE
-    if run_dir is None:
-        run_dir = create_run(home, pre.folder, config, ("ae", "single", "full"), cfg.name)
-    if not reused:
-        train_run(home, run_dir, progress=lambda stage, epoch, total: tell(progress, f"train {stage}",
-                                                                             epoch, total))
-
-    camp: CampaignResult = run_campaign(CampaignConfig(
-        runs=(run_dir.name,), objects=cfg.eval_objects, trials=cfg.eval_trials,
+    trained = find_or_train(home, pre.folder, config, ("ae", "single", "full"), cfg.name, progress=progress)
+    camp = run_campaign(CampaignConfig(
+        runs=(trained.folder.name,), objects=cfg.eval_objects, trials=cfg.eval_trials,
         controllers=("mpc", "baseline"), name=cfg.name, backend=cfg.backend, tuning=cfg.tuning,
         mpc=cfg.mpc, rig=cfg.rig), home, progress)
     steps = DemoSteps(collected=col.ran, collect_skipped=col.skipped, ingested=counts["added"],
                       ingest_duplicates=counts["duplicate"], dataset=ref, preprocess=pre.status,
-                      blocks=pre.folder, run=run_dir.name, run_reused=reused, eval_ran=camp.ran,
-                      eval_skipped=camp.skipped)
-    return DemoResult(home=home.root, run=run_dir, campaign=camp.campaign, report_html=camp.report_html,
-                      report_md=camp.report_md, recording=camp.recording, results=camp.results,
-                      faster=camp.faster, summary=camp.summary, steps=steps)
+                      blocks=pre.folder, run=trained.folder.name, run_reused=trained.reused)
+    return DemoResult(home=home.root, run=trained.folder, campaign=camp, steps=steps)

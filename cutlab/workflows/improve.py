@@ -32,14 +32,22 @@ from typing import Any
 from cutlab.atomic import write_bytes_atomic, write_text_atomic
 from cutlab.config import ConfigError, digest
 from cutlab.documents import Document
-from cutlab.errors import InputError
-from cutlab.eval.protocol import CampaignConfig, CampaignDoc, run_campaign, seen_objects
+from cutlab.eval.protocol import CampaignConfig, CampaignDoc, seen_objects
 from cutlab.eval.tuning import TuningConfig
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.paths import Home, check_name
-from cutlab.progress import Progress, tell
+from cutlab.progress import Progress, prefixed, tell
 from cutlab.rig.config import RigConfig
+from cutlab.workflows.campaign import run_campaign
+from cutlab.workflows.steps import (
+    find_or_train,
+    ingest_or_raise,
+    preprocess_like,
+    trial_ids,
+    version_of,
+    version_trials,
+)
 
 FORMAT = 1
 #: Seeds of the flywheel's own MPC trials: 30 000 + 1 000 x round + i (tuning 20 000, evaluation 10 000).
@@ -162,45 +170,13 @@ def _campaign(cfg: FlywheelConfig, home: Home, run: str, r: int, progress: Progr
     camp = run_campaign(CampaignConfig(
         runs=(run,), objects=cfg.eval_objects, trials=cfg.eval_trials, name=f"{cfg.name}-r{r}",
         backend=cfg.backend, tuning=cfg.tuning, mpc=cfg.mpc, rig=cfg.rig),
-        home, _prefixed(progress, f"round {r} "))
+        home, prefixed(progress, f"round {r} "))
     doc = CampaignDoc.load(camp.folder)
     tuned = doc.tuning.mpc.get("mpc")
     mpc = tuned.params if tuned is not None else cfg.mpc
     rates = tuple(ClassRate(s.object, s.controller, s.trials, s.completed, s.rate_mean, s.rate_std)
                   for s in camp.summary)
     return camp.campaign, rates, mpc  # type: ignore[return-value]
-
-
-def _prefixed(progress: Progress | None, prefix: str) -> Progress | None:
-    if progress is None:
-        return None
-    return lambda phase, done, total: progress(prefix + phase, done, total)
-
-
-def _version_of(store: Any, name: str, ids: list[str], base: str | None) -> str:
-    """A version of ``name`` holding exactly ``ids`` (the latest, if it does; else a new one)."""
-    from cutlab.store.datasets import Selection, create_version
-
-    latest = store.catalog.latest_version(name)
-    if latest and sorted(store.catalog.version_trials(name, latest)) == sorted(ids):
-        return f"{name}@v{latest}"
-    if base is not None:
-        return create_version(store, name, Selection(base=base, add=tuple(ids))).ref
-    return create_version(store, name, Selection(trial_refs=tuple(ids))).ref
-
-
-def _preprocess_like(store: Any, ref: str, manifest: Any) -> Path:
-    """``ref``'s blocks made as ``manifest``'s were (block size, rate, input, split, seed)."""
-    from cutlab.preprocess import PreprocessConfig, preprocess
-
-    bc = manifest.config
-    if bc.split is None:
-        raise InputError(f"{manifest.dataset}: the starting run's blocks were not split by fractions "
-                         "(k-fold or a split file); the flywheel re-splits every round by fractions")
-    split = ",".join(f"{k}={v}" for k, v in bc.split.items())
-    return preprocess(store, ref, PreprocessConfig(block_size=bc.block_size, rate_hz=bc.rate_hz, split=split,
-                                                   seed=bc.seed, input_kind=bc.input,
-                                                   shard_rows=bc.shard_rows)).folder
 
 
 def _collect_round(cfg: FlywheelConfig, home: Home, fid: str, r: int, training: tuple[str, ...],
@@ -236,19 +212,9 @@ def _collect_round(cfg: FlywheelConfig, home: Home, fid: str, r: int, training: 
         res = collect(CollectConfig(
             objects=training, trials_per_object=cfg.explore_trials, seed=1000 + r, out=raw / "explore",
             backend=cfg.backend, ranges=ParameterRanges().with_overrides({"k_a": mpc.k_a}),
-            rig=cfg.rig, policy="reference"), _prefixed(progress, f"round {r} exploration: "))
+            rig=cfg.rig, policy="reference"), prefixed(progress, f"round {r} exploration: "))
         explore = sorted(res.out.glob("*.mcap"))
     return mpc_logs, explore
-
-
-def _ingest(store: Any, paths: list[Path]) -> list[str]:
-    from cutlab.ingest.run import IngestOptions, ingest
-
-    summary = ingest(store, paths, IngestOptions())
-    if summary.rejected:
-        bad = summary.rejected[0]
-        raise InputError(f"{bad.path}: rejected by ingest ({bad.reason})")
-    return [r.trial_id for r in summary.results if r.trial_id is not None]
 
 
 def _prediction(home: Home, run: str, own: Path, horizon: int) -> dict[str, tuple[float, ...]]:
@@ -265,8 +231,7 @@ def _prediction(home: Home, run: str, own: Path, horizon: int) -> dict[str, tupl
 def improve(cfg: FlywheelConfig, home: Home, progress: Progress | None = None) -> tuple[FlywheelDoc, Path]:
     """Run the flywheel's missing rounds (module docstring); returns its document and folder."""
     from cutlab.model.package import package_folder
-    from cutlab.model.runs import RunDoc, create_run, find_run, run_dir_of
-    from cutlab.model.train import train_run
+    from cutlab.model.runs import RunDoc, run_dir_of
     from cutlab.preprocess.manifest import Manifest
     from cutlab.rig.objects import builtin_objects
     from cutlab.store.trials import TrialStore
@@ -278,7 +243,7 @@ def improve(cfg: FlywheelConfig, home: Home, progress: Progress | None = None) -
     out = home.reports / fid
     start = RunDoc.load(run_dir_of(home, cfg.run))
     training = tuple(sorted(seen_objects(home, start)))
-    start_manifest = Manifest.load(start.blocks_folder(home))
+    start_blocks = Manifest.load(start.blocks_folder(home)).config
     if FlywheelDoc.exists_in(out):
         doc = FlywheelDoc.load(out)
     else:
@@ -297,35 +262,28 @@ def improve(cfg: FlywheelConfig, home: Home, progress: Progress | None = None) -
                                            package_folder(prev_run_dir), progress)
         tell(progress, f"round {r} data", 0, 3)
         with TrialStore(home) as store:
-            mpc_ids = _ingest(store, mpc_logs)
-            new_ids = mpc_ids + _ingest(store, explore)
-            prev_ids = store.catalog.version_trials(*_split_ref(prev.dataset))
-            dataset = _version_of(store, cfg.name, sorted(set(prev_ids) | set(new_ids)), prev.dataset)
-            own = _version_of(store, f"{cfg.name}-own-r{r}", mpc_ids, None) if mpc_ids else None
+            mpc_ids = trial_ids(ingest_or_raise(store, mpc_logs))
+            new_ids = mpc_ids + trial_ids(ingest_or_raise(store, explore))
+            prev_ids = version_trials(store, prev.dataset)
+            dataset = version_of(store, cfg.name, sorted(set(prev_ids) | set(new_ids)), prev.dataset)
+            own = version_of(store, f"{cfg.name}-own-r{r}", mpc_ids) if mpc_ids else None
             tell(progress, f"round {r} data", 1, 3)
-            folder = _preprocess_like(store, dataset, start_manifest)
-            own_folder = _preprocess_like(store, own, start_manifest) if own else None
+            folder = preprocess_like(store, dataset, start_blocks)
+            own_folder = preprocess_like(store, own, start_blocks) if own else None
         tell(progress, f"round {r} data", 2, 3)
-        run_dir = (find_run(home, Manifest.file_sha256(folder), start.config, parent=prev.run)
-                   or create_run(home, folder, start.config, start.stages_requested, f"{cfg.name}-r{r}",
-                                 parent=prev.run))
-        if RunDoc.load(run_dir).status != "done":
-            train_run(home, run_dir, progress=_prefixed(progress, f"round {r} train "))
+        trained = find_or_train(home, folder, start.config, start.stages_requested, f"{cfg.name}-r{r}",
+                                parent=prev.run, progress=prefixed(progress, f"round {r} "))
         tell(progress, f"round {r} data", 3, 3)
-        campaign, rates, _ = _campaign(cfg, home, run_dir.name, r, progress)
+        run = trained.folder.name
+        campaign, rates, _ = _campaign(cfg, home, run, r, progress)
         acting = _prediction(home, prev.run, own_folder, cfg.horizon) if own_folder else None
-        learnt = _prediction(home, run_dir.name, own_folder, cfg.horizon) if own_folder else None
+        learnt = _prediction(home, run, own_folder, cfg.horizon) if own_folder else None
         doc = doc.replace(rounds=(*doc.rounds, RoundRecord(
-            r, run_dir.name, dataset, len(mpc_logs), len(explore), campaign, rates, parent=prev.run,
+            r, run, dataset, len(mpc_logs), len(explore), campaign, rates, parent=prev.run,
             own_dataset=own, acting_rmse_mm=acting, learnt_rmse_mm=learnt)))
         doc.save(out)
     write_flywheel_report(out, doc)
     return doc, out
-
-
-def _split_ref(ref: str) -> tuple[str, int]:
-    name, _, v = ref.partition("@v")
-    return name, int(v)
 
 
 def write_flywheel_report(out: Path, doc: FlywheelDoc) -> None:

@@ -19,6 +19,7 @@ sidecar (``plans.mpc.npz``) and ``replay.rrd``, the log with the plans in the Re
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,7 +41,7 @@ class ReplayConfig:
 
     Attributes:
         run: the training run whose model (and MPC) is replayed.
-        log: the trial log (.mcap).
+        log: the trial log (.mcap), or a stored trial's id (or id prefix).
         horizon: blocks predicted per window (0: the model's training horizon).
         plans: also stream the log through the MPC.
         mpc: the MPC's configuration for the plans.
@@ -121,11 +122,16 @@ def replay(home: Home, cfg: ReplayConfig) -> ReplayResult:
     from cutlab.logs.trial_mcap import read_log
     from cutlab.model.package import load_model, package_path
     from cutlab.model.runs import RunDoc, run_dir_of
+    from cutlab.store.trials import trial_log
 
+    if cfg.horizon < 0:
+        raise InputError(f"--horizon {cfg.horizon}: must be >= 0")
+    path = trial_log(home, Path(cfg.log))
+    cfg = dataclasses.replace(cfg, log=path)
     run_dir = run_dir_of(home, cfg.run)
     doc = RunDoc.load(run_dir)
     net, package = load_model(package_path(run_dir))
-    log = read_log(cfg.log)
+    log = read_log(path)
     h = int(cfg.horizon or package.horizon)
     states, inputs = log_windows(log, package.block_size, package.rate_hz, package.input, h)
     ev: Evaluation = evaluate_windows(net, package, states, inputs, doc.blocks_folder(home),

@@ -12,13 +12,14 @@ from typer.testing import CliRunner
 
 from cutlab.cli import app
 from cutlab.config import to_table
-from cutlab.eval.protocol import RESULT_COLUMNS, CampaignConfig, run_campaign
+from cutlab.eval.protocol import RESULT_COLUMNS, CampaignConfig
 from cutlab.eval.tuning import TUNING_SEED_BASE, TuningConfig, baseline_candidates
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig, rig_config
 from cutlab.viz.recording import verify_recording
+from cutlab.workflows.campaign import run_campaign
 from tests.eval.campaign_helpers import Killed, kill_after_trials, tiny_run
 
 RIG = RigConfig(time_limit=10.0)

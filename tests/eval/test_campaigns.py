@@ -10,12 +10,13 @@ from typer.testing import CliRunner
 
 from cutlab.cli import app
 from cutlab.errors import InputError
-from cutlab.eval.protocol import CampaignConfig, run_campaign
+from cutlab.eval.protocol import CampaignConfig
 from cutlab.eval.stored import campaign_dir_of, compare_campaigns, list_campaigns, load_results
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig
+from cutlab.workflows.campaign import run_campaign
 from tests.eval.campaign_helpers import tiny_run
 
 

@@ -10,9 +10,10 @@ Modules: ``document`` (blocks, Markdown and HTML), ``trials`` (trial logs, stall
 ``write``.
 """
 
+from cutlab.eval.report.context import ReportCampaign
 from cutlab.eval.report.trial_sections import FORCE_CRITICAL_CLASS, POTATO_CLASS
 from cutlab.eval.report.trials import STALL_ADVANCE_M, STALL_WINDOW_S, stall_onset
-from cutlab.eval.report.write import Report, ReportCampaign, write_report
+from cutlab.eval.report.write import Report, write_report
 
 __all__ = ["FORCE_CRITICAL_CLASS", "POTATO_CLASS", "STALL_ADVANCE_M", "STALL_WINDOW_S", "Report",
            "ReportCampaign", "stall_onset", "write_report"]

@@ -3,39 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
-
-import pandas as pd
+from typing import Any
 
 from cutlab.config import flatten
+from cutlab.eval.report.context import Context, ReportCampaign
 from cutlab.eval.report.document import Block, Figure, compact, num, p_value, short
 from cutlab.eval.report.figures import rate_chart
 from cutlab.eval.stats import PairedComparison, controller_comparisons, model_runs, model_spread
-
-if TYPE_CHECKING:
-    from cutlab.eval.report.write import ReportCampaign
-
-
-@dataclass(frozen=True)
-class Context:
-    """What every section needs."""
-
-    campaign_dir: Path
-    results: pd.DataFrame
-    summary: pd.DataFrame
-    objects: list[str]
-    controllers: list[str]
-    colors: dict[str, str]
-    seen: dict[str, bool] | None
-    primary: str
-    baseline: str
-    critical_force: float
-    stop_force: float
-    table_height: float
-    control_rate: float
-
 
 #: Protocol keys the header's list already shows.
 _LISTED = ("runs", "objects", "seeds", "controllers")
@@ -112,7 +86,8 @@ def _tuning_table(group: str, per_key: Any, given: Any = None) -> list[Block]:
     if isinstance(given, dict):
         start = flatten(given)
         # The variant's optimizer is its own, not a tuned value: it stays out of the comparison.
-        names = [n for n in names if n != "optimizer" and any(params[k].get(n) != start.get(n) for k in keys)]
+        names = [n for n in names if n.partition(".")[0] != "optimizer"
+                 and any(params[k].get(n) != start.get(n) for k in keys)]
         note = (" (parameters that differ from the protocol's `mpc` table; the others are as there)"
                 if names else " (every parameter as in the protocol's `mpc` table)")
     rows = [[label, *(_value(per_key[k].get(field)) for k in keys)]

@@ -7,9 +7,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from cutlab.eval.report.context import Context
 from cutlab.eval.report.document import Block, Figure, num, slug
 from cutlab.eval.report.figures import critical_figure, potato_figure
-from cutlab.eval.report.sections import Context, label
+from cutlab.eval.report.sections import label
 from cutlab.eval.report.trials import (
     STALL_ADVANCE_M,
     STALL_WINDOW_S,
