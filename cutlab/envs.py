@@ -54,6 +54,18 @@ class CuttingEnv(gym.Env):
         force_penalty, cut_bonus: reward terms (per N above the critical force; on cutting through).
         log_dir: if given, each finished episode is written there as a canonical trial log.
         objects_files: extra object classes (TOML files).
+
+    Example::
+
+        >>> import gymnasium as gym
+        >>> import numpy as np
+        >>> env = gym.make("cutlab/Cutting-v0", object_name="cake")
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape, env.action_space.shape  # [position (m), F_s (N)]; F_r on Y and Z (N)
+        ((6,), (2,))
+        >>> obs, reward, terminated, truncated, info = env.step(np.array([0.0, 4.0]))
+        >>> info["t"], terminated
+        (0.0, False)
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}

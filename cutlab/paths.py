@@ -68,7 +68,7 @@ def is_trial_id(text: str) -> bool:
 
 @dataclass(frozen=True)
 class Home:
-    """The folder layout under ``--home`` (DESIGN.md, Store)."""
+    """The folder layout under ``--home`` (docs/architecture.md, "Documents between the stages")."""
 
     root: Path
 

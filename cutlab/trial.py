@@ -24,9 +24,10 @@ def _text(value: Any) -> str | None:
 
 @dataclass(frozen=True)
 class TrialInfo:
-    """The named parts of a trial's ``cutlab.trial`` metadata record (DESIGN.md), typed, for the
-    stages that read a log's identity. The record itself stays an open JSON document: a real
-    robot's log carries its own provenance, which is kept as recorded. Read leniently: a part that
+    """The named parts of a trial's ``cutlab.trial`` metadata record (docs/architecture.md,
+    "Documents between the stages"), typed, for the stages that read a log's identity. The record
+    itself stays an open JSON document: a real robot's log carries its own provenance, which is kept
+    as recorded. Read leniently: a part that
     is missing, or of another type than the one named here, reads as None (or empty); ingest's
     validation (:mod:`cutlab.ingest.validate`) is what refuses a malformed record.
 

@@ -61,14 +61,14 @@ def preprocess_command(
 def blocks_show(
     ctx: typer.Context,
     ref: Annotated[str, typer.Argument(help="Dataset version NAME or NAME@vK.")],
-    pre: Annotated[str | None, typer.Option(
+    preprocessing: Annotated[str | None, typer.Option(
         "--pre", help="Config hash (prefix) of the preprocessing.")] = None,
 ) -> None:
     """Blocks per split and object, channel statistics and the manifest of a preprocessing."""
     from cutlab.preprocess.stored import describe_blocks
 
     try:
-        view = describe_blocks(Home(state(ctx).home), ref, pre)
+        view = describe_blocks(Home(state(ctx).home), ref, preprocessing)
     except CutlabError as exc:
         fail(ctx, exc)
     folder, manifest, stats, table = view.folder, view.manifest, view.stats, view.blocks

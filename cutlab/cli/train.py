@@ -24,7 +24,7 @@ def train_command(
     stages: Annotated[str, typer.Option("--stages", help="Stages to run, a subset of ae,single,full.")] = (
         "ae,single,full"),
     name: Annotated[str | None, typer.Option("--name", help="Run name (prefix of the run id).")] = None,
-    pre: Annotated[str | None, typer.Option(
+    preprocessing: Annotated[str | None, typer.Option(
         "--pre", help="Config hash (prefix) of the preprocessing.")] = None,
     resume: Annotated[str | None, typer.Option(
         "--resume", help="Continue this run id from its last checkpoints (other options ignored).")] = None,
@@ -53,9 +53,10 @@ def train_command(
     sets_section(ctx, "model", "--config [model]")
     sets_section(ctx, "train", "--config [train]")
     try:
-        req = TrainRequest(dataset=dataset, pre=pre, config=config, stages=parse_stages(stages), name=name,
-                           resume=resume, cv=cv, seeds=parse_seeds(seeds) if seeds is not None else None,
-                           warm_start=warm_start, threads=threads,
+        req = TrainRequest(dataset=dataset, pre=preprocessing, config=config, stages=parse_stages(stages),
+                           name=name, resume=resume, cv=cv,
+                           seeds=parse_seeds(seeds) if seeds is not None else None, warm_start=warm_start,
+                           threads=threads,
                            tracking=tracking_of(tracking_backend, tracking_uri))
         with progress_bars(ctx) as tick:
             outcome = train(home, req, tick)
@@ -200,7 +201,7 @@ def runs_evaluate(
     ctx: typer.Context,
     run: Annotated[str, typer.Argument(help="Run id.")],
     dataset: Annotated[str, typer.Option("--dataset", help="Dataset version NAME@vK.")],
-    pre: Annotated[str | None, typer.Option(
+    preprocessing: Annotated[str | None, typer.Option(
         "--pre", help="Config hash (prefix) of the preprocessing.")] = None,
     split: Annotated[str, typer.Option(
         "--split", help="Split to evaluate on (train, val, test, or all: every block).")] = "test",
@@ -212,7 +213,7 @@ def runs_evaluate(
     from cutlab.model.stored import evaluate_run
 
     try:
-        done = evaluate_run(Home(state(ctx).home), run, dataset, pre, split, horizon, save)
+        done = evaluate_run(Home(state(ctx).home), run, dataset, preprocessing, split, horizon, save)
     except CutlabError as exc:
         fail(ctx, exc)
     ev = done.evaluation

@@ -526,6 +526,18 @@ def read_trial(path: PathLike) -> tuple[TrialRecord, dict[str, bytes]]:
 
     Raises:
         InputError: as :func:`read_log`, or a topic's stamps differ from the wrench stamps.
+
+    Example (``tmp`` a folder)::
+
+        >>> from cutlab.rig.config import RigConfig
+        >>> from cutlab.rig.controllers import FixedTrajectoryController
+        >>> from cutlab.rig.objects import get_object
+        >>> from cutlab.rig.runner import run_trial
+        >>> _ = run_trial(get_object("cake"), FixedTrajectoryController(), 0, RigConfig(time_limit=1.0),
+        ...               log_path=tmp / "cake.mcap")
+        >>> record, attachments = read_trial(tmp / "cake.mcap")
+        >>> record.position.shape, record.metadata["object"], sorted(attachments)
+        ((101, 3), 'cake', ['rig.xml'])
     """
     log = read_log(path)
     t = log.series["wrench"].t_ns

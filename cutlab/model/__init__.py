@@ -1,1 +1,1 @@
-"""The learned block-dynamics model: network, staged training, model package (DESIGN.md, Model)."""
+"""The learned block-dynamics model: network, staged training, model package (docs/mpc.md)."""

@@ -1,4 +1,4 @@
-"""The three training stages (DESIGN.md, "Model and staged training"): autoencoder -> single step ->
+"""The three training stages (the paper's staged training; docs/mpc.md): autoencoder -> single step ->
 full network, and the checkpoint each stage keeps.
 
 Each stage keeps one checkpoint (``stages/<stage>/checkpoint.pt``), written atomically after every

@@ -1,4 +1,4 @@
-"""The MPC controller for the rig's controller interface (DESIGN.md, "MPC").
+"""The MPC controller for the rig's controller interface (docs/mpc.md).
 
 Start-up as in the paper: the data-collection controller (fixed trajectory) runs until the knife is
 in contact (``|F_s|`` above ``contact_force``) and one full block has been measured since; then the
@@ -357,7 +357,20 @@ class MpcController:
 def load_mpc(model_dir: Path | str, config: MpcConfig | None = None,
              startup: FixedTrajectoryConfig | None = None) -> MpcController:
     """The documented way to deploy a trained MPC: a controller on a run's model package folder
-    (``runs/<id>/model``), ready for ``reset(obs, context)`` and then one ``act(obs)`` per control step."""
+    (``runs/<id>/model``), ready for ``reset(obs, context)`` and then one ``act(obs)`` per control step.
+
+    Example (``model_dir`` a run's ``runs/<id>/model``)::
+
+        >>> import numpy as np
+        >>> from cutlab.rig.interface import Observation, TaskContext
+        >>> mpc = load_mpc(model_dir, MpcConfig(samples=64))
+        >>> obs = Observation(t=0.0, position=np.array([0.0, 0.0, 0.03]), force=np.zeros(3),
+        ...                   torque=np.zeros(3))
+        >>> mpc.reset(obs, TaskContext(table_height=0.0, saw_centre_y=0.0, object_top=0.03, control_dt=0.01))
+        >>> action = mpc.act(obs)  # before contact: the start-up controller's command
+        >>> mpc.name, action.cmd_vel.shape, action.reference_force.shape
+        ('mpc', (3,), (3,))
+    """
     from cutlab.model.package import load_model
 
     net, package = load_model(model_dir)

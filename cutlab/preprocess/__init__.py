@@ -1,6 +1,6 @@
 """Block preprocessing: a dataset version -> model-ready blocks under ``datasets/NAME/vK/pre-<hash>/``.
 
-See :func:`cutlab.preprocess.run.preprocess` and DESIGN.md, "Blocks".
+See :func:`cutlab.preprocess.run.preprocess` and docs/architecture.md, "Data flow".
 """
 
 from cutlab.preprocess.run import PreprocessConfig, preprocess

@@ -217,11 +217,11 @@ def find_preprocessing(home: Home, name: str, version: int, pre: str | None = No
         pre = pre.removeprefix(PREFIX)
         found = [p for p in found if p.name[len(PREFIX):].startswith(pre)]
         if len(found) != 1:
-            raise ConfigError("pre", f" = {pre!r}: {'no' if not found else 'several'} "
+            raise ConfigError("preprocessing", f" {pre!r}: {'no' if not found else 'several'} "
                               f"preprocessings of {ref} match")
     if not found:
         raise InputError(f"{ref} has not been preprocessed (run `cutlab preprocess {ref}`)")
     if len(found) > 1:
-        raise ConfigError("pre", f": not chosen: {ref} has {len(found)} preprocessings ("
+        raise ConfigError("preprocessing", f" not chosen: {ref} has {len(found)} preprocessings ("
                           f"{', '.join(p.name[len(PREFIX):] for p in found)}): choose one by its hash")
     return found[0]

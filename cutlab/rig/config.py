@@ -18,7 +18,7 @@ class RobotConfig:
     """The arm seen from its wrist: three velocity-servoed slides and a compliant knife holder."""
 
     # N. A weak collaborative arm: YuMi's payload is 0.5 kg per arm and its wrist forces in the real
-    # runs (../shared/real-cutting) stay under ~15 N; DESIGN.md fixes 20 N.
+    # runs (../shared/real-cutting) stay under ~15 N; the rig takes 20 N (docs/rig.md).
     force_limit: float = 20.0
     # The arm takes velocity commands and, like industrial arms (YuMi's EGM interface), integrates
     # them into a position reference that a stiff joint servo tracks: no steady-state velocity

@@ -29,7 +29,7 @@ RIG_VERSION = "1"
 
 @dataclass(frozen=True)
 class TrialOutcome:
-    """What one trial came to (DESIGN.md's outcome metrics).
+    """What one trial came to (the outcome metrics of docs/evaluation.md).
 
     Attributes:
         object, seed: the class and the instance seed.

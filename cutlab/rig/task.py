@@ -151,7 +151,7 @@ class CuttingTask:
         return outcome
 
     def results(self, physics: RigPhysics) -> dict:
-        """Outcome metrics as in DESIGN.md (cutting rate in mm/s: height cut over the time from
+        """Outcome metrics (docs/evaluation.md; cutting rate in mm/s: height cut over the time from
         first contact; for an incomplete trial, the depth reached over the time in contact). A
         trial ended early as stalled reports what it would have reached by its time limit: the
         same depth over the full time, outcome ``time_limit``; ``stopped_early_s`` says when it

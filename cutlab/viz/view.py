@@ -86,9 +86,10 @@ def view(home: Home, req: ViewRequest, progress: Progress | None = None) -> View
                 raise InputError(f"--sidecar {sidecar}: no such file")
             entry = entry_for(path, sidecar)
             recording = save or Path(tempfile.gettempdir()) / "cutlab-view" / f"{path.stem}.rrd"
-            tell(progress, f"recording {entry.label}", 0, 1)
+            phase = f"recording {entry.label} ({path})"
+            tell(progress, phase, 0, 1)
             write_recording(recording, [entry])
-            tell(progress, f"recording {entry.label}", 1, 1)
+            tell(progress, phase, 1, 1)
         else:
             raise InputError(f"{path}: not a trial log (.mcap) or a Rerun recording (.rrd)")
         pid = None

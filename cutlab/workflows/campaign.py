@@ -167,6 +167,20 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
 
     ``progress(phase, done, total)`` reports each phase (tuning, trials, report). No ``objects``:
     every built-in class.
+
+    Example (``home`` a home with the trained run ``run``)::
+
+        >>> from cutlab.eval.protocol import CampaignConfig
+        >>> from cutlab.parallel import Backend
+        >>> from cutlab.rig.config import RigConfig
+        >>> cfg = CampaignConfig(runs=(run,), objects=("cake",), trials=1, controllers=("baseline",),
+        ...                      tune_baseline=False, backend=Backend(workers=1),
+        ...                      rig=RigConfig(time_limit=2.0))
+        >>> result = run_campaign(cfg, home)
+        >>> result.ran, [(r.object, r.controller, r.trials) for r in result.summary]
+        (1, [('cake', 'baseline', 1)])
+        >>> result.report_html.name, result.recording.name
+        ('report.html', 'campaign.rrd')
     """
     if not cfg.objects:
         from cutlab.rig.objects import builtin_objects

@@ -126,9 +126,9 @@ def test_cli_eval_errors_and_json(tmp_path):
 
 
 def test_a_row_of_another_controller_is_not_done(tmp_path):
-    from cutlab.eval.protocol import _row_done
     from cutlab.eval.specs import ControllerSpec
     from cutlab.rig.controllers import FixedTrajectoryConfig
+    from cutlab.workflows.campaign import _row_done
 
     tuned = ControllerSpec.baseline(FixedTrajectoryConfig(k_a=0.008))
     retuned = ControllerSpec.baseline(FixedTrajectoryConfig(k_a=0.004))

@@ -296,7 +296,7 @@ def test_protocol_and_tuning_tables_and_model_quality(tmp_path):
     protocol = {r[0]: r[1] for r in _table(md, "settings")[1:]}
     assert set(protocol) == {"`campaign`", "`mpc`", "`rig`", "`rig.robot`", "`rig.knife`", "`rig.sensor`",
                              "`tuning`"}
-    for key in ("samples", "weights.c_cut", "mppi_iterations", "carry_hidden"):  # nothing cut off
+    for key in ("samples", "weights.c_cut", "optimizer.saw_fraction", "carry_hidden"):  # nothing cut off
         assert f"`{key}` " in protocol["`mpc`"]
     assert "`model_manifests` abababababab," not in protocol["`campaign`"]  # a sha256 by its prefix
     assert "`model_manifests` abababababab" in protocol["`campaign`"]

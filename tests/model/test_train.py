@@ -401,19 +401,21 @@ def test_training_runs_on_the_chosen_thread_count_and_restores_it(home: Home, th
 
 
 def test_replicas_train_one_run_per_seed_and_are_found_again(home: Home):
-    from cutlab.model.replicas import parse_seeds, train_replicas
+    from cutlab.cli.train import parse_seeds
     from cutlab.model.stages import RunConfig
+    from cutlab.workflows.train import train_replicas
 
     folder = home.root / "datasets" / "syn" / "v1" / "pre-000000000000"
     mcfg, tcfg = load_config(None, 4, {**FAST, "ae_epochs": 1, "single_epochs": 1, "full_epochs": 1})
-    docs = train_replicas(home, folder, RunConfig(mcfg, tcfg), STAGES, "rep", (0, 3))
+    folders = train_replicas(home, folder, RunConfig(mcfg, tcfg), STAGES, "rep", (0, 3))
+    docs = [runs_mod.RunDoc.load(d) for d in folders]
     assert [d.seed for d in docs] == [0, 3] and all(d.status == "done" for d in docs)
     assert all(d.run_id.startswith(f"rep-s{s}-") for d, s in zip(docs, (0, 3), strict=True))
     w0 = load_torch(home.runs / docs[0].run_id / "model" / "weights.pt", "weights")
     w3 = load_torch(home.runs / docs[1].run_id / "model" / "weights.pt", "weights")
     assert any(not torch.equal(w0[k], w3[k]) for k in w0)  # the seed reaches the weights
     again = train_replicas(home, folder, RunConfig(mcfg, tcfg), STAGES, "rep", (3, 0))
-    assert [d.run_id for d in again] == [docs[1].run_id, docs[0].run_id]  # found, not retrained
+    assert [d.name for d in again] == [docs[1].run_id, docs[0].run_id]  # found, not retrained
     assert parse_seeds("2, 0,2") == (2, 0)
     for bad in ("", "a", "-1"):
         with pytest.raises(InputError, match=r"train\.seeds"):

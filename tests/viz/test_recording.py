@@ -18,6 +18,7 @@ from cutlab.cli import view
 from cutlab.errors import InputError
 from cutlab.logs.trial_mcap import write_log
 from cutlab.trial import Series, TrialRecord, record_to_log
+from cutlab.viz import view as viz_view
 from cutlab.viz.recording import TIMELINE, TrialEntry, entry_for, verify_recording, write_recording
 
 N = 400  # samples at 100 Hz
@@ -258,7 +259,7 @@ def test_view_bad_inputs_exit_2_naming_the_file(tmp_path, monkeypatch):
 def test_view_without_display_suggests_save(trials, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(view.sys, "platform", "linux")
+    monkeypatch.setattr(viz_view.sys, "platform", "linux")
     res = runner.invoke(cli(), ["view", str(trials[1][0])])
     assert res.exit_code == 2 and "--save" in res.stderr
 
@@ -273,8 +274,8 @@ def test_view_spawns_the_viewer_on_the_recording(trials, monkeypatch, tmp_path):
             launched.append(args)
 
     monkeypatch.setenv("DISPLAY", ":99")
-    monkeypatch.setattr(view.subprocess, "Popen", FakePopen)
-    monkeypatch.setattr(view.tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(viz_view.subprocess, "Popen", FakePopen)
+    monkeypatch.setattr(viz_view.tempfile, "tempdir", str(tmp_path))
     res = runner.invoke(cli(), ["--json", "view", str(trials[2][0])])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
