@@ -58,7 +58,8 @@ class CampaignConfig:
             the same classes.
         objects: object classes to evaluate.
         trials: evaluation seeds per class (the same for every controller).
-        controllers: "mpc" (the paper's shooting), "mpc-cem", "mpc-mppi", "baseline".
+        controllers: "baseline" and the MPC variants (:data:`cutlab.eval.specs.MPC_VARIANTS`: "mpc",
+            the paper's shooting, and ``mpc-<optimizer>`` per registered optimizer).
         name: campaign name (the id's prefix).
         backend: where the trials run (a local process pool by default; Ray).
         tuning: the tuning protocol of both the baseline and the MPC.

@@ -35,7 +35,7 @@ class ControllerSpec:
     """One controller of a campaign.
 
     Attributes:
-        name: "baseline" or an MPC variant ("mpc", "mpc-cem", "mpc-mppi").
+        name: "baseline" or an MPC variant (:data:`MPC_VARIANTS`).
         config: the fixed-trajectory parameters (baseline) or the MPC configuration.
         model_dir: the model package folder (MPC only).
     """
