@@ -23,7 +23,7 @@ def _bad_values(key: str) -> list[str]:
 
 RIG_CASES = [(key, value) for key in RIG_RANGES for value in _bad_values(key)]
 MPC_CASES = [("samples", "1"), ("samples", '"abc"'), ("force_bound", "-1"), ("k_a", "nan"),
-             ("saw_candidates", "1.5"), ("takeover_depth", "-0.001"), ("escape_period", "0"),
+             ("saw_candidates", "1.5"), ("touch_force", "-0.1"), ("escape_period", "0"),
              ("horizon_blocks", "-2"), ("optimizer", '"magic"'), ("stall_window", "inf"), ("bogus", "1"),
              ("optimizer.saw_fraction", "1.5"), ("optimizer.iterations", "4"), ("optimizer.name", '"magic"')]
 RANGE_CASES = [("k_a", "0"), ("k_a", '"0.01:0.001"'), ("kp", "[1]"), ("stepped_fraction", "2"),

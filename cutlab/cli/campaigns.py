@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -71,10 +71,35 @@ def campaigns_show(ctx: typer.Context, campaign: Annotated[str, typer.Argument(
         for where, params in shown.items():
             lines.append(f"{key} ({where}): " + ", ".join(f"{k}={v}" for k, v in flatten(params).items()))
     lines += rate_table_lines(view.summary, view.faster)
+    lines += claim_lines(view.primary, view.claims)
     for label, path in (("report", view.report_html), ("", view.report_md), ("rerun", view.recording)):
         if path is not None:
             lines.append(f"{(label + ':').ljust(8) if label else ' ' * 8}{path}")
     emit(ctx, view, "\n".join(lines))
+
+
+def claim_lines(primary: str | None, claims: Any) -> list[str]:
+    """The claim table as text: per class the primary's rate (counted trials) and its paired
+    difference to each control, mean [95% CI] (* where the CI excludes zero)."""
+    if not claims:
+        return []
+    controls = list(dict.fromkeys(c for r in claims for c in r.differences))
+    lines = [f"claims ({primary} minus each control, mm/s, paired by seed; counted: trials the MPC did "
+             ">= 80 % of the cut of):",
+             f"{'object':<12} {primary + ' (counted)':<18} " + " ".join(f"{'- ' + c:<24}" for c in controls)]
+    for r in claims:
+        cells = []
+        for c in controls:
+            d = r.differences.get(c)
+            if d is None or not d.n:
+                cells.append(f"{'-':<24}")
+                continue
+            ci = f"[{d.ci_low:+.2f}, {d.ci_high:+.2f}]" if d.n > 1 else "[-]"
+            star = "*" if d.n > 1 and d.ci_excludes_zero else " "
+            cells.append(f"{d.mean_diff:+7.2f} {ci}{star}".ljust(24))
+        lines.append(f"{r.object:<12} {r.primary.rate_mean:7.2f} ({r.counted}/{r.trials})".ljust(31) + " "
+                     + " ".join(cells))
+    return lines
 
 
 def compact_seeds(seeds: tuple[int, ...]) -> str:

@@ -38,8 +38,13 @@ def eval_command(
     objects: Annotated[str, typer.Option("--objects", help="Comma-separated classes, or 'all'.")] = "all",
     trials: Annotated[int, typer.Option("--trials", help="Evaluation seeds per class.")] = 5,
     controllers: Annotated[str, typer.Option(
-        "--controllers", help="Comma-separated: mpc (the paper's shooting), mpc-cem, mpc-mppi, baseline.")
-    ] = "mpc,baseline",
+        "--controllers", help="Comma-separated: mpc (the paper's shooting), mpc-cem, mpc-mppi (other "
+        "optimizers), its controls mpc-cv, mpc-zero (model-free predictors), push (model-free, the same "
+        "force bound), baseline and baseline-bounded (the tuned fixed trajectory, unbounded and held to "
+        "the MPC's bound).")] = "mpc,mpc-cv,mpc-zero,push,baseline,baseline-bounded",
+    seed_base: Annotated[int, typer.Option(
+        "--seed-base", help="The first evaluation seed (10000; tuning uses 20000 on; 70000 on were never "
+        "used for a design choice).")] = 10_000,
     name: Annotated[str, typer.Option("--name", help="Campaign name (the id's prefix).")] = "eval",
     workers: WorkersOption = 0,
     backend: BackendOption = "process",
@@ -48,15 +53,19 @@ def eval_command(
         "--tuning-candidates", help="Candidates of each tuning search.")] = 32,
     tuning_seeds: Annotated[int, typer.Option("--tuning-seeds", help="Tuning seeds per class.")] = 3,
     tuning_method: Annotated[str, typer.Option(
-        "--tuning-method", help="random (every candidate on every seed) or halving (successive halving).")
-    ] = "random",
+        "--tuning-method", help="random (every candidate on every seed), halving (successive halving) or "
+        "tpe (optuna's TPE, rounds until the best stops improving).")] = "random",
     tuning_eta: Annotated[int, typer.Option(
         "--tuning-eta", help="Halving: the best 1/ETA go on to ETA times the seeds.")] = 3,
+    tuning_batch: Annotated[int, typer.Option(
+        "--tuning-batch", help="TPE: candidates proposed per round (run in parallel).")] = 8,
+    tuning_plateau: Annotated[float, typer.Option(
+        "--tuning-plateau", help="TPE: stop once the best improved by less than this share over the last "
+        "quarter of the candidates.")] = 0.02,
+    tuning_min_candidates: Annotated[int, typer.Option(
+        "--tuning-min-candidates", help="TPE: candidates before a plateau may stop the search.")] = 16,
     no_tune_mpc: Annotated[bool, typer.Option(
         "--no-tune-mpc", help="Use the MPC table as given (no K_a / weight search).")] = False,
-    baseline_force_bound: Annotated[float, typer.Option(
-        "--baseline-force-bound", help="Hold the baseline's |F_r| on Y and Z to this bound (N), as the "
-        "MPC's (e.g. 8; 0: unbounded).", min=0)] = 0.0,
     no_tune_baseline: Annotated[bool, typer.Option(
         "--no-tune-baseline", help="Evaluate the data-collection default instead of a tuned baseline.")
     ] = False,
@@ -89,11 +98,12 @@ def eval_command(
             name=name,
             backend=backend_of(backend, workers, address),
             tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds, method=tuning_method,
-                                eta=tuning_eta),
+                                eta=tuning_eta, batch=tuning_batch, plateau=tuning_plateau,
+                                min_candidates=tuning_min_candidates),
             mpc=_mpc_config(ctx, mpc_config, parse_params(ctx, mpc, "--mpc", "mpc")),
             tune_mpc=not no_tune_mpc,
             tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(ctx, param)), objects_files=files,
-            baseline_force_bound=baseline_force_bound)
+            seed_base=seed_base)
         with progress_bars(ctx) as tick:
             outcome = evaluate_campaign(cfg, home, tick, tracking)
     except CutlabError as exc:

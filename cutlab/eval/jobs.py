@@ -68,21 +68,39 @@ class MpcStepStats:
         return {f"mpc_{f.name}": getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
+def controlled_depth_fraction(ctrl: Any, cut_depth: np.ndarray) -> float:
+    """The share of a trial's cut depth done under a planner's control (the MPC's, the push's): the
+    depth cut from the step it took over on over the final depth; 0 if it never took over, NaN for a
+    controller without a start-up (it is in control throughout) or a trial that cut nothing.
+
+    Args:
+        ctrl: the trial's controller (its ``control_index``, the step it took over at).
+        cut_depth: the crack depth per control step (m), the trial's ``/cutlab/sim/cut_depth``.
+    """
+    if not hasattr(ctrl, "control_index") or not len(cut_depth) or cut_depth[-1] <= 0:
+        return math.nan
+    k = ctrl.control_index
+    if k is None:
+        return 0.0
+    return float((cut_depth[-1] - cut_depth[min(k, len(cut_depth) - 1)]) / cut_depth[-1])
+
+
 @dataclass(frozen=True)
 class JobRow:
-    """A finished trial job: the caller's key, the controller's name, the trial's outcome and the
-    MPC's step statistics."""
+    """A finished trial job: the caller's key, the controller's name, the trial's outcome, the
+    MPC's step statistics and the share of the cut done under the planner's control."""
 
     key: str
     controller: str
     outcome: TrialOutcome
     mpc: MpcStepStats
+    controlled_depth_fraction: float = math.nan
 
     def record(self) -> dict[str, Any]:
         """The row as JSON data, as results.parquet and the tuning journal hold it: ``key``,
-        ``controller``, the outcome's fields, the MPC's statistics."""
+        ``controller``, the outcome's fields, the MPC's statistics, ``controlled_depth_fraction``."""
         return {"key": self.key, "controller": self.controller, **self.outcome.to_dict(),
-                **self.mpc.to_dict()}
+                **self.mpc.to_dict(), "controlled_depth_fraction": self.controlled_depth_fraction}
 
 
 @dataclass(frozen=True)
@@ -129,7 +147,8 @@ def run_job(job: TrialJob, context: JobContext | None = None) -> JobOutput:
     obj = (context.classes[(job.object, job.objects_files)] if context is not None
            else get_object(job.object, job.objects_files))
     res = run_trial(obj, ctrl, job.seed, job.rig)
-    row = JobRow(job.key, job.controller.name, res.outcome, MpcStepStats.of(ctrl))
+    row = JobRow(job.key, job.controller.name, res.outcome, MpcStepStats.of(ctrl),
+                 controlled_depth_fraction(ctrl, res.record.sim["cut_depth"]))
     if job.log_path is None:
         return JobOutput(row)
     sidecar = None

@@ -20,7 +20,7 @@ import pandas as pd
 
 from cutlab.config import ConfigError, digest
 from cutlab.documents import Document
-from cutlab.eval.specs import BASELINE, MPC_VARIANTS, check_mpc_base
+from cutlab.eval.specs import BASELINE, BASELINE_BOUNDED, LEARNED, MPC_VARIANTS, check_mpc_base
 from cutlab.eval.tuning import (
     TuningConfig,
     TuningSummary,
@@ -33,8 +33,11 @@ from cutlab.paths import Home, check_name
 from cutlab.preprocess.manifest import Manifest
 from cutlab.rig.config import RigConfig
 
-#: Evaluation instance seeds: 10 000, 10 001, ... (tuning seeds start at 20 000).
+#: Evaluation instance seeds by default: 10 000, 10 001, ... (tuning seeds start at 20 000; seeds from
+#: 70 000 were never used for a design choice, docs/evaluation.md).
 EVAL_SEED_BASE = 10_000
+#: The controllers of a campaign by default: the paper's MPC and every control of it.
+DEFAULT_CONTROLLERS = ("mpc", "mpc-cv", "mpc-zero", "push", BASELINE, BASELINE_BOUNDED)
 #: Layout of campaign.json and of the protocol its id hashes.
 CAMPAIGN_FORMAT = 3
 RESULT_COLUMNS = (
@@ -42,7 +45,7 @@ RESULT_COLUMNS = (
     "cut_depth_mm", "object_height_mm", "peak_force_n", "critical_time_s", "protective_stops",
     "contact_time_s", "mpc_latency_p50_ms", "mpc_latency_p99_ms", "mpc_steps", "mpc_fallbacks", "mpc_stalls",
     "mpc_escapes", "seen", "trial_file", "sim_time_s", "wall_time_s", "stopped_early_s", "depth_fraction",
-    "time_to_90_s", "reference_force_p95_n", "run_id")
+    "time_to_90_s", "reference_force_p95_n", "run_id", "controlled_depth_fraction")
 RESULTS = "results.parquet"
 RECORDING = "campaign.rrd"
 TRIALS = "trials"
@@ -58,24 +61,24 @@ class CampaignConfig:
             the same classes.
         objects: object classes to evaluate.
         trials: evaluation seeds per class (the same for every controller).
-        controllers: "baseline" and the MPC variants (:data:`cutlab.eval.specs.MPC_VARIANTS`: "mpc",
-            the paper's shooting, and ``mpc-<optimizer>`` per registered optimizer).
+        controllers: of :data:`cutlab.eval.specs.KNOWN` (the MPC variants, the push, the baseline and
+            the bounded baseline).
         name: campaign name (the id's prefix).
         backend: where the trials run (a local process pool by default; Ray).
-        tuning: the tuning protocol of both the baseline and the MPC.
-        mpc: the MPC's configuration before tuning (its optimizer is each variant's).
-        tune_mpc: tune ``K_a`` and the cost weights (else use ``mpc`` as given).
-        tune_baseline: tune the baseline per class (else the data-collection default).
-        baseline_force_bound: N, hold the baseline's |F_r| on Y and Z to this bound, as the MPC's
-            (0: unbounded, the default; the MPC's is ``mpc.force_bound``).
+        tuning: the tuning protocol of every controller.
+        mpc: the MPC's configuration before tuning (its optimizer and predictor are each variant's;
+            its force bound is the push's and the bounded baseline's too).
+        tune_mpc: tune the MPC variants' ``K_a`` and cost weights, and the push (else as given).
+        tune_baseline: tune the baselines per class (else the data-collection default).
         rig: the rig every trial runs on.
         objects_files: extra object classes (TOML files).
+        seed_base: the first evaluation seed (part of the protocol: the campaign id hashes the seeds).
     """
 
     runs: tuple[str, ...]
     objects: tuple[str, ...]
     trials: int = 5
-    controllers: tuple[str, ...] = ("mpc", BASELINE)
+    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
     name: str = "eval"
     backend: Backend = field(default_factory=Backend)
     tuning: TuningConfig = field(default_factory=TuningConfig)
@@ -84,33 +87,37 @@ class CampaignConfig:
     tune_baseline: bool = True
     rig: RigConfig = field(default_factory=RigConfig)
     objects_files: tuple[str, ...] = ()
-    baseline_force_bound: float = 0.0
+    seed_base: int = EVAL_SEED_BASE
 
     def seeds(self) -> list[int]:
-        return [EVAL_SEED_BASE + i for i in range(self.trials)]
+        return [self.seed_base + i for i in range(self.trials)]
 
     def units(self) -> list[Unit]:
-        """What runs on every seed: the baseline once, each MPC variant once per run."""
+        """What runs on every seed: each MPC variant with the learned model once per run, every other
+        controller once (a model-free MPC variant with the first run's package: its block size and
+        rate, not its weights)."""
         out = []
         for c in self.controllers:
-            if c not in MPC_VARIANTS:
-                out.append(Unit(c, c, None))
-            elif len(self.runs) == 1:
-                out.append(Unit(c, c, 0))
+            if c in LEARNED and len(self.runs) > 1:
+                out += [Unit(f"{c}-r{i}", c, i, i) for i in range(len(self.runs))]
+            elif c in LEARNED:
+                out.append(Unit(c, c, 0, 0))
             else:
-                out += [Unit(f"{c}-r{i}", c, i) for i in range(len(self.runs))]
+                out.append(Unit(c, c, None, 0 if c in MPC_VARIANTS else None))
         return out
 
 
 @dataclass(frozen=True)
 class Unit:
     """A controller with its model: ``key`` names its trials (``<object>-<key>-s<seed>``; the
-    variant's name alone with one run), ``run`` indexes :attr:`CampaignConfig.runs` (None: the
-    baseline, which has no model)."""
+    variant's name alone with one run), ``run`` indexes :attr:`CampaignConfig.runs` the trials belong
+    to (None: a controller without a learned model), ``model`` the run whose package it reads (a
+    model-free MPC variant reads the first run's block size and rate)."""
 
     key: str
     controller: str
     run: int | None
+    model: int | None = None
 
 
 @dataclass(frozen=True)
@@ -128,17 +135,24 @@ class Protocol:
     mpc: MpcConfig
     rig: RigConfig
     objects_files: tuple[str, ...]
-    baseline_force_bound: float = 0.0
     format: int = CAMPAIGN_FORMAT
+
+    @classmethod
+    def upgrade_table(cls, doc: dict[str, Any]) -> dict[str, Any]:
+        """A protocol of the layout before the bounded baseline was a controller of its own: its
+        ``baseline_force_bound`` (the baseline's bound then) dropped."""
+        return {k: v for k, v in doc.items() if k != "baseline_force_bound"}
 
 
 @dataclass(frozen=True)
 class CampaignTuning:
-    """The tuning outcomes of a campaign: the baseline per class, the MPC per variant (per variant
-    and run, keyed by the unit's key, with several runs)."""
+    """The tuning outcomes of a campaign: the baseline and the bounded baseline per class, the MPC
+    per variant (per variant and run, keyed by the unit's key, with several runs), the push."""
 
     baseline: dict[str, TuningSummary] = field(default_factory=dict)
     mpc: dict[str, TuningSummary] = field(default_factory=dict)
+    bounded: dict[str, TuningSummary] = field(default_factory=dict)
+    push: dict[str, TuningSummary] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -208,6 +222,13 @@ def check_campaign(cfg: CampaignConfig, home: Home) -> list[Path]:
         raise ConfigError("campaign.controllers", ": name at least one controller")
     for name in cfg.objects:
         get_object(name, cfg.objects_files)
+    if cfg.seed_base < 0:
+        raise ConfigError("campaign.seed_base", f" = {cfg.seed_base}: must not be negative")
+    clash = sorted(set(cfg.seeds()) & set(cfg.tuning.seed_list()))
+    if clash:
+        raise ConfigError("campaign.seed_base", f" = {cfg.seed_base}: the evaluation seeds "
+                          f"{cfg.seeds()[0]}..{cfg.seeds()[-1]} overlap the tuning seeds ({clash[0]}, ...): "
+                          "a controller would be evaluated on the instances it was tuned on")
     check_mpc_base(cfg.mpc.validate(), cfg.controllers)
     return [run_dir_of(home, r) for r in cfg.runs]
 
@@ -222,7 +243,7 @@ def protocol(cfg: CampaignConfig, runs: list[RunDoc]) -> Protocol:
                     objects=cfg.objects,
                     seeds=tuple(cfg.seeds()), controllers=cfg.controllers, tuning=cfg.tuning,
                     tune_baseline=cfg.tune_baseline, tune_mpc=cfg.tune_mpc, mpc=cfg.mpc, rig=cfg.rig,
-                    objects_files=cfg.objects_files, baseline_force_bound=cfg.baseline_force_bound)
+                    objects_files=cfg.objects_files)
 
 
 def campaign_id(cfg: CampaignConfig, proto: Protocol) -> str:

@@ -1,10 +1,21 @@
 """Controller specs of an evaluation: what a worker process needs to build a controller.
 
-A spec is typed data (picklable): the baseline is a fixed-trajectory controller with its
-:class:`~cutlab.rig.controllers.FixedTrajectoryConfig`; an MPC variant is a model folder and its
-:class:`~cutlab.mpc.controller.MpcConfig`, whose optimizer the variant's name fixes. Workers load a
-model once per process and keep it; workers on other machines get the package as bytes
-(:func:`ship_models`, :func:`install_models`).
+A spec is typed data (picklable): the baseline and the bounded baseline are fixed-trajectory
+controllers with their :class:`~cutlab.rig.controllers.FixedTrajectoryConfig`; the push its
+:class:`~cutlab.rig.push.PushConfig`; an MPC variant a model folder and its
+:class:`~cutlab.mpc.controller.MpcConfig`, whose optimizer and predictor the variant's name fixes.
+Workers load a model once per process and keep it; workers on other machines get the package as
+bytes (:func:`ship_models`, :func:`install_models`).
+
+The controllers a campaign knows (docs/evaluation.md, "Controls"):
+
+* ``mpc`` (the paper's shooting) and ``mpc-<optimizer>`` per registered optimizer, with the run's
+  learned model;
+* ``mpc-cv`` and ``mpc-zero``: the paper's MPC with a constant-velocity and a zero-motion predictor
+  (:mod:`cutlab.mpc.model_free`): what the learned model adds is ``mpc`` minus ``mpc-cv``;
+* ``push``: pressing at the MPC's force bound and sawing, no planning (:mod:`cutlab.rig.push`);
+* ``baseline``: the tuned fixed-trajectory controller, and ``baseline-bounded``, the same held to the
+  MPC's force bound.
 """
 
 from __future__ import annotations
@@ -19,12 +30,22 @@ from cutlab.errors import InputError
 from cutlab.mpc.controller import MpcConfig
 from cutlab.mpc.optimizers import ShootingConfig, controller_name, optimizer_config, optimizer_names
 from cutlab.rig.controllers import FixedTrajectoryConfig
+from cutlab.rig.push import PushConfig
 
-#: Controller names a campaign knows and the MPC optimizer each stands for (one per registered
-#: optimizer, :mod:`cutlab.mpc.optimizers`).
-MPC_VARIANTS = {controller_name(name): name for name in optimizer_names()}
-BASELINE = "baseline"
-KNOWN = (*MPC_VARIANTS, BASELINE)
+#: The MPC controllers a campaign knows: name -> (optimizer, predictor). One per registered optimizer
+#: (:mod:`cutlab.mpc.optimizers`) with the learned model, and the paper's MPC with each model-free
+#: predictor.
+MPC_VARIANTS: dict[str, tuple[str, str]] = {
+    **{controller_name(name): (name, "model") for name in optimizer_names()},
+    "mpc-cv": ("shooting", "constant_velocity"), "mpc-zero": ("shooting", "zero_motion")}
+#: The MPC variants that plan with a run's learned model (one unit per run in a campaign).
+LEARNED = tuple(n for n, (_, predictor) in MPC_VARIANTS.items() if predictor == "model")
+BASELINE, BASELINE_BOUNDED, PUSH = "baseline", "baseline-bounded", "push"
+#: The fixed-trajectory controllers (tuned per class).
+FIXED = (BASELINE, BASELINE_BOUNDED)
+KNOWN = (*MPC_VARIANTS, PUSH, *FIXED)
+#: A controller's configuration.
+ControllerConfig = FixedTrajectoryConfig | PushConfig | MpcConfig
 
 _MODELS: dict[str, Any] = {}  # model folder -> (network, package), loaded once per process
 _SHIPPED: dict[str, str] = {}  # model folder -> the sha256 of the bytes it was installed from
@@ -35,13 +56,14 @@ class ControllerSpec:
     """One controller of a campaign.
 
     Attributes:
-        name: "baseline" or an MPC variant (:data:`MPC_VARIANTS`).
-        config: the fixed-trajectory parameters (baseline) or the MPC configuration.
-        model_dir: the model package folder (MPC only).
+        name: one of :data:`KNOWN`.
+        config: the fixed-trajectory parameters (baseline, bounded baseline), the push's, or the MPC
+            configuration.
+        model_dir: the model package folder (MPC variants only).
     """
 
     name: str
-    config: FixedTrajectoryConfig | MpcConfig
+    config: ControllerConfig
     model_dir: str | None = None
 
     @classmethod
@@ -50,13 +72,24 @@ class ControllerSpec:
 
     @classmethod
     def mpc(cls, name: str, config: MpcConfig, model_dir: str) -> ControllerSpec:
-        """An MPC variant: its optimizer is the one ``name`` stands for, with ``config``'s settings
-        when ``config`` names that optimizer, else that optimizer's defaults."""
+        """An MPC variant: its optimizer and predictor are the ones ``name`` stands for, the
+        optimizer with ``config``'s settings when ``config`` names that optimizer, else its defaults."""
         if name not in MPC_VARIANTS:
             raise InputError(f"controller {name!r}: not an MPC variant ({', '.join(MPC_VARIANTS)})")
-        wanted = MPC_VARIANTS[name]
+        wanted, predictor = MPC_VARIANTS[name]
         optimizer = config.optimizer if config.optimizer.name == wanted else optimizer_config(wanted)
-        return cls(name, dataclasses.replace(config, optimizer=optimizer), model_dir)
+        return cls(name, dataclasses.replace(config, optimizer=optimizer, predictor=predictor), model_dir)
+
+    @classmethod
+    def of(cls, name: str, config: ControllerConfig, model_dir: str | None = None) -> ControllerSpec:
+        """The spec of controller ``name`` with ``config`` (an MPC variant: :meth:`mpc`)."""
+        if name in MPC_VARIANTS:
+            if not isinstance(config, MpcConfig) or model_dir is None:
+                raise InputError(f"controller {name!r}: an MPC variant needs an MPC table and a model")
+            return cls.mpc(name, config, model_dir)
+        if name not in KNOWN:
+            raise InputError(f"controller {name!r}: not one of {', '.join(KNOWN)}")
+        return cls(name, config)
 
     def params(self) -> dict[str, Any]:
         """The configuration as a table (for documents and reports)."""
@@ -68,13 +101,18 @@ class ControllerSpec:
 
 
 def check_mpc_base(config: MpcConfig, controllers: tuple[str, ...]) -> MpcConfig:
-    """A campaign's MPC table before each variant picks its optimizer: the controller names choose
-    the optimizers, so an optimizer the table names (for its settings) must be one of theirs."""
-    wanted = controller_name(config.optimizer.name)
-    if config.optimizer != ShootingConfig() and wanted not in controllers:
+    """A campaign's MPC table before each variant picks its optimizer and predictor: the controller
+    names choose them, so an optimizer the table names (for its settings) must be one of theirs, and
+    the predictor is not the table's to choose."""
+    if config.predictor != "model":
+        raise ConfigError("mpc.predictor", f" = {config.predictor!r}: a campaign's predictors are its "
+                          "controllers (mpc-cv: constant_velocity, mpc-zero: zero_motion)")
+    users = [c for c, (optimizer, _) in MPC_VARIANTS.items() if optimizer == config.optimizer.name]
+    if config.optimizer != ShootingConfig() and not set(users) & set(controllers):
         raise ConfigError("mpc.optimizer", f" = {config.optimizer.name!r}: its settings are for the "
-                          f"{wanted} controller, which the campaign does not run (a campaign's optimizers "
-                          f"are its controllers: {', '.join(f'{c}: {o}' for c, o in MPC_VARIANTS.items())})")
+                          f"{' and '.join(users)} controller, which the campaign does not run (a campaign's "
+                          "optimizers are its controllers: "
+                          f"{', '.join(f'{c}: {o}' for c, (o, _) in MPC_VARIANTS.items())})")
     return config
 
 
@@ -152,12 +190,15 @@ def install_models(models: dict[str, ShippedModel]) -> None:
 def build(spec: ControllerSpec) -> Any:
     """The controller of a spec (a fresh instance: controllers keep per-trial state)."""
     from cutlab.rig.controllers import FixedTrajectoryController
+    from cutlab.rig.push import PushController
 
-    if spec.name == BASELINE and isinstance(spec.config, FixedTrajectoryConfig):
+    if spec.name in FIXED and isinstance(spec.config, FixedTrajectoryConfig):
         return FixedTrajectoryController(spec.config)
+    if spec.name == PUSH and isinstance(spec.config, PushConfig):
+        return PushController(spec.config)
     from cutlab.mpc.controller import MpcController
 
     if spec.name not in MPC_VARIANTS or spec.model_dir is None or not isinstance(spec.config, MpcConfig):
-        raise InputError(f"controller {spec.name!r}: not a known controller with a model")
+        raise InputError(f"controller {spec.name!r}: not a known controller (with its model)")
     net, package = _model(spec.model_dir)
     return MpcController(net, package, spec.config, name=spec.name)

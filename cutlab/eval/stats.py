@@ -8,6 +8,7 @@ signed-rank test (both are valid for the handful of trials per class that a camp
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -138,7 +139,8 @@ def nested_paired_difference(a: pd.DataFrame, b: pd.Series, *, n_boot: int = 100
                              higher_is_better: bool = True) -> PairedComparison:
     """``a`` over several models against ``b``, paired by trial seed: the differences
     ``d[r, s] = a[r, s] - b[s]`` over model runs ``r`` (rows of ``a``) and the seeds ``s``
-    (columns of ``a``, the index of ``b``) that every run and ``b`` have, all finite.
+    (columns of ``a``, the index of ``b``), every finite one (a cell left NaN, e.g. a trial left out
+    of a claim, is left out; a seed or run with none is dropped).
 
     The mean is that of every ``d``; the interval a two-level percentile bootstrap (resample the
     runs, then, independently, the seeds: both are samples, of trainings and of object instances);
@@ -151,25 +153,32 @@ def nested_paired_difference(a: pd.DataFrame, b: pd.Series, *, n_boot: int = 100
         raise InputError(f"nested_paired_difference: confidence must be in (0, 1), got {confidence}")
     seeds = [s for s in a.columns if s in b.index]
     d = a[seeds].to_numpy(dtype=np.float64) - b[seeds].to_numpy(dtype=np.float64)[None, :]
-    d = d[:, np.all(np.isfinite(d), axis=0)]
+    d[~np.isfinite(d)] = np.nan
+    d = d[:, ~np.all(np.isnan(d), axis=0)]
+    d = d[~np.all(np.isnan(d), axis=1)]
     runs, n = d.shape
     if d.size == 0:
         return PairedComparison(0, math.nan, math.nan, math.nan, math.nan, math.nan, None)
     if runs == 1:
-        return paired_difference(d[0], np.zeros(n), n_boot=n_boot, confidence=confidence, seed=seed,
+        row = d[0][np.isfinite(d[0])]
+        return paired_difference(row, np.zeros(row.size), n_boot=n_boot, confidence=confidence, seed=seed,
                                  labels=labels, higher_is_better=higher_is_better)
-    mean = float(d.mean())
+    mean = float(np.nanmean(d))
+    pairs = int(np.isfinite(d).sum())
     if n == 1:
-        return PairedComparison(runs, mean, math.nan, math.nan, math.nan, math.nan,
+        return PairedComparison(pairs, mean, math.nan, math.nan, math.nan, math.nan,
                                 _better(mean, labels, higher_is_better))
     rng = np.random.default_rng(seed)
     ri = rng.integers(0, runs, size=(n_boot, runs))
     si = rng.integers(0, n, size=(n_boot, n))
-    boot = (d - mean)[ri[:, :, None], si[:, None, :]].mean(axis=(1, 2))
+    cells = (d - mean)[ri[:, :, None], si[:, None, :]]
+    with warnings.catch_warnings():  # a resample of only left-out cells has no mean (NaN, skipped)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        boot = np.nanmean(cells, axis=(1, 2)) if np.isnan(d).any() else cells.mean(axis=(1, 2))
     alpha = 1.0 - confidence
-    lo, hi = np.quantile(boot, [alpha / 2.0, 1.0 - alpha / 2.0])
-    stat, p = _wilcoxon(d.mean(axis=0))
-    return PairedComparison(d.size, mean, mean + float(lo), mean + float(hi), stat, p,
+    lo, hi = np.nanquantile(boot, [alpha / 2.0, 1.0 - alpha / 2.0])
+    stat, p = _wilcoxon(np.nanmean(d, axis=0))
+    return PairedComparison(pairs, mean, mean + float(lo), mean + float(hi), stat, p,
                             _better(mean, labels, higher_is_better))
 
 

@@ -21,9 +21,10 @@ import pyarrow.parquet as pq
 
 from cutlab.config import differing, flatten, to_table
 from cutlab.errors import InputError
+from cutlab.eval.claims import CONTROLS, ClaimRow, claim_table
 from cutlab.eval.protocol import RECORDING, RESULTS, TRIALS, CampaignDoc, SummaryRow, summary_table
 from cutlab.eval.report.write import REPORT_HTML, REPORT_MD
-from cutlab.eval.specs import BASELINE, MPC_VARIANTS
+from cutlab.eval.specs import BASELINE, LEARNED, MPC_VARIANTS
 from cutlab.eval.stats import PairedComparison, controller_comparisons, paired_difference
 from cutlab.paths import Home, check_name
 
@@ -102,7 +103,7 @@ def load_results(folder: Path) -> pd.DataFrame:
 
 
 def _planned(doc: CampaignDoc) -> int:
-    units = sum(len(doc.runs) if c in MPC_VARIANTS else 1 for c in doc.controllers)
+    units = sum(len(doc.runs) if c in LEARNED else 1 for c in doc.controllers)
     return len(doc.objects) * len(doc.seeds) * units
 
 
@@ -140,6 +141,8 @@ class CampaignView:
             (paired by seed, as the report); None for a tie.
         primary: the MPC variant compared with the baseline (None: the campaign has none).
         report_md, report_html, recording: the campaign's report and Rerun recording (None if absent).
+        claims: the claim table (:func:`cutlab.eval.claims.claim_table`): per class the primary
+            against every control the campaign ran.
     """
 
     info: CampaignInfo
@@ -150,10 +153,12 @@ class CampaignView:
     report_md: Path | None
     report_html: Path | None
     recording: Path | None
+    claims: tuple[ClaimRow, ...] = ()
 
 
 def _primary(doc: CampaignDoc) -> str | None:
-    return next((c for c in doc.controllers if c in MPC_VARIANTS), None)
+    return next((c for c in doc.controllers if c in LEARNED),
+                next((c for c in doc.controllers if c in MPC_VARIANTS), None))
 
 
 def _existing(path: Path) -> Path | None:
@@ -170,9 +175,11 @@ def show_campaign(home: Home, campaign: str) -> CampaignView:
     if primary is not None and BASELINE in doc.controllers:
         faster = {o: c.better for o, c in
                   controller_comparisons(results, doc.objects, primary, BASELINE).items()}
+    controls = [c for c in CONTROLS if c in doc.controllers and c != primary]
+    claims = tuple(claim_table(results, doc.objects, primary, controls)) if primary and controls else ()
     return CampaignView(campaign_info(folder, doc), doc, summary_table(results), faster, primary,
                         _existing(folder / REPORT_MD), _existing(folder / REPORT_HTML),
-                        _existing(folder / RECORDING))
+                        _existing(folder / RECORDING), claims)
 
 
 @dataclass(frozen=True)

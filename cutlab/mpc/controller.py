@@ -1,10 +1,12 @@
 """The MPC controller for the rig's controller interface (docs/mpc.md).
 
-Start-up as in the paper: the data-collection controller (fixed trajectory) runs until the knife is
-in contact (``|F_s|`` above ``contact_force``) and one full block has been measured since; then the
-MPC takes over. Every ``M`` control steps (one block, 10 Hz at the defaults) it plans the reference
-force ``F_r`` (Y, Z) over ``H_b`` blocks and applies the first block's force through the admittance
-law ``u = K_a (F_s − F_r)`` at every control step; X is held at its set point, ``u_x = −K_p,x e_x``.
+Start-up as in the paper (:mod:`cutlab.rig.startup`): the data-collection controller (fixed
+trajectory) runs until the knife is in contact, detected from the measured force (``|F_s|`` above
+``contact_force``, or its mean over a block above ``touch_force``), and one full block has been
+measured since; then the MPC takes over. Every ``M`` control steps (one block, 10 Hz at
+the defaults) it plans the reference force ``F_r`` (Y, Z) over ``H_b`` blocks and applies the first
+block's force through the admittance law ``u = K_a (F_s − F_r)`` at every control step; X is held at
+its set point, ``u_x = −K_p,x e_x``.
 
 Safety: ``F_r`` is clipped to ``±force_bound`` before it is applied; a plan whose cost or forces are
 not finite is replaced by the fallback ``F_r = clip(F_s)`` (the admittance law then commands no
@@ -31,6 +33,7 @@ from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet
 from cutlab.model.package import ModelPackage
 from cutlab.mpc.cost import CostWeights, trajectory_cost
+from cutlab.mpc.model_free import PREDICTORS, ModelFreePredictor
 from cutlab.mpc.optimizers import (
     OptimizerConfig,
     ShootingConfig,
@@ -40,8 +43,9 @@ from cutlab.mpc.optimizers import (
 )
 from cutlab.mpc.predictor import BlockPredictor
 from cutlab.rig import admittance
-from cutlab.rig.controllers import FixedTrajectoryConfig, FixedTrajectoryController
+from cutlab.rig.controllers import FixedTrajectoryConfig
 from cutlab.rig.interface import Action, Observation, TaskContext
+from cutlab.rig.startup import Startup
 from cutlab.trial import Plans, Series
 
 #: Flat optimizer keys of MPC tables before the optimizer registry: (optimizer, its setting's name).
@@ -64,12 +68,14 @@ class MpcConfig:
     k_a: float = admittance.K_A  # m/(s N), compliance of the admittance law on Y and Z
     kp_x: float = admittance.KP_X  # 1/s, set-point stiffness on X
     weights: CostWeights = field(default_factory=CostWeights)
-    contact_force: float = 0.5  # N, |F_s| that counts as contact for the start-up
-    # m below the task's nominal object top at which the edge also counts as in contact (0: force
-    # alone, the paper's start-up). Soft classes press less than contact_force for seconds after
-    # touching, so with force alone the start-up controller cuts most of them before the MPC takes
-    # over (docs/mpc.md, measured).
-    takeover_depth: float = 0.002
+    contact_force: float = 0.5  # N, |F_s| that counts as contact for the start-up at once
+    # N, |mean F_s| over the last block that counts as contact too (cutlab.rig.startup: the sensor's
+    # noise averages to 0.016 N over a block; free air never reaches 0.1 N on the rig). Soft classes
+    # press less than contact_force for seconds after touching (docs/mpc.md, measured).
+    touch_force: float = 0.1
+    # What the MPC plans with: the run's learned model (the paper's), or a model-free stand-in on the
+    # same cost and sampling (cutlab.mpc.model_free: the controls of docs/evaluation.md).
+    predictor: str = "model"
     stall_window: float = 5.0  # s
     stall_distance: float = 0.0005  # m of Z progress below which a window is a stall
     # On a detected stall, saw for escape_duration s: F_r,y a square wave of ±force_bound with
@@ -93,12 +99,12 @@ class MpcConfig:
             raise InputError(f"mpc.samples = {self.samples!r}: must be from 2 to 1000000")
         if not 0 <= self.horizon_blocks <= 1000:
             raise InputError(f"mpc.horizon_blocks = {self.horizon_blocks!r}: must be from 0 to 1000")
-        for key in ("force_bound", "k_a", "contact_force", "stall_window", "stall_distance"):
+        for key in ("force_bound", "k_a", "contact_force", "touch_force", "stall_window", "stall_distance"):
             v = getattr(self, key)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"mpc.{key} = {v!r}: must be a positive number")
-        if not (math.isfinite(self.takeover_depth) and self.takeover_depth >= 0):
-            raise InputError(f"mpc.takeover_depth = {self.takeover_depth!r}: must be >= 0 (m)")
+        if self.predictor not in PREDICTORS:
+            raise InputError(f"mpc.predictor = {self.predictor!r}: expected one of {', '.join(PREDICTORS)}")
         for key in ("escape_duration", "escape_period"):
             v = getattr(self, key)
             if not (math.isfinite(v) and v > 0):
@@ -115,6 +121,9 @@ class MpcConfig:
         ``cem_iterations = 4``, ``mppi_sigma = 2.0``, ``saw_candidates = 0.3``, ...) as the current
         one: the chosen optimizer's settings under ``optimizer`` (the others', unused, dropped)."""
         doc = dict(doc)
+        # takeover_depth (m below the nominal top) went with takeover at contact (cutlab.rig.startup);
+        # a document that records it reads without it.
+        doc.pop("takeover_depth", None)
         legacy = {k: doc.pop(k) for k in list(doc) if k in _LEGACY_OPTIMIZER_KEYS}
         if not legacy:
             return doc
@@ -131,6 +140,9 @@ class MpcConfig:
         sub-table; ``optimizer`` a name or a table of its settings, ``optimizer.iterations = 6``);
         an unknown key or a wrong kind is a :class:`cutlab.config.ConfigError` naming ``where.key``."""
         doc = dict(doc)
+        if "takeover_depth" in doc:
+            raise ConfigError(f"{where}.takeover_depth", ": gone: the MPC takes over at contact, detected "
+                              "from the measured force (touch_force, contact_force)")
         if isinstance(doc.get("optimizer"), str) and any(k.startswith("optimizer.") for k in doc):
             doc["optimizer.name"] = doc.pop("optimizer")  # optimizer=cem optimizer.iterations=6
         doc = cls.upgrade_table(nest(doc))
@@ -170,10 +182,11 @@ class MpcController:
                  startup: FixedTrajectoryConfig | None = None, name: str | None = None):
         self.config = c = (config or MpcConfig()).validate()
         self.name = name or controller_name(c.optimizer.name)
-        self.predictor = BlockPredictor(net, package)
+        self.predictor = (BlockPredictor(net, package) if c.predictor == "model"
+                          else ModelFreePredictor(c.predictor, package))
         self.m = self.predictor.m
         self.horizon = c.horizon_blocks or package.horizon
-        self.startup = FixedTrajectoryController(startup)
+        self.startup = Startup(self.m, c.contact_force, c.touch_force, startup)
         self.package = package
         self.steps: list[MpcStep] = []
 
@@ -185,7 +198,7 @@ class MpcController:
         return {**self.config.to_dict(), "horizon_blocks": self.horizon,
                 "model": {k: getattr(self.package, k) for k in ("run_id", "stage", "block_size", "rate_hz",
                                                                  "input")},
-                "startup": dataclasses.asdict(self.startup.config)}
+                "startup": dataclasses.asdict(self.startup.controller.config)}
 
     def reset(self, obs: Observation, context: TaskContext) -> None:
         c = self.config
@@ -200,8 +213,8 @@ class MpcController:
         self.x0 = obs.position[0]
         self.pos: list[np.ndarray] = []
         self.force: list[np.ndarray] = []
-        self.contact_index: int | None = None
         self.takeover_index: int | None = None
+        self.control_index: int | None = None  # the step the MPC took over at (None: never)
         self.f_r = np.zeros(3)  # the applied reference force
         self.pending: tuple[float, np.ndarray] | None = None  # (effective time, F_r) under latency
         self.steps = []
@@ -215,20 +228,13 @@ class MpcController:
         self.pos.append(np.asarray(obs.position, dtype=float))
         self.force.append(np.asarray(obs.force, dtype=float))
         if self.takeover_index is None:
-            pressed = float(np.linalg.norm(obs.force)) > c.contact_force
-            inside = c.takeover_depth > 0 and obs.position[2] <= self.context.object_top - c.takeover_depth
-            if self.contact_index is None and (pressed or inside):
-                self.contact_index = k
-            # Take over once a full block has been measured since contact (and the RNN can be fed
-            # whole blocks aligned with the takeover).
-            if self.contact_index is not None and k - self.contact_index + 1 >= self.m:
-                self.takeover_index = k + 1 - self.m
-                # Until the first plan takes effect (at once, or after its latency): hold still.
-                self.f_r = np.zeros(3)
-                self.f_r[1:] = np.clip(obs.force[1:], -c.force_bound, c.force_bound)
-                self._warm_up()
-            else:
+            if not self.startup.step(k, obs):
                 return self.startup.act(obs)
+            self.takeover_index, self.control_index = self.startup.takeover_index, k
+            # Until the first plan takes effect (at once, or after its latency): hold still.
+            self.f_r = np.zeros(3)
+            self.f_r[1:] = np.clip(obs.force[1:], -c.force_bound, c.force_bound)
+            self._warm_up()
         if (k + 1 - self.takeover_index) % self.m == 0:
             self._plan(obs)
         if self.pending is not None and obs.t + 1e-12 >= self.pending[0]:

@@ -42,18 +42,24 @@ from cutlab.eval.protocol import (
     summary_table,
     trial_stem,
 )
-from cutlab.eval.specs import BASELINE, MPC_VARIANTS, ControllerSpec
-from cutlab.eval.tuning import (
-    TuningRun,
-    TuningSummary,
-    tune_baseline,
-    tune_mpc,
+from cutlab.eval.spaces import BASELINE_SPACE, MPC_SPACE, push_space
+from cutlab.eval.specs import (
+    BASELINE,
+    BASELINE_BOUNDED,
+    FIXED,
+    LEARNED,
+    MPC_VARIANTS,
+    PUSH,
+    ControllerConfig,
+    ControllerSpec,
 )
+from cutlab.eval.tuning import Search, TuningRun, tune
 from cutlab.model.package import package_folder
 from cutlab.model.runs import RunDoc
 from cutlab.paths import Home, sidecar_path
 from cutlab.progress import Progress, tell
 from cutlab.rig.controllers import FixedTrajectoryConfig
+from cutlab.rig.push import PushConfig
 from cutlab.versions import library_versions
 from cutlab.workflows.tracking import TrackedRun, TrackingConfig, track_campaign
 
@@ -72,38 +78,67 @@ def _row_done(row_path: Path, mcap: Path, sha: str) -> bool:
 Specs = dict[str, dict[str, ControllerSpec]]  # object -> unit key -> spec
 
 
+def tuning_classes(cfg: CampaignConfig, seen: set[str]) -> tuple[str, ...]:
+    """The classes the planned controllers (the MPC variants, the push) are tuned on: the evaluated
+    classes the runs were trained on, or, with none of those, every class they were trained on; never
+    a class evaluated as unseen."""
+    picked = tuple(o for o in cfg.objects if o in seen) or tuple(sorted(seen))
+    if not picked:
+        raise ConfigError("campaign.runs", ": the runs' blocks name no training class to tune the MPC on")
+    return picked
+
+
 def _tune(cfg: CampaignConfig, home: Home, run_dirs: list[Path], runs: list[RunDoc], seen: set[str],
-          progress: Progress | None) -> tuple[Specs, dict[str, TuningSummary], dict[str, TuningSummary]]:
-    """Per object and unit the spec to evaluate, and the tuning summaries (baseline per class, MPC
-    per unit: each run's model is tuned on its own); tuning is cached under ``reports/tuning/``
-    across campaigns."""
+          progress: Progress | None) -> tuple[Specs, CampaignTuning]:
+    """Per object and unit the spec to evaluate, and the tuning summaries: the baselines per class,
+    each MPC unit (each run's model on its own) and the push once, on the training classes; tuning is
+    cached under ``reports/tuning/`` across campaigns."""
     trun = TuningRun(home.reports / "tuning", cfg.backend, cfg.rig, cfg.objects_files)
-    specs: Specs = {o: {} for o in cfg.objects}
-    tuned_baseline: dict[str, TuningSummary] = {}
-    tuned_mpc: dict[str, TuningSummary] = {}
-    if BASELINE in cfg.controllers:
-        base = FixedTrajectoryConfig(force_bound=cfg.baseline_force_bound)
-        if cfg.tune_baseline:
-            docs = tune_baseline(list(cfg.objects), cfg.tuning, trun, progress, base)
-            tuned_baseline = {o: d.summary() for o, d in docs.items()}
-        for o in cfg.objects:
-            best = tuned_baseline[o].params if o in tuned_baseline else base
-            specs[o][BASELINE] = ControllerSpec.baseline(best)  # type: ignore[arg-type]
+    training = tuning_classes(cfg, seen)
+    fixed: list[Search] = []
+    bases: dict[str, ControllerConfig] = {}
+    for kind in (c for c in FIXED if c in cfg.controllers):
+        base = FixedTrajectoryConfig(force_bound=cfg.mpc.force_bound if kind == BASELINE_BOUNDED else 0.0)
+        bases[kind] = base
+        fixed += [Search(kind, f"{kind}.{o}", BASELINE_SPACE, base, (o,), {"object": o}, stream=1)
+                  for o in cfg.objects]
+    planned: list[Search] = []
+    model_dirs = [str(package_folder(d)) for d in run_dirs]
     for unit in cfg.units():
-        if unit.run is None:
-            continue
-        name, run_dir, run = unit.controller, run_dirs[unit.run], runs[unit.run]
-        model_dir = package_folder(run_dir)
-        spec = ControllerSpec.mpc(name, cfg.mpc, str(model_dir))
-        if cfg.tune_mpc:
-            tuning_objects = [o for o in cfg.objects if o in seen] or list(cfg.objects)
-            doc = tune_mpc(name, tuning_objects, model_dir, f"{run.run_id}:{run.dataset.manifest_sha256}",
-                           spec.config, cfg.tuning, trun, progress)  # type: ignore[arg-type]
-            tuned_mpc[unit.key] = doc.summary()
-            spec = ControllerSpec.mpc(name, doc.best.params, str(model_dir))  # type: ignore[arg-type]
-        for o in cfg.objects:
-            specs[o][unit.key] = spec
-    return specs, tuned_baseline, tuned_mpc
+        if unit.controller in MPC_VARIANTS:
+            run = runs[unit.model]  # type: ignore[index]
+            spec = ControllerSpec.mpc(unit.controller, cfg.mpc, model_dirs[unit.model])  # type: ignore[index]
+            bases[unit.key] = spec.config
+            planned.append(Search(unit.controller, unit.key, MPC_SPACE, spec.config, training,
+                                  {"model": f"{run.run_id}:{run.dataset.manifest_sha256}"},
+                                  spec.model_dir, stream=2))
+        elif unit.controller == PUSH:
+            base = PushConfig(force_bound=cfg.mpc.force_bound, block=runs[0].dataset.block_size,
+                              contact_force=cfg.mpc.contact_force, touch_force=cfg.mpc.touch_force,
+                              k_a=cfg.mpc.k_a, kp_x=cfg.mpc.kp_x)
+            bases[PUSH] = base
+            planned.append(Search(PUSH, PUSH, push_space(cfg.mpc.force_bound), base, training,
+                                  {"control_rate": str(cfg.rig.control_rate)}, stream=3))
+    docs = tune("tuning baseline", fixed, cfg.tuning, trun, progress) if cfg.tune_baseline and fixed else {}
+    docs.update(tune("tuning mpc", planned, cfg.tuning, trun, progress) if cfg.tune_mpc and planned else {})
+    best = {group: d.best.params for group, d in docs.items()}
+    specs: Specs = {o: {} for o in cfg.objects}
+    for o in cfg.objects:
+        for unit in cfg.units():
+            if unit.controller in FIXED:
+                config = best.get(f"{unit.controller}.{o}", bases[unit.controller])
+            else:
+                config = best.get(unit.key, bases[unit.key])
+            model = model_dirs[unit.model] if unit.model is not None else None
+            specs[o][unit.key] = ControllerSpec.of(unit.controller, config, model)
+    summaries = {g: d.summary() for g, d in docs.items()}
+    tuning = CampaignTuning(
+        baseline={g.split(".", 1)[1]: v for g, v in summaries.items() if g.startswith(f"{BASELINE}.")},
+        bounded={g.split(".", 1)[1]: v for g, v in summaries.items() if g.startswith(f"{BASELINE_BOUNDED}.")},
+        mpc={g: v for g, v in summaries.items() if g in {u.key for u in cfg.units()
+                                                          if u.controller in MPC_VARIANTS}},
+        push={g: v for g, v in summaries.items() if g == PUSH})
+    return specs, tuning
 
 
 def _run_trials(cfg: CampaignConfig, specs: Specs, trials_dir: Path,
@@ -196,10 +231,9 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
         if seen_objects(home, other) != seen:
             raise ConfigError("campaign.runs", f": {other.run_id} was trained on other classes than "
                               f"{runs[0].run_id}; a campaign's runs share their seen classes")
-    specs, tuned_baseline, tuned_mpc = _tune(cfg, home, run_dirs, runs, seen, progress)
+    specs, tuning = _tune(cfg, home, run_dirs, runs, seen, progress)
     with _no_empty_folder_on_failure(out):
-        return _run_trials_and_report(cfg, out, cid, proto, run_dirs, runs, specs, seen, tuned_baseline,
-                                      tuned_mpc, progress)
+        return _run_trials_and_report(cfg, out, cid, proto, run_dirs, runs, specs, seen, tuning, progress)
 
 
 @contextlib.contextmanager
@@ -220,7 +254,7 @@ def _no_empty_folder_on_failure(out: Path) -> Iterator[None]:
 
 def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Protocol, run_dirs: list[Path],
                            runs: list[RunDoc], specs: Specs, seen: set[str],
-                           tuned_baseline: dict[str, TuningSummary], tuned_mpc: dict[str, TuningSummary],
+                           tuning: CampaignTuning,
                            progress: Progress | None) -> CampaignResult:
     """The campaign after tuning: its document, the missing trials, results, report, recording."""
     from cutlab.eval.report import ReportCampaign, write_report
@@ -229,7 +263,7 @@ def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Prot
     trials_dir = out / TRIALS
     campaign = CampaignDoc(
         id=cid, name=cfg.name, runs=cfg.runs, objects=cfg.objects, seeds=tuple(cfg.seeds()),
-        controllers=cfg.controllers, protocol=proto, tuning=CampaignTuning(tuned_baseline, tuned_mpc),
+        controllers=cfg.controllers, protocol=proto, tuning=tuning,
         controller_params={u.key: {o: specs[o][u.key].params() for o in cfg.objects} for u in cfg.units()},
         seen=tuple(sorted(seen)), rig=cfg.rig, versions=library_versions("torch", "mujoco"))
     campaign.save(out)
@@ -237,7 +271,8 @@ def _run_trials_and_report(cfg: CampaignConfig, out: Path, cid: str, proto: Prot
     results = _results(cfg, trials_dir, cid)
     write_bytes_atomic(out / RESULTS, results.to_parquet(index=False))
     tell(progress, "report", 0, 2)
-    mpc_names = [c for c in cfg.controllers if c in MPC_VARIANTS]
+    mpc_names = [c for c in cfg.controllers if c in LEARNED] + [c for c in cfg.controllers
+                                                                if c in MPC_VARIANTS and c not in LEARNED]
     report = write_report(out, results, ReportCampaign.of(campaign), baseline=BASELINE,
                           primary=next(iter(mpc_names), cfg.controllers[0]),
                           models=[model_quality(d) for d in run_dirs] if mpc_names else [])

@@ -17,16 +17,17 @@ trial that the model cannot see: both are measured in docs/mpc.md.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cutlab.eval.protocol import CampaignConfig, CampaignResult
+from cutlab.eval.protocol import DEFAULT_CONTROLLERS, CampaignConfig, CampaignResult
 from cutlab.eval.tuning import TuningConfig
 from cutlab.model.stages import TrainConfig
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.paths import Home
-from cutlab.progress import Progress, tell
+from cutlab.progress import Progress, prefixed, tell
 from cutlab.rig.config import RigConfig
 from cutlab.workflows.steps import find_or_train, ingest_or_raise, trial_ids, version_of
 
@@ -48,13 +49,16 @@ class DemoConfig:
     backend: Backend = field(default_factory=Backend)
     seed: int = 0
     rig: RigConfig = field(default_factory=RigConfig)
+    # Training seeds of the model: a claim about the MPC holds over several (its replicas).
+    model_seeds: tuple[int, ...] = (0,)
+    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
 
     @classmethod
     def full(cls) -> DemoConfig:
         return cls(name="demo", trials_per_class=12,
                    train=TrainConfig(ae_epochs=60, single_epochs=60, full_epochs=40),
                    eval_objects=TRAINING_CLASSES + UNSEEN_CLASSES, eval_trials=5,
-                   tuning=TuningConfig(candidates=16, seeds=2))
+                   tuning=TuningConfig(candidates=16, seeds=2), model_seeds=(0, 1))
 
     @classmethod
     def quick(cls) -> DemoConfig:
@@ -78,6 +82,7 @@ class DemoSteps:
     blocks: Path
     run: str
     run_reused: bool
+    runs: tuple[str, ...] = ()  # every model seed's run (the first is ``run``)
 
 
 @dataclass(frozen=True)
@@ -117,12 +122,19 @@ def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> D
         tell(progress, "preprocess", 1, 1)
 
     config = RunConfig(DynamicsConfig(block_size=Manifest.load(pre.folder).block_size), cfg.train)
-    trained = find_or_train(home, pre.folder, config, ("ae", "single", "full"), cfg.name, progress=progress)
+    runs = []
+    for seed in cfg.model_seeds:  # one replica per training seed; the first keeps the demo's name
+        train = dataclasses.replace(config.train, seed=seed)
+        name = cfg.name if seed == cfg.model_seeds[0] else f"{cfg.name}-s{seed}"
+        tick = prefixed(progress, f"s{seed} ") if len(cfg.model_seeds) > 1 else progress
+        runs.append(find_or_train(home, pre.folder, dataclasses.replace(config, train=train),
+                                  ("ae", "single", "full"), name, progress=tick))
     camp = run_campaign(CampaignConfig(
-        runs=(trained.folder.name,), objects=cfg.eval_objects, trials=cfg.eval_trials,
-        controllers=("mpc", "baseline"), name=cfg.name, backend=cfg.backend, tuning=cfg.tuning,
+        runs=tuple(r.folder.name for r in runs), objects=cfg.eval_objects, trials=cfg.eval_trials,
+        controllers=cfg.controllers, name=cfg.name, backend=cfg.backend, tuning=cfg.tuning,
         mpc=cfg.mpc, rig=cfg.rig), home, progress)
     steps = DemoSteps(collected=col.ran, collect_skipped=col.skipped, ingested=counts["added"],
                       ingest_duplicates=counts["duplicate"], dataset=ref, preprocess=pre.status,
-                      blocks=pre.folder, run=trained.folder.name, run_reused=trained.reused)
-    return DemoResult(home=home.root, run=trained.folder, campaign=camp, steps=steps)
+                      blocks=pre.folder, run=runs[0].folder.name, run_reused=all(r.reused for r in runs),
+                      runs=tuple(r.folder.name for r in runs))
+    return DemoResult(home=home.root, run=runs[0].folder, campaign=camp, steps=steps)

@@ -249,19 +249,21 @@ def test_sawing_candidates_are_square_waves_within_the_bound():
     assert int(constant.sum()) == 70 and len(seen[0]) == 100  # the same budget K
 
 
-def test_a_soft_contact_is_taken_over_by_depth_below_the_nominal_top():
-    """Pressing less than contact_force (a soft class), the edge descending into the object: with
-    takeover_depth the MPC takes over 2 mm below the nominal top; with force alone it never does."""
-    soft = (0.0, 0.1, 0.2)
-    by_depth = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8, takeover_depth=0.002))
-    by_force = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8, takeover_depth=0.0))
-    _drive(by_depth, 400, force=soft)  # z = 0.03 - 1e-5 k: 2 mm below the top at k = 200
-    _drive(by_force, 400, force=soft)
-    assert by_force.takeover_index is None and not by_force.steps
-    # Contact at k = 200; the MPC plans once the block after it is measured (its first block).
-    assert by_depth.contact_index == 200 and by_depth.takeover_index == 200 and by_depth.steps
+def test_a_soft_contact_is_taken_over_at_the_touch():
+    """Pressing less than contact_force (a soft class): a block whose mean force exceeds touch_force is
+    contact (the first full block, k = 9), and the MPC takes over a block later; below touch_force it never
+    does. The nominal geometry plays no part."""
+    soft = (0.0, 0.1, 0.2)  # |F| 0.22 N: below contact_force, above touch_force
+    touched = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8))
+    air = MpcController(tiny_net(m=10), tiny_meta(m=10), MpcConfig(samples=8))
+    _drive(touched, 60, force=soft)
+    _drive(air, 60, force=(0.0, 0.03, 0.04))  # 0.05 N, the sensor's noise level
+    assert air.takeover_index is None and not air.steps
+    # Contact at k = 9, then a full block measured since: the MPC plans from k = 18 on.
+    assert touched.startup.contact_index == 9 and touched.takeover_index == 9 and touched.control_index == 18
+    assert touched.steps
     with pytest.raises(Exception, match="takeover_depth"):
-        MpcConfig(takeover_depth=-0.001).validate()
+        MpcConfig.from_dict({"takeover_depth": 0.002})
 
 
 def test_an_mpc_trial_log_shows_its_plans_and_the_knife_frame_to_ros_readers(tmp_path):

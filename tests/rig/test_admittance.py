@@ -113,6 +113,16 @@ def _exploration():
     return act
 
 
+def _push():
+    from cutlab.rig.push import PushController
+
+    ctrl = PushController()
+    ctrl.reset(_obs(0.0), CTX)
+    for k in range(12):  # in contact (|F_s| above 0.5 N): the push takes over after a block
+        ctrl.act(_obs(0.01 * k))
+    return lambda: ctrl.act(_obs(0.125))
+
+
 def _mpc():
     from cutlab.mpc.controller import MpcConfig, MpcController
     from tests.mpc.helpers import tiny_meta, tiny_net
@@ -143,6 +153,7 @@ PATHS = {"fixed trajectory (rig, baseline)": ("tracking_command", _fixed),
          "real-run replay (calibration)": ("tracking_command", _replay),
          "exploration policy (collect --policy reference)": ("reference_command", _exploration),
          "MPC": ("reference_command", _mpc),
+         "push (the MPC's model-free control)": ("reference_command", _push),
          "gym env": ("reference_command", _env)}
 
 

@@ -11,6 +11,7 @@ import pandas as pd
 
 from cutlab.atomic import write_bytes_atomic, write_text_atomic
 from cutlab.errors import InputError
+from cutlab.eval.report.claim_section import CLAIM_FIGURES, claim_section
 from cutlab.eval.report.context import Context, ReportCampaign
 from cutlab.eval.report.document import Figure, render_html, render_markdown
 from cutlab.eval.report.model_section import MODEL_FIGURES, ModelQuality, model_section
@@ -29,7 +30,8 @@ _COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_mm_s")
 _PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
 #: The report's files in a campaign folder.
 REPORT_MD, REPORT_HTML, FIGURES = "report.md", "report.html", "figures"
-_OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.png", *MODEL_FIGURES)
+_OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.png", *MODEL_FIGURES,
+                *CLAIM_FIGURES)
 
 
 @dataclass(frozen=True)
@@ -124,9 +126,10 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: ReportCamp
         critical_blocks, critical_figs = critical_section(ctx)
         potato_blocks, potato_figs = potato_section(ctx)
         quality_blocks, quality_figs = model_section(models)
-        blocks += (rate_blocks + model_runs_section(ctx) + details(ctx) + seen_section(ctx) + quality_blocks
-                   + critical_blocks + potato_blocks)
-        figures = [rate_fig, *quality_figs, *critical_figs, *potato_figs]
+        claim_blocks, claim_figs = claim_section(ctx, campaign)
+        blocks += (rate_blocks + claim_blocks + model_runs_section(ctx) + details(ctx) + seen_section(ctx)
+                   + quality_blocks + critical_blocks + potato_blocks)
+        figures = [rate_fig, *claim_figs, *quality_figs, *critical_figs, *potato_figs]
 
     folder = campaign_dir / FIGURES
     written = []
