@@ -107,7 +107,7 @@ def claim_table(results: pd.DataFrame, objects: Sequence[str], primary: str = "m
                 a = rates.pivot(index="run_id", columns="seed", values="cutting_rate_mm_s")
             else:
                 a = rates.set_index("seed")["cutting_rate_mm_s"].to_frame().T
-            diffs[c] = nested_paired_difference(a, b, labels=(primary, c))
+            diffs[c] = nested_paired_difference(a, b, labels=(primary, c), cells=True)
         seen = bool(here["seen"].astype(bool).any()) if "seen" in here and len(here) else None
         out.append(ClaimRow(obj, seen, _cell(counted, primary), int(keep.sum()), len(mine), cells, diffs))
     return out

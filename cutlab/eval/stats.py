@@ -136,11 +136,12 @@ def _better(mean: float, labels: Sequence[str], higher_is_better: bool) -> str |
 
 def nested_paired_difference(a: pd.DataFrame, b: pd.Series, *, n_boot: int = 10000,
                              confidence: float = 0.95, seed: int = 0, labels: Sequence[str] = ("a", "b"),
-                             higher_is_better: bool = True) -> PairedComparison:
+                             higher_is_better: bool = True, cells: bool = False) -> PairedComparison:
     """``a`` over several models against ``b``, paired by trial seed: the differences
     ``d[r, s] = a[r, s] - b[s]`` over model runs ``r`` (rows of ``a``) and the seeds ``s``
-    (columns of ``a``, the index of ``b``), every finite one (a cell left NaN, e.g. a trial left out
-    of a claim, is left out; a seed or run with none is dropped).
+    (columns of ``a``, the index of ``b``) that every run and ``b`` have, all finite; with ``cells``,
+    every finite ``d[r, s]`` instead (a cell left NaN, e.g. a trial left out of a claim, is left out
+    alone; a seed or run with no finite cell is dropped).
 
     The mean is that of every ``d``; the interval a two-level percentile bootstrap (resample the
     runs, then, independently, the seeds: both are samples, of trainings and of object instances);
@@ -154,7 +155,7 @@ def nested_paired_difference(a: pd.DataFrame, b: pd.Series, *, n_boot: int = 100
     seeds = [s for s in a.columns if s in b.index]
     d = a[seeds].to_numpy(dtype=np.float64) - b[seeds].to_numpy(dtype=np.float64)[None, :]
     d[~np.isfinite(d)] = np.nan
-    d = d[:, ~np.all(np.isnan(d), axis=0)]
+    d = d[:, ~np.all(np.isnan(d), axis=0)] if cells else d[:, ~np.any(np.isnan(d), axis=0)]
     d = d[~np.all(np.isnan(d), axis=1)]
     runs, n = d.shape
     if d.size == 0:

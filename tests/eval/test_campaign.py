@@ -13,11 +13,13 @@ from typer.testing import CliRunner
 from cutlab.cli import app
 from cutlab.config import to_table
 from cutlab.eval.protocol import RESULT_COLUMNS, CampaignConfig
-from cutlab.eval.tuning import TUNING_SEED_BASE, TuningConfig, baseline_candidates
+from cutlab.eval.spaces import BASELINE_SPACE
+from cutlab.eval.tuning import TUNING_SEED_BASE, TuningConfig, drawn_candidates
 from cutlab.mpc.controller import MpcConfig
 from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig.config import RigConfig, rig_config
+from cutlab.rig.controllers import FixedTrajectoryConfig
 from cutlab.viz.recording import verify_recording
 from cutlab.workflows.campaign import run_campaign
 from tests.eval.campaign_helpers import Killed, kill_after_trials, tiny_run
@@ -64,11 +66,11 @@ def test_tiny_campaign_resumes_and_reports(tmp_path):
     assert len(list((folder / "trials").glob("*.mpc.npz"))) == 4
 
     campaign = json.loads((folder / "campaign.json").read_text())
-    assert set(campaign["tuning"]) == {"baseline", "mpc"}
+    assert {k for k, v in campaign["tuning"].items() if v} == {"baseline", "mpc"}
     assert campaign["tuning"]["mpc"]["mpc"]["objects"] == ["zucchini"]  # tuned on seen classes only
     assert campaign["tuning"]["baseline"]["carrot"]["seeds"] == [TUNING_SEED_BASE]
-    assert campaign["controller_params"]["baseline"]["zucchini"] in [to_table(c) for c in
-                                                               baseline_candidates(cfg.tuning)]
+    assert campaign["controller_params"]["baseline"]["zucchini"] in [
+        to_table(c) for _, c in drawn_candidates(BASELINE_SPACE, FixedTrajectoryConfig(), cfg.tuning, 1)]
 
     assert campaign["runs"] == [run] and campaign["controllers"] == ["mpc", "baseline"]
     assert set(results[results.controller == "mpc"]["run_id"]) == {run}
@@ -121,7 +123,7 @@ def test_cli_eval_errors_and_json(tmp_path):
                               "--tuning-seeds", "1", "--mpc", "samples=16", "--param", "time_limit=10"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
-    assert doc["trials"] == 2 and set(doc["faster"]) == {"zucchini"}
+    assert doc["trials"] == 6 and set(doc["faster"]) == {"zucchini"}  # the MPC and its five controls
     assert all(not math.isnan(r["rate_mean"]) for r in doc["summary"])
 
 

@@ -133,7 +133,8 @@ def test_files_and_figures(report):
     assert out.markdown == folder / "report.md" and out.markdown.is_file()
     assert out.html == folder / "report.html" and out.html.is_file()
     names = [p.name for p in out.figures]
-    assert names == ["cutting-rate.png", "force-critical-carrot.png"]  # cucumber had no event
+    # cucumber had no event
+    assert names == ["cutting-rate.png", "rate-vs-critical.png", "force-critical-carrot.png"]
     for path in out.figures:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         image = imread(path)
@@ -227,7 +228,8 @@ def test_missing_logs_are_reported_not_fatal(tmp_path):
     assert "trial log `trials/potato-mpc-s1001.mcap` is unreadable" in md
     assert "No potato trial log could be read: figure skipped." in md
     # The carrot figure keeps the baseline column; the potato figures are gone from the folder.
-    assert sorted(p.name for p in out.figures) == ["cutting-rate.png", "force-critical-carrot.png"]
+    assert sorted(p.name for p in out.figures) == ["cutting-rate.png", "force-critical-carrot.png",
+                                                   "rate-vs-critical.png"]
     assert not (tmp_path / "figures/potato-positions.png").exists()
     assert not (tmp_path / "figures/force-critical-potato.png").exists()
 
