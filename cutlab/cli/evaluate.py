@@ -39,9 +39,10 @@ def eval_command(
     trials: Annotated[int, typer.Option("--trials", help="Evaluation seeds per class.")] = 5,
     controllers: Annotated[str, typer.Option(
         "--controllers", help="Comma-separated: mpc (the paper's shooting), mpc-cem, mpc-mppi (other "
-        "optimizers), its controls mpc-cv, mpc-zero (model-free predictors), push (model-free, the same "
-        "force bound), baseline and baseline-bounded (the tuned fixed trajectory, unbounded and held to "
-        "the MPC's bound).")] = "mpc,mpc-cv,mpc-zero,push,baseline,baseline-bounded",
+        "optimizers), its controls mpc-cv, mpc-zero (model-free predictors), mpc-arx (a linear ARX "
+        "predictor), push (model-free, the same force bound), baseline and baseline-bounded (the tuned "
+        "fixed trajectory, unbounded and held to the MPC's bound).")
+    ] = "mpc,mpc-cv,mpc-zero,mpc-arx,push,baseline,baseline-bounded",
     seed_base: Annotated[int, typer.Option(
         "--seed-base", help="The first evaluation seed (10000; tuning uses 20000 on; 70000 on were never "
         "used for a design choice).")] = 10_000,

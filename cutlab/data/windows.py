@@ -114,3 +114,15 @@ class BlockDataset(Dataset):
         s = np.asarray(states, dtype=np.float64) * std[:6] + mean[:6]
         v = np.asarray(inputs, dtype=np.float64) * std[6:] + mean[6:]
         return s, v
+
+
+def raw_windows(folder: Path, split: str, horizon: int, fold: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Windows of ``horizon + 1`` blocks in physical units (m, N): states (N, H+1, M, 6), inputs
+    (N, H+1, M, 3). A model normalises them with its own statistics, not the folder's."""
+    ds = BlockDataset(folder, split, horizon, fold)
+    if len(ds) == 0:
+        where = f"split {split!r}" + (f" of fold {fold}" if fold is not None else "")
+        raise InputError(f"{folder}: {where} has no run of {horizon + 1} consecutive blocks in one trial")
+    rows = ds.starts[:, None] + np.arange(horizon + 1)
+    return ds.state_raw[rows].astype(np.float64), ds.input_raw[rows].astype(np.float64)

@@ -1,7 +1,8 @@
 """The claim table: per class, the MPC against every control run on the same seeds.
 
 A claim about the MPC compares it with controllers that lack what it is meant to add
-(docs/evaluation.md, "Controls"): the same MPC without the learned model (``mpc-cv``, ``mpc-zero``),
+(docs/evaluation.md, "Controls"): the same MPC without the learned model (``mpc-cv``, ``mpc-zero``;
+``mpc-arx`` with a linear one),
 no planning at the same force bound (``push``), the tuned fixed trajectory at that bound
 (``baseline-bounded``) and unbounded (``baseline``). Each difference is the MPC's cutting rate minus
 the control's, paired by seed, over model runs x seeds with a two-level bootstrap CI
@@ -26,7 +27,7 @@ from cutlab.eval.stats import PairedComparison, model_runs, nested_paired_differ
 #: The share of its cut depth an MPC trial must have done under the MPC's control to count.
 CLAIM_CONTROL_SHARE = 0.8
 #: The controls of a claim, in the order the tables show them.
-CONTROLS = ("mpc-cv", "mpc-zero", "push", "baseline-bounded", "baseline")
+CONTROLS = ("mpc-cv", "mpc-zero", "mpc-arx", "push", "baseline-bounded", "baseline")
 
 
 @dataclass(frozen=True)

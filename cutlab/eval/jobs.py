@@ -127,7 +127,8 @@ class JobContext:
         from cutlab.rig.objects import get_object
 
         classes = {(j.object, j.objects_files): get_object(j.object, j.objects_files) for j in jobs}
-        models = ship_models({j.controller.model_dir for j in jobs if j.controller.model_dir}) if ship else {}
+        folders = {d for j in jobs for d in (j.controller.model_dir, *j.controller.ensemble) if d}
+        models = ship_models(folders) if ship else {}
         return cls(classes, models)
 
 

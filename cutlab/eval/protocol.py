@@ -37,7 +37,7 @@ from cutlab.rig.config import RigConfig
 #: 70 000 were never used for a design choice, docs/evaluation.md).
 EVAL_SEED_BASE = 10_000
 #: The controllers of a campaign by default: the paper's MPC and every control of it.
-DEFAULT_CONTROLLERS = ("mpc", "mpc-cv", "mpc-zero", "push", BASELINE, BASELINE_BOUNDED)
+DEFAULT_CONTROLLERS = ("mpc", "mpc-cv", "mpc-zero", "mpc-arx", "push", BASELINE, BASELINE_BOUNDED)
 #: Layout of campaign.json and of the protocol its id hashes.
 CAMPAIGN_FORMAT = 3
 RESULT_COLUMNS = (

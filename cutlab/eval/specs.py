@@ -11,8 +11,11 @@ The controllers a campaign knows (docs/evaluation.md, "Controls"):
 
 * ``mpc`` (the paper's shooting) and ``mpc-<optimizer>`` per registered optimizer, with the run's
   learned model;
-* ``mpc-cv`` and ``mpc-zero``: the paper's MPC with a constant-velocity and a zero-motion predictor
-  (:mod:`cutlab.mpc.model_free`): what the learned model adds is ``mpc`` minus ``mpc-cv``;
+* ``mpc-cv``, ``mpc-zero`` and ``mpc-arx``: the paper's MPC with a constant-velocity, a zero-motion
+  and a linear ARX predictor (:mod:`cutlab.mpc.control_predictors`): what the learned model adds is
+  ``mpc`` minus ``mpc-cv``, what its non-linearity adds ``mpc`` minus ``mpc-arx``;
+* ``mpc-ensemble``: the paper's MPC planning against every run's model at once (the mean cost over
+  the replicas: a plan chosen against their disagreement);
 * ``push``: pressing at the MPC's force bound and sawing, no planning (:mod:`cutlab.rig.push`);
 * ``baseline``: the tuned fixed-trajectory controller, and ``baseline-bounded``, the same held to the
   MPC's force bound.
@@ -27,6 +30,7 @@ from typing import Any
 
 from cutlab.config import ConfigError, digest, to_table
 from cutlab.errors import InputError
+from cutlab.model.arx import LinearArx
 from cutlab.mpc.controller import MpcConfig
 from cutlab.mpc.optimizers import ShootingConfig, controller_name, optimizer_config, optimizer_names
 from cutlab.rig.controllers import FixedTrajectoryConfig
@@ -37,7 +41,8 @@ from cutlab.rig.push import PushConfig
 #: predictor.
 MPC_VARIANTS: dict[str, tuple[str, str]] = {
     **{controller_name(name): (name, "model") for name in optimizer_names()},
-    "mpc-cv": ("shooting", "constant_velocity"), "mpc-zero": ("shooting", "zero_motion")}
+    "mpc-cv": ("shooting", "constant_velocity"), "mpc-zero": ("shooting", "zero_motion"),
+    "mpc-arx": ("shooting", "arx"), "mpc-ensemble": ("shooting", "ensemble")}
 #: The MPC variants that plan with a run's learned model (one unit per run in a campaign).
 LEARNED = tuple(n for n, (_, predictor) in MPC_VARIANTS.items() if predictor == "model")
 BASELINE, BASELINE_BOUNDED, PUSH = "baseline", "baseline-bounded", "push"
@@ -60,11 +65,16 @@ class ControllerSpec:
         config: the fixed-trajectory parameters (baseline, bounded baseline), the push's, or the MPC
             configuration.
         model_dir: the model package folder (MPC variants only).
+        arx: the fitted linear ARX the ``mpc-arx`` variant plans with (fitted on the driver from the
+            run's training blocks: workers need no blocks).
+        ensemble: the other members' model folders of ``mpc-ensemble`` (``model_dir`` is the first).
     """
 
     name: str
     config: ControllerConfig
     model_dir: str | None = None
+    arx: LinearArx | None = None
+    ensemble: tuple[str, ...] = ()
 
     @classmethod
     def baseline(cls, config: FixedTrajectoryConfig | None = None) -> ControllerSpec:
@@ -81,12 +91,17 @@ class ControllerSpec:
         return cls(name, dataclasses.replace(config, optimizer=optimizer, predictor=predictor), model_dir)
 
     @classmethod
-    def of(cls, name: str, config: ControllerConfig, model_dir: str | None = None) -> ControllerSpec:
-        """The spec of controller ``name`` with ``config`` (an MPC variant: :meth:`mpc`)."""
+    def of(cls, name: str, config: ControllerConfig, model_dir: str | None = None,
+           arx: LinearArx | None = None, ensemble: tuple[str, ...] = ()) -> ControllerSpec:
+        """The spec of controller ``name`` with ``config`` (an MPC variant: :meth:`mpc`, ``mpc-arx``
+        with its ``arx``, ``mpc-ensemble`` with the other members' folders)."""
         if name in MPC_VARIANTS:
             if not isinstance(config, MpcConfig) or model_dir is None:
                 raise InputError(f"controller {name!r}: an MPC variant needs an MPC table and a model")
-            return cls.mpc(name, config, model_dir)
+            spec = cls.mpc(name, config, model_dir)
+            predictor = spec.config.predictor
+            return dataclasses.replace(spec, arx=arx if predictor == "arx" else None,
+                                       ensemble=tuple(ensemble) if predictor == "ensemble" else ())
         if name not in KNOWN:
             raise InputError(f"controller {name!r}: not one of {', '.join(KNOWN)}")
         return cls(name, config)
@@ -106,7 +121,7 @@ def check_mpc_base(config: MpcConfig, controllers: tuple[str, ...]) -> MpcConfig
     the predictor is not the table's to choose."""
     if config.predictor != "model":
         raise ConfigError("mpc.predictor", f" = {config.predictor!r}: a campaign's predictors are its "
-                          "controllers (mpc-cv: constant_velocity, mpc-zero: zero_motion)")
+                          "controllers (mpc-cv: constant_velocity, mpc-zero: zero_motion, mpc-arx: arx)")
     users = [c for c, (optimizer, _) in MPC_VARIANTS.items() if optimizer == config.optimizer.name]
     if config.optimizer != ShootingConfig() and not set(users) & set(controllers):
         raise ConfigError("mpc.optimizer", f" = {config.optimizer.name!r}: its settings are for the "
@@ -201,4 +216,5 @@ def build(spec: ControllerSpec) -> Any:
     if spec.name not in MPC_VARIANTS or spec.model_dir is None or not isinstance(spec.config, MpcConfig):
         raise InputError(f"controller {spec.name!r}: not a known controller (with its model)")
     net, package = _model(spec.model_dir)
-    return MpcController(net, package, spec.config, name=spec.name)
+    return MpcController(net, package, spec.config, name=spec.name, arx=spec.arx,
+                         ensemble=[_model(d) for d in spec.ensemble])

@@ -45,6 +45,7 @@ from cutlab.errors import InputError
 from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
 from cutlab.eval.spaces import Space
 from cutlab.eval.specs import ControllerConfig, ControllerSpec
+from cutlab.model.arx import LinearArx
 from cutlab.parallel import Backend
 from cutlab.progress import Progress, tell
 from cutlab.rig.config import RigConfig
@@ -311,6 +312,8 @@ class Search:
         id: what else decides the trials (the class, the model), for the cache key.
         model_dir: the model package (MPC variants).
         stream: the random stream of its drawn candidates (searches of one stream draw the same).
+        arx: the fitted ARX of an ``mpc-arx`` search.
+        ensemble: the other members' model folders of an ``mpc-ensemble`` search.
     """
 
     kind: str
@@ -321,9 +324,11 @@ class Search:
     id: dict[str, str] = field(default_factory=dict)
     model_dir: str | None = None
     stream: int = 0
+    arx: LinearArx | None = None
+    ensemble: tuple[str, ...] = ()
 
     def spec(self, config: ControllerConfig) -> ControllerSpec:
-        return ControllerSpec.of(self.kind, config, self.model_dir)
+        return ControllerSpec.of(self.kind, config, self.model_dir, self.arx, self.ensemble)
 
 
 def _cache_path(s: Search, seeds: tuple[int, ...], run: TuningRun, cfg: TuningConfig) -> Path:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from cutlab.atomic import write_bytes_atomic
-from cutlab.data.windows import BlockDataset
+from cutlab.data.windows import BlockDataset, raw_windows
 from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.model.network import DynamicsNet
@@ -82,18 +82,6 @@ def _rmse_mm(pred: np.ndarray, true: np.ndarray) -> tuple[float, ...]:
     return tuple(float(v) * 1000.0 for v in np.sqrt(np.mean(err ** 2, axis=(0, 2, 3))))
 
 
-def raw_windows(folder: Path, split: str, horizon: int, fold: int | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Windows of ``horizon + 1`` blocks in physical units (m, N): states (N, H+1, M, 6), inputs
-    (N, H+1, M, 3). A model normalises them with its own statistics, not the folder's."""
-    ds = BlockDataset(folder, split, horizon, fold)
-    if len(ds) == 0:
-        where = f"split {split!r}" + (f" of fold {fold}" if fold is not None else "")
-        raise InputError(f"{folder}: {where} has no run of {horizon + 1} consecutive blocks in one trial")
-    rows = ds.starts[:, None] + np.arange(horizon + 1)
-    return ds.state_raw[rows].astype(np.float64), ds.input_raw[rows].astype(np.float64)
-
-
 def _check_blocks(package: ModelPackage, folder: Path) -> None:
     """The blocks must be what the model reads: block size, rate and input kind."""
     cfg = Manifest.load(folder).config
@@ -132,7 +120,7 @@ def evaluate_windows(net: DynamicsNet, package: ModelPackage, states: np.ndarray
     """RMSE tables on given windows (physical units: states (N, H+1, M, 6) in m and N, inputs
     (N, H+1, M, 3) in N; H is the horizon), the linear ARX fitted on ``train_folder``'s train split.
     What :func:`evaluate` computes on a folder's windows, and ``cutlab replay`` on one log's."""
-    from sklearn.linear_model import Ridge
+    from cutlab.model.arx import fit_arx
 
     _check_blocks(package, train_folder)
     h = states.shape[1] - 1
@@ -146,14 +134,11 @@ def evaluate_windows(net: DynamicsNet, package: ModelPackage, states: np.ndarray
     with torch.no_grad():
         pred = net.rollout(s[:, 0], v[:, 1:], s[:, 1:, :, 3:])[0].numpy().astype(np.float64)
     # ARX: x_b (flattened) and v_{b+1} -> p_{b+1}, fitted on single-step pairs of the training data
-    ts, tv = norm(*raw_windows(train_folder, "train", 1, train_fold))
-    feats = np.concatenate([ts[:, 0].reshape(len(ts), -1), tv[:, 1].reshape(len(tv), -1)], 1)
-    arx = Ridge(alpha=1e-3).fit(feats, ts[:, 1, :, :3].reshape(len(ts), -1))
+    arx = fit_arx(train_folder, train_fold, mean, std)
     x = sn[:, 0]
     arx_pred = []
     for k in range(h):
-        p = arx.predict(np.concatenate([x.reshape(len(x), -1), vn[:, k + 1].reshape(len(x), -1)], 1))
-        p = p.reshape(len(x), -1, 3)
+        p = arx.predict(x, vn[:, k + 1])
         arx_pred.append(p)
         x = np.concatenate([p, sn[:, k + 1, :, 3:]], axis=2)
     fixed = package.stats.constant()[:3]

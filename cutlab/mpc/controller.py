@@ -30,10 +30,11 @@ import torch
 
 from cutlab.config import ConfigError, from_table, nest
 from cutlab.errors import InputError
+from cutlab.model.arx import LinearArx
 from cutlab.model.network import DynamicsNet
 from cutlab.model.package import ModelPackage
+from cutlab.mpc.control_predictors import PREDICTORS, ArxPredictor, EnsemblePredictor, ModelFreePredictor
 from cutlab.mpc.cost import CostWeights, trajectory_cost
-from cutlab.mpc.model_free import PREDICTORS, ModelFreePredictor
 from cutlab.mpc.optimizers import (
     OptimizerConfig,
     ShootingConfig,
@@ -74,7 +75,7 @@ class MpcConfig:
     # press less than contact_force for seconds after touching (docs/mpc.md, measured).
     touch_force: float = 0.1
     # What the MPC plans with: the run's learned model (the paper's), or a model-free stand-in on the
-    # same cost and sampling (cutlab.mpc.model_free: the controls of docs/evaluation.md).
+    # same cost and sampling (cutlab.mpc.control_predictors: the controls of docs/evaluation.md).
     predictor: str = "model"
     stall_window: float = 5.0  # s
     stall_distance: float = 0.0005  # m of Z progress below which a window is a stall
@@ -179,11 +180,22 @@ class MpcController:
     """
 
     def __init__(self, net: DynamicsNet, package: ModelPackage, config: MpcConfig | None = None,
-                 startup: FixedTrajectoryConfig | None = None, name: str | None = None):
+                 startup: FixedTrajectoryConfig | None = None, name: str | None = None,
+                 arx: LinearArx | None = None,
+                 ensemble: list[tuple[DynamicsNet, ModelPackage]] | None = None):
         self.config = c = (config or MpcConfig()).validate()
         self.name = name or controller_name(c.optimizer.name)
-        self.predictor = (BlockPredictor(net, package) if c.predictor == "model"
-                          else ModelFreePredictor(c.predictor, package))
+        if c.predictor == "model":
+            self.predictor: Any = BlockPredictor(net, package)
+        elif c.predictor == "ensemble":  # this model and the others' (replicas)
+            self.predictor = EnsemblePredictor([BlockPredictor(n, p) for n, p in [(net, package),
+                                                                                  *(ensemble or [])]])
+        elif c.predictor == "arx":
+            if arx is None:
+                raise InputError("mpc.predictor = 'arx': the controller needs the fitted ARX (arx=)")
+            self.predictor = ArxPredictor(package, arx)
+        else:
+            self.predictor = ModelFreePredictor(c.predictor, package)
         self.m = self.predictor.m
         self.horizon = c.horizon_blocks or package.horizon
         self.startup = Startup(self.m, c.contact_force, c.touch_force, startup)

@@ -54,7 +54,8 @@ from cutlab.eval.specs import (
     ControllerSpec,
 )
 from cutlab.eval.tuning import Search, TuningRun, tune
-from cutlab.model.package import package_folder
+from cutlab.model.arx import LinearArx, fit_arx
+from cutlab.model.package import ModelPackage, package_folder
 from cutlab.model.runs import RunDoc
 from cutlab.paths import Home, sidecar_path
 from cutlab.progress import Progress, tell
@@ -88,6 +89,13 @@ def tuning_classes(cfg: CampaignConfig, seen: set[str]) -> tuple[str, ...]:
     return picked
 
 
+def _arx(home: Home, run: RunDoc, model_dir: str) -> LinearArx:
+    """The linear ARX of ``mpc-arx``: fitted on the run's own training split, normalised with its
+    model package's statistics (as ``cutlab runs evaluate``'s "linear" row)."""
+    stats = ModelPackage.load(Path(model_dir)).stats
+    return fit_arx(run.blocks_folder(home), run.dataset.fold, stats.mean(), stats.std())
+
+
 def _tune(cfg: CampaignConfig, home: Home, run_dirs: list[Path], runs: list[RunDoc], seen: set[str],
           progress: Progress | None) -> tuple[Specs, CampaignTuning]:
     """Per object and unit the spec to evaluate, and the tuning summaries: the baselines per class,
@@ -104,14 +112,18 @@ def _tune(cfg: CampaignConfig, home: Home, run_dirs: list[Path], runs: list[RunD
                   for o in cfg.objects]
     planned: list[Search] = []
     model_dirs = [str(package_folder(d)) for d in run_dirs]
+    arx = {u.model: _arx(home, runs[u.model], model_dirs[u.model]) for u in cfg.units()
+           if MPC_VARIANTS.get(u.controller, ("", ""))[1] == "arx" and u.model is not None}
     for unit in cfg.units():
         if unit.controller in MPC_VARIANTS:
-            run = runs[unit.model]  # type: ignore[index]
-            spec = ControllerSpec.mpc(unit.controller, cfg.mpc, model_dirs[unit.model])  # type: ignore[index]
+            spec = ControllerSpec.of(unit.controller, cfg.mpc, model_dirs[unit.model],  # type: ignore[index]
+                                     arx.get(unit.model), tuple(model_dirs[1:]))
             bases[unit.key] = spec.config
+            models = [runs[unit.model], *(runs[1:] if spec.ensemble else [])]  # type: ignore[index]
+            model_id = ",".join(f"{r.run_id}:{r.dataset.manifest_sha256}" for r in models)
             planned.append(Search(unit.controller, unit.key, MPC_SPACE, spec.config, training,
-                                  {"model": f"{run.run_id}:{run.dataset.manifest_sha256}"},
-                                  spec.model_dir, stream=2))
+                                  {"model": model_id}, spec.model_dir, stream=2, arx=spec.arx,
+                                  ensemble=spec.ensemble))
         elif unit.controller == PUSH:
             base = PushConfig(force_bound=cfg.mpc.force_bound, block=runs[0].dataset.block_size,
                               contact_force=cfg.mpc.contact_force, touch_force=cfg.mpc.touch_force,
@@ -130,7 +142,8 @@ def _tune(cfg: CampaignConfig, home: Home, run_dirs: list[Path], runs: list[RunD
             else:
                 config = best.get(unit.key, bases[unit.key])
             model = model_dirs[unit.model] if unit.model is not None else None
-            specs[o][unit.key] = ControllerSpec.of(unit.controller, config, model)
+            specs[o][unit.key] = ControllerSpec.of(unit.controller, config, model, arx.get(unit.model),
+                                                   tuple(model_dirs[1:]))
     summaries = {g: d.summary() for g, d in docs.items()}
     tuning = CampaignTuning(
         baseline={g.split(".", 1)[1]: v for g, v in summaries.items() if g.startswith(f"{BASELINE}.")},

@@ -17,8 +17,8 @@ from cutlab.eval.protocol import CampaignConfig, campaign_id, protocol
 from cutlab.eval.specs import ControllerSpec
 from cutlab.eval.tuning import TuningConfig
 from cutlab.model.runs import RunDoc
+from cutlab.mpc.control_predictors import ModelFreePredictor
 from cutlab.mpc.controller import MpcConfig, MpcController
-from cutlab.mpc.model_free import ModelFreePredictor
 from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig import runner
@@ -152,3 +152,50 @@ def test_the_claim_counts_only_trials_the_mpc_did_most_of():
     assert row.differences["push"].n == 3  # the seed the start-up cut is left out
     assert row.differences["push"].mean_diff == pytest.approx((10 + 12 + 11) / 3 - 8.0)
     assert row.primary.rate_mean == pytest.approx(11.0)
+
+
+def test_the_arx_predictor_rolls_the_linear_model_out_over_the_candidates():
+    """Closed form: p_b = [x_b, v_b] @ coef.T + intercept, de-normalised, anchored block by block,
+    x_{b+1} = [p_b, held forces]; the candidate forces are its inputs (two candidates differ)."""
+    import torch
+
+    from cutlab.model.arx import LinearArx
+    from cutlab.mpc.control_predictors import ArxPredictor
+
+    m = 4
+    rng = np.random.default_rng(0)
+    coef, intercept = rng.normal(0, 0.1, (3 * m, 9 * m)), rng.normal(0, 0.1, 3 * m)
+    pkg = tiny_meta(m=m)  # positions std 1 mm, forces and inputs std 1 N, means 0
+    pred = ArxPredictor(pkg, LinearArx(tuple(map(tuple, coef)), tuple(intercept)))
+    rel, force = rng.normal(0, 1e-3, (m, 3)), rng.normal(0, 1.0, (m, 3))
+    anchor = np.array([0.01, 0.02, 0.03])
+    pred.start(pred.measured_block(rel, force), force[-1], anchor)
+    u = torch.tensor([[[1.0, 2.0]] * 3, [[-3.0, 0.5]] * 3])
+    pos = pred.predict(u, 3).numpy()
+    assert not np.allclose(pos[0], pos[1])
+    x = np.concatenate([rel / 1e-3, force], 1)
+    expect, base = [], anchor.copy()
+    for b in range(3):
+        # X's input: the latest measured force (a measured-force model, as tiny_meta's).
+        v = np.column_stack([np.full(m, force[-1][0]), np.tile(u[0, b].numpy(), (m, 1))])
+        p = (np.concatenate([x.ravel(), v.ravel()]) @ coef.T + intercept).reshape(m, 3)
+        expect.append(base + p * 1e-3)
+        base = base + p[-1] * 1e-3
+        x = np.concatenate([p, np.tile(force[-1], (m, 1))], 1)
+    np.testing.assert_allclose(pos[0], np.array(expect), atol=1e-9)
+
+
+def test_an_ensemble_of_copies_of_one_model_is_that_model(tmp_path):
+    """The ensemble's cost is the members' mean: two copies of one model give the single model's trial
+    bit for bit; two different replicas give another."""
+    from cutlab.model.package import load_model
+
+    run, other = tiny_run(tmp_path, "a"), tiny_run(tmp_path, "b", seed=1)
+    net, pkg = load_model(tmp_path / "runs" / run / "model")
+    net_b, pkg_b = load_model(tmp_path / "runs" / other / "model")
+    single = MpcController(net, pkg, MpcConfig(samples=16))
+    copies = MpcController(net, pkg, MpcConfig(samples=16, predictor="ensemble"), ensemble=[(net, pkg)])
+    mixed = MpcController(net, pkg, MpcConfig(samples=16, predictor="ensemble"), ensemble=[(net_b, pkg_b)])
+    a, b, c = (run_trial(get_object("zucchini"), ctrl, 5, RIG).record for ctrl in (single, copies, mixed))
+    assert np.array_equal(a.reference_force, b.reference_force) and np.array_equal(a.position, b.position)
+    assert not np.array_equal(a.reference_force, c.reference_force)
