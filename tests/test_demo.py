@@ -20,13 +20,13 @@ def test_demo_runs_then_reuses_everything(tmp_path):
                      eval_objects=("cake", "carrot"), eval_trials=1,
                      tuning=TuningConfig(candidates=1, seeds=1), mpc=MpcConfig(samples=64),
                      backend=Backend(workers=1),
-                     rig=RigConfig(time_limit=12.0))
+                     rig=RigConfig(time_limit=12.0), controllers=("mpc", "mpc-cv", "baseline"))
     home = Home(tmp_path)
     first = run_demo(cfg, home)
     s = first.steps
     assert s.collected == 3 * len(TRAINING_CLASSES)
     assert s.ingested == 3 * len(TRAINING_CLASSES)
-    assert s.run_reused is False and first.campaign.ran == 4
+    assert s.run_reused is False and first.campaign.ran == 2 * 3  # classes x controllers
     for key in ("report_html", "report_md", "recording", "results"):
         assert Path(getattr(first.campaign, key)).exists()
     campaign = json.loads((tmp_path / "reports" / first.campaign.campaign / "campaign.json").read_text())

@@ -117,8 +117,8 @@ def test_a_killed_eval_leaves_no_worker_and_resumes_to_the_same_results(tmp_path
     shutil.copytree(home, clean_home)
     reports = home / "reports"
     args = ["eval", "--run", run, "--objects", "carrot,zucchini", "--trials", "3",
-            "--tuning-candidates", "2", "--tuning-seeds", "1", "--mpc", "samples=32",
-            "--param", "time_limit=12", "--workers", "2"]
+            "--controllers", "mpc,baseline", "--tuning-candidates", "2", "--tuning-seeds", "1",
+            "--mpc", "samples=32", "--param", "time_limit=12", "--workers", "2"]
     # Killed in the trial phase, once the first evaluation trial is stored.
     workers = _kill_mid_run(["--home", str(home), *args],
                             lambda: any(reports.glob("eval-*/trials/*.mcap")))
