@@ -120,10 +120,12 @@ def test_cli_eval_errors_and_json(tmp_path):
     res = runner.invoke(app, ["--home", str(tmp_path), "--json", "eval", "--run", run,
                               "--objects", "zucchini", "--trials", "1", "--workers", "1",
                               "--tuning-candidates", "1",
-                              "--tuning-seeds", "1", "--mpc", "samples=16", "--param", "time_limit=10"])
+                              "--tuning-seeds", "1", "--mpc", "samples=16", "--param", "time_limit=10",
+                              # the default controllers but mpc-arx, which fits on blocks tiny_run lacks
+                              "--controllers", "mpc,mpc-cv,mpc-zero,push,baseline,baseline-bounded"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
-    assert doc["trials"] == 6 and set(doc["faster"]) == {"zucchini"}  # the MPC and its five controls
+    assert doc["trials"] == 6 and set(doc["faster"]) == {"zucchini"}  # the MPC and five controls
     assert all(not math.isnan(r["rate_mean"]) for r in doc["summary"])
 
 
