@@ -52,6 +52,9 @@ class DemoConfig:
     # Training seeds of the model: a claim about the MPC holds over several (its replicas).
     model_seeds: tuple[int, ...] = (0,)
     controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
+    # s: the campaign ends a trial whose cut has stalled this long (reporting what it would reach by
+    # its time limit: the controls that do not cut stop early); the collection runs trials whole.
+    stall_window: float = 5.0
 
     @classmethod
     def full(cls) -> DemoConfig:
@@ -132,7 +135,7 @@ def run_demo(cfg: DemoConfig, home: Home, progress: Progress | None = None) -> D
     camp = run_campaign(CampaignConfig(
         runs=tuple(r.folder.name for r in runs), objects=cfg.eval_objects, trials=cfg.eval_trials,
         controllers=cfg.controllers, name=cfg.name, backend=cfg.backend, tuning=cfg.tuning,
-        mpc=cfg.mpc, rig=cfg.rig), home, progress)
+        mpc=cfg.mpc, rig=dataclasses.replace(cfg.rig, stall_window=cfg.stall_window)), home, progress)
     steps = DemoSteps(collected=col.ran, collect_skipped=col.skipped, ingested=counts["added"],
                       ingest_duplicates=counts["duplicate"], dataset=ref, preprocess=pre.status,
                       blocks=pre.folder, run=runs[0].folder.name, run_reused=all(r.reused for r in runs),
