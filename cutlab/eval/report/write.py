@@ -27,7 +27,10 @@ from cutlab.eval.report.trial_sections import critical_section, potato_section
 from cutlab.eval.stats import PairedComparison, summarise
 
 _COLUMNS = ("object", "controller", "seed", "completed", "cutting_rate_mm_s")
-_PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
+# Matplotlib's ten qualitative colours: a campaign's controllers (the MPC, its variants and controls)
+# each get their own.
+_PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+            "tab:gray", "tab:olive", "tab:cyan")
 #: The report's files in a campaign folder.
 REPORT_MD, REPORT_HTML, FIGURES = "report.md", "report.html", "figures"
 _OWN_FIGURES = ("cutting-rate.png", "force-critical-*.png", "potato-positions.png", *MODEL_FIGURES,
