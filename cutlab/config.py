@@ -284,6 +284,37 @@ def _walk(doc: Any, fn: Any) -> None:
         fn(doc)
 
 
+#: Field metadata of a setting added after identifiers were in use: left at its default it stays out of
+#: :func:`digest`, so that every campaign, cache entry and run named before it keeps its name.
+LATER = {"digest": "unless-set"}
+
+
+def _id_table(obj: Any) -> Any:
+    """``to_table(obj)`` less the :data:`LATER` fields that hold their defaults."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        out = {}
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if f.metadata.get("digest") == LATER["digest"] and value == _default_of(f):
+                continue
+            out[f.name] = _id_table(value)
+        return out
+    if isinstance(obj, Mapping):
+        return {str(k): _id_table(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_id_table(v) for v in obj]
+    return to_table(obj)
+
+
+def _default_of(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
 def digest(obj: Any) -> str:
-    """sha256 (hex) of the canonical JSON of ``to_table(obj)``: equal typed settings, equal digest."""
-    return hashlib.sha256(canonical_json(to_table(obj)).encode("utf-8")).hexdigest()
+    """sha256 (hex) of the canonical JSON of ``to_table(obj)``: equal typed settings, equal digest
+    (a :data:`LATER` field left at its default is not part of it)."""
+    return hashlib.sha256(canonical_json(_id_table(obj)).encode("utf-8")).hexdigest()

@@ -65,6 +65,9 @@ def eval_command(
         "quarter of the candidates.")] = 0.02,
     tuning_min_candidates: Annotated[int, typer.Option(
         "--tuning-min-candidates", help="TPE: candidates before a plateau may stop the search.")] = 16,
+    hold: Annotated[list[str] | None, typer.Option(
+        "--hold", help="A tuned parameter (k_a, weights.c_saw, kp, ...) to leave out of every search: it "
+        "keeps the value --mpc (or the defaults) gives it. Repeatable.")] = None,
     no_tune_mpc: Annotated[bool, typer.Option(
         "--no-tune-mpc", help="Use the MPC table as given (no K_a / weight search).")] = False,
     no_tune_baseline: Annotated[bool, typer.Option(
@@ -100,7 +103,7 @@ def eval_command(
             backend=backend_of(backend, workers, address),
             tuning=TuningConfig(candidates=tuning_candidates, seeds=tuning_seeds, method=tuning_method,
                                 eta=tuning_eta, batch=tuning_batch, plateau=tuning_plateau,
-                                min_candidates=tuning_min_candidates),
+                                min_candidates=tuning_min_candidates, hold=tuple(hold or ())),
             mpc=_mpc_config(ctx, mpc_config, parse_params(ctx, mpc, "--mpc", "mpc")),
             tune_mpc=not no_tune_mpc,
             tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(ctx, param)), objects_files=files,

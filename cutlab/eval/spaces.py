@@ -87,6 +87,13 @@ class Space:
             out[p.key] = node
         return out
 
+    def param_keys(self) -> tuple[str, ...]:
+        return tuple(p.key for p in self.params)
+
+    def without(self, keys: tuple[str, ...]) -> Space:
+        """This space less the parameters named in ``keys`` (those not in it are ignored)."""
+        return Space(tuple(p for p in self.params if p.key not in keys))
+
     def draw(self, rng: np.random.Generator) -> dict[str, Any]:
         return {p.key: p.draw(rng) for p in self.params}
 

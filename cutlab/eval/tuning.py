@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from cutlab import __version__
-from cutlab.config import ConfigError, digest
+from cutlab.config import LATER, ConfigError, digest
 from cutlab.documents import Document
 from cutlab.errors import InputError
 from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
@@ -73,6 +73,9 @@ class TuningConfig:
         batch: TPE's candidates per round (run in parallel).
         plateau: TPE stops once the best improved by less than this share over the last quarter.
         min_candidates: TPE does not stop on a plateau before this many candidates.
+        hold: parameters (by key, ``weights.c_saw``) left out of every search that has them: they
+            keep the value of the controller's configuration before tuning (an ablation of one
+            design choice under the same protocol for the rest).
     """
 
     candidates: int = 32
@@ -83,8 +86,10 @@ class TuningConfig:
     batch: int = 8
     plateau: float = 0.02
     min_candidates: int = 16
+    hold: tuple[str, ...] = field(default=(), metadata=LATER)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "hold", tuple(sorted(set(self.hold))))
         for key in ("candidates", "seeds", "batch", "min_candidates"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"tuning.{key}", f" = {getattr(self, key)}: must be at least 1")

@@ -42,7 +42,7 @@ from cutlab.eval.protocol import (
     summary_table,
     trial_stem,
 )
-from cutlab.eval.spaces import BASELINE_SPACE, MPC_SPACE, push_space
+from cutlab.eval.spaces import BASELINE_SPACE, MPC_SPACE, Space, push_space
 from cutlab.eval.specs import (
     BASELINE,
     BASELINE_BOUNDED,
@@ -96,6 +96,22 @@ def _arx(home: Home, run: RunDoc, model_dir: str) -> LinearArx:
     return fit_arx(run.blocks_folder(home), run.dataset.fold, stats.mean(), stats.std())
 
 
+def _held(searches: list[Search], hold: tuple[str, ...]) -> list[Search]:
+    """The searches less their held parameters; a search with none left is not run (its controller
+    keeps its configuration before tuning)."""
+    out = [dataclasses.replace(s, space=s.space.without(hold)) for s in searches]
+    return [s for s in out if s.space.params]
+
+
+def check_hold(hold: tuple[str, ...], spaces: list[Space]) -> None:
+    """Refuse a held parameter that no search of the campaign tunes (a typo would hold nothing)."""
+    known = sorted({k for sp in spaces for k in sp.param_keys()})
+    for key in hold:
+        if key not in known:
+            raise ConfigError("tuning.hold", f": {key!r} is tuned by none of the campaign's controllers "
+                              f"(tuned: {', '.join(known)})")
+
+
 def _tune(cfg: CampaignConfig, home: Home, run_dirs: list[Path], runs: list[RunDoc], seen: set[str],
           progress: Progress | None) -> tuple[Specs, CampaignTuning]:
     """Per object and unit the spec to evaluate, and the tuning summaries: the baselines per class,
@@ -131,6 +147,8 @@ def _tune(cfg: CampaignConfig, home: Home, run_dirs: list[Path], runs: list[RunD
             bases[PUSH] = base
             planned.append(Search(PUSH, PUSH, push_space(cfg.mpc.force_bound), base, training,
                                   {"control_rate": str(cfg.rig.control_rate)}, stream=3))
+    check_hold(cfg.tuning.hold, [s.space for s in fixed + planned])
+    fixed, planned = _held(fixed, cfg.tuning.hold), _held(planned, cfg.tuning.hold)
     docs = tune("tuning baseline", fixed, cfg.tuning, trun, progress) if cfg.tune_baseline and fixed else {}
     docs.update(tune("tuning mpc", planned, cfg.tuning, trun, progress) if cfg.tune_mpc and planned else {})
     best = {group: d.best.params for group, d in docs.items()}

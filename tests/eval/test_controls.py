@@ -4,13 +4,14 @@ tuning only on training classes; evaluation seeds in the protocol; claims over t
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from cutlab.config import ConfigError
+from cutlab.config import ConfigError, canonical_json, digest, to_table
 from cutlab.eval.claims import claim_table
 from cutlab.eval.jobs import TrialJob, run_job
 from cutlab.eval.protocol import CampaignConfig, campaign_id, protocol
@@ -19,6 +20,7 @@ from cutlab.eval.tuning import TuningConfig
 from cutlab.model.runs import RunDoc
 from cutlab.mpc.control_predictors import ModelFreePredictor
 from cutlab.mpc.controller import MpcConfig, MpcController
+from cutlab.mpc.cost import CostWeights
 from cutlab.parallel import Backend
 from cutlab.paths import Home
 from cutlab.rig import runner
@@ -125,6 +127,32 @@ def test_a_campaign_of_unseen_classes_tunes_on_the_training_classes_only(tmp_pat
     for cached in (home.reports / "tuning").glob("*.json"):
         tuned = json.loads(cached.read_text())
         assert {r["object"] for c in tuned["candidates"] for r in c["rows"]} == {"zucchini"}, cached.name
+
+
+def test_a_held_parameter_keeps_its_value_in_every_candidate(tmp_path):
+    run = tiny_run(tmp_path, seen=("zucchini",))
+    tuning = TuningConfig(candidates=3, seeds=1, hold=("weights.c_saw",))
+    cfg = CampaignConfig(runs=(run,), objects=("zucchini",), trials=1, controllers=("mpc",),
+                         backend=Backend(workers=1), tuning=tuning, rig=RigConfig(time_limit=2.0),
+                         mpc=MpcConfig(samples=16, weights=CostWeights(c_saw=0.0)))
+    res = run_campaign(cfg, Home(tmp_path))
+    (cached,) = (Home(tmp_path).reports / "tuning").glob("mpc-*.json")
+    tuned = json.loads(cached.read_text())
+    params = [c["params"] for c in tuned["candidates"]]
+    assert len(params) == 3 and all(p["weights"]["c_saw"] == 0.0 for p in params)
+    assert len({p["k_a"] for p in params}) == 3  # the rest is still searched
+    protocol_doc = json.loads((res.folder / "campaign.json").read_text())["protocol"]
+    assert protocol_doc["tuning"]["hold"] == ["weights.c_saw"]
+    assert "Held out of every search (the value the campaign's configuration gives): `weights.c_saw`" in (
+        res.folder / "report.md").read_text()
+    with pytest.raises(ConfigError, match=r"tuning\.hold.*'weights\.c_sw'"):
+        run_campaign(dataclasses.replace(cfg, tuning=TuningConfig(hold=("weights.c_sw",))), Home(tmp_path))
+
+
+def test_a_setting_added_later_keeps_identifiers_at_its_default():
+    table = {k: v for k, v in to_table(TuningConfig()).items() if k != "hold"}
+    assert digest(TuningConfig()) == hashlib.sha256(canonical_json(table).encode()).hexdigest()
+    assert digest(TuningConfig(hold=("k_a",))) != digest(TuningConfig())
 
 
 def test_the_evaluation_seeds_are_part_of_the_protocol(tmp_path):

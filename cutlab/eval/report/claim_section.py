@@ -126,13 +126,17 @@ def tuning_blocks(campaign: ReportCampaign) -> tuple[list[Block], list[Figure]]:
                      {True: "yes", False: "**no**", None: "–"}[plateau],
                      ", ".join(f"`{b}`" for b in s.get("at_bounds") or ()) or "none"])
     flagged = [g for g, s in searches if s.get("at_bounds")]
+    protocol_tuning = campaign.protocol.get("tuning")
+    held = protocol_tuning.get("hold") if isinstance(protocol_tuning, dict) else None
     blocks: list[Block] = [
         ("h3", "Tuning: convergence and bounds"),
         ("p", "A search has reached a plateau when its best improved its mean rate on the tuning seeds by "
               "less than the protocol's share over the last quarter of its candidates (`no`: the budget "
               "ran out first). A parameter within 5 % of a bound of its range is flagged: the search "
               "wanted to go further than its box. "
-              + (f"Flagged: {', '.join(flagged)}." if flagged else "No parameter ended at a bound.")),
+              + (f"Flagged: {', '.join(flagged)}." if flagged else "No parameter ended at a bound.")
+              + (f" Held out of every search (the value the campaign's configuration gives): "
+                 f"{', '.join(f'`{k}`' for k in held)}." if held else "")),
         ("table", ["search", "method", "candidates", "plateau", "at a bound"], rows)]
     curves = [(g, s["best_so_far"]) for g, s in searches if s.get("best_so_far")]
     if not curves:
