@@ -336,3 +336,17 @@ def test_report_campaign_from_any_campaign_json():
     assert old.stop_force == RigConfig().stop_force and old.seeds is None
     with pytest.raises(InputError, match=r"rig\.stop_force must be a number"):
         ReportCampaign.from_json({"rig": {"stop_force": "high"}})
+
+
+def test_faster_is_only_among_controllers_that_cut_through(tmp_path):
+    plan = {("carrot", "mpc", s): ("time_limit", 2.0) for s in SEEDS}  # deeper in its time, never through
+    plan |= {("carrot", "baseline", s): ("time_limit", 1.0) for s in SEEDS}
+    plan |= {("potato", "mpc", s): ("time_limit", 9.0) for s in SEEDS}
+    plan |= {("potato", "baseline", s): ("cut_through" if s == 1001 else "time_limit", 1.0) for s in SEEDS}
+    results, campaign = _campaign(tmp_path, plan)
+    out = write_report(tmp_path, results, ReportCampaign.from_json(campaign))
+    assert out.faster == {"carrot": "neither completed", "potato": "baseline"}
+    assert out.comparisons["carrot"].better == "mpc" and out.comparisons["potato"].better == "mpc"
+    md = out.markdown.read_text()
+    assert "**carrot**: neither `mpc` nor `baseline` cut through a trial" in md
+    assert "**potato**: only `baseline` cut through a trial." in md

@@ -125,6 +125,25 @@ def model_runs_section(ctx: Context) -> list[Block]:
              rows)]
 
 
+#: Who was faster on a class where neither controller cut through a single trial.
+NEITHER_COMPLETED = "neither completed"
+
+
+def faster_of(ctx: Context, obj: str, c: PairedComparison) -> str | None:
+    """Who was faster on ``obj``, among the two controllers that cut through: the one of them that
+    completed a trial if only one did, else the higher paired mean rate (None: a tie);
+    :data:`NEITHER_COMPLETED` when neither cut through any trial (a rate of depth over contact time
+    is then no cutting rate to rank by)."""
+    here = ctx.results[ctx.results["object"] == obj]
+    done = [bool(here.loc[here["controller"] == k, "completed"].astype(bool).any())
+            for k in (ctx.primary, ctx.baseline)]
+    if not any(done):
+        return NEITHER_COMPLETED
+    if not all(done):
+        return ctx.primary if done[0] else ctx.baseline
+    return c.better
+
+
 def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tuple[list[Block], Figure]:
     by_key = {(r.object, r.controller): r for r in ctx.summary.itertuples()}
     rows = []
@@ -173,9 +192,17 @@ def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tupl
     table, statements = [], []
     for obj, c in comparisons.items():
         clear = "–" if c.n < 2 else ("yes" if c.ci_excludes_zero else "no")
+        faster = faster_of(ctx, obj, c)
         table.append([label(ctx, obj), c.n, num(c.mean_diff, "+.2f"),
                       f"[{num(c.ci_low, '+.2f')}, {num(c.ci_high, '+.2f')}]", p_value(c.wilcoxon_p),
-                      c.better or "tie", clear])
+                      faster or "tie", clear])
+        if faster == NEITHER_COMPLETED:
+            statements.append(f"**{obj}**: neither `{ctx.primary}` nor `{ctx.baseline}` cut through a trial "
+                              f"(difference of depth over contact time: {num(c.mean_diff, '+.2f')} mm/s).")
+            continue
+        if faster != c.better:
+            statements.append(f"**{obj}**: only `{faster}` cut through a trial.")
+            continue
         if c.better is None:
             statements.append(f"**{obj}**: no difference in mean cutting rate over {over(c.n)}.")
             continue

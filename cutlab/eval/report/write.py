@@ -17,6 +17,7 @@ from cutlab.eval.report.document import Figure, render_html, render_markdown
 from cutlab.eval.report.model_section import MODEL_FIGURES, ModelQuality, model_section
 from cutlab.eval.report.sections import (
     details,
+    faster_of,
     header,
     model_runs_section,
     paired_comparisons,
@@ -91,8 +92,9 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: ReportCamp
         models: the MPC's training runs, for the model-quality section (none: no section).
 
     Returns:
-        The :class:`Report`; ``faster`` names, per class with both controllers, the one with the
-        higher mean cutting rate over the paired seeds.
+        The :class:`Report`; ``faster`` names, per class with both controllers, the faster among
+        those that cut through (:func:`~cutlab.eval.report.sections.faster_of`: the higher mean
+        cutting rate over the paired seeds, None for a tie, ``"neither completed"``).
 
     Raises:
         InputError: a required column is missing, or a (object, controller, seed) repeats.
@@ -148,5 +150,5 @@ def write_report(campaign_dir: Path, results: pd.DataFrame, campaign: ReportCamp
     md_path, html_path = campaign_dir / REPORT_MD, campaign_dir / REPORT_HTML
     write_text_atomic(md_path, render_markdown(title, blocks))
     write_text_atomic(html_path, render_html(title, blocks))
-    return Report(md_path, html_path, tuple(written), {obj: c.better for obj, c in comparisons.items()},
-                  comparisons)
+    return Report(md_path, html_path, tuple(written),
+                  {obj: faster_of(ctx, obj, c) for obj, c in comparisons.items()}, comparisons)
