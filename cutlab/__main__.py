@@ -1,5 +1,5 @@
 """``python -m cutlab``: the same as the ``cutlab`` command."""
 
-from cutlab.cli import main
+from cutlab.entry import main
 
 main()

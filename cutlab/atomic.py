@@ -28,9 +28,26 @@ def fsync_dir(folder: Path | str) -> None:
             os.close(fd)
 
 
+@contextlib.contextmanager
+def naming(path: Path | str) -> Iterator[None]:
+    """An ``OSError`` raised in the block without a file name (``write`` on a full disk, past a
+    file-size limit) is raised again naming ``path``, so the user learns which file it was."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is not None or exc.errno is None:
+            raise
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
+
+
 def write_durable(path: Path, parts: bytes | Iterable[bytes]) -> str:
     """Write ``parts`` to ``path`` (no rename: for files inside a folder that is itself renamed into
     place), flushed and fsynced; returns their sha256."""
+    with naming(path):
+        return _write_parts(path, parts)
+
+
+def _write_parts(path: Path, parts: bytes | Iterable[bytes]) -> str:
     digest = hashlib.sha256()
     with open(path, "wb") as f:
         for part in [parts] if isinstance(parts, bytes | bytearray | memoryview) else parts:
@@ -94,9 +111,10 @@ def atomic_path(path: Path | str) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_beside(path)
     try:
-        yield tmp
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
+        with naming(path):
+            yield tmp
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
         rename_into_place(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -109,7 +127,8 @@ def write_bytes_atomic(path: Path | str, parts: bytes | Iterable[bytes]) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_beside(path)
     try:
-        digest = write_durable(tmp, parts)
+        with naming(path):  # the file the user knows, not its temporary
+            digest = _write_parts(tmp, parts)
         rename_into_place(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -139,3 +158,45 @@ def pid_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+#: The lock file of a place one writer at a time may change (a collection's folder, a campaign's).
+LOCK_NAME = ".cutlab.lock"
+
+
+@contextlib.contextmanager
+def one_writer(folder: Path | str, what: str, *, shared: bool = False,
+               lock_name: str = LOCK_NAME, busy: str | None = None) -> Iterator[None]:
+    """Hold ``folder``'s advisory lock (``fcntl.flock`` on ``lock_name``) for the block: a second
+    writer of the same place is refused at once, naming the holder, instead of both writing (issue
+    32: two collects into one folder both succeeded, one's trials silently replaced). The kernel
+    drops the lock when the holder dies, so a killed writer never leaves the place locked.
+
+    ``shared``: many holders at once (writers that a database already serialises, such as ingests
+    into one catalog), each refused while an exclusive holder (its maintenance) has it, and the
+    other way round. ``busy``: the refusal's words after the folder, where the holder is not one
+    pid (``{holder}`` is replaced by what the exclusive holder wrote).
+
+    Raises:
+        InputError: another process holds the lock (its pid, as it wrote it).
+    """
+    import fcntl
+
+    from cutlab.errors import InputError
+
+    path = Path(folder) / lock_name
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "another process"
+            words = (busy or "{what} is being written by pid {holder} now; wait for it to finish, or use "
+                     "another folder").format(what=what, holder=holder)
+            raise InputError(f"{folder}: {words}") from None
+        if not shared:  # a shared holder is one of many: only the exclusive one says who it is
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import re
 from pathlib import Path
 from typing import Any, ClassVar, Self
 
@@ -46,6 +47,16 @@ def plain(obj: Any) -> Any:
     return _drop_none(to_table(obj))
 
 
+def _in_words(exc: Exception) -> str:
+    """A construction error without Python's words: ``ModelPackage.__init__() missing 1 required
+    positional argument: 'stats'`` becomes ``no 'stats'``."""
+    text = str(exc)
+    missing = re.search(r"missing \d+ required (?:positional |keyword-only )?arguments?: (.+)$", text)
+    if missing:
+        return f"no {missing.group(1).replace(', and ', ', ').replace(' and ', ', ')}"
+    return re.sub(r"^\w+\.__init__\(\) ", "", text)
+
+
 class Document:
     """Mixin of a frozen dataclass stored as one JSON file in a folder."""
 
@@ -65,7 +76,7 @@ class Document:
         try:
             return from_table(cls, doc, where)
         except (TypeError, ValueError) as exc:  # a dataclass's own checks on a value of the right kind
-            raise InputError(f"{where}: malformed ({exc})") from None
+            raise InputError(f"{where}: malformed ({_in_words(exc)})") from None
 
     @classmethod
     def path_in(cls, folder: Path) -> Path:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 
 class CutlabError(Exception):
     """A failure that is not the user's fault (exit code 1)."""
@@ -30,8 +32,84 @@ def os_failure(exc: OSError) -> str:
     if exc.errno in (errno.ENOSPC, errno.EDQUOT):
         return (f"no space left on the device writing {where}: free space and run the command again "
                 "(files are written whole or not at all: what was there before is intact)")
+    if exc.errno == errno.EFBIG:
+        return (f"cannot write {where}: larger than this process may write (a file-size limit, "
+                "ulimit -f): raise the limit and run the command again (files are written whole or not "
+                "at all: what was there before is intact)")
     if exc.errno == errno.EROFS:
         return f"cannot write {where}: read-only file system (commands that only read still work)"
     if exc.errno in (errno.EACCES, errno.EPERM):
         return f"cannot use {where}: permission denied"
     return f"{where}: {exc.strerror or exc}"
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM, raised where the process is, like Ctrl-C's ``KeyboardInterrupt``.
+
+    A subclass of ``KeyboardInterrupt`` so that every clean-up that handles Ctrl-C (a training run
+    marked ``interrupted``, a temporary file removed, pool workers stopped) handles SIGTERM alike,
+    and so that ``except Exception`` never swallows it.
+    """
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def raise_interrupted(signum: int, frame: object) -> None:
+    """A signal handler: the signal becomes :class:`Interrupted` in the main thread."""
+    raise Interrupted(signum)
+
+
+def interrupt_exit_code(exc: KeyboardInterrupt) -> int:
+    """The shell's code for a process ended by the signal: 128 + its number (130 SIGINT, 143 SIGTERM)."""
+    import signal
+
+    return 128 + (exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT))
+
+
+def interrupted_message(exc: KeyboardInterrupt, command: str | None) -> str:
+    """The one line an interrupted command prints: what stopped it, what is kept, how to go on."""
+    import signal
+
+    name = signal.Signals(exc.signum).name if isinstance(exc, Interrupted) else "SIGINT"
+    doing = f"cutlab {command}" if command else "cutlab"
+    resume = getattr(exc, RESUME, None)
+    if resume:
+        return f"{doing}: interrupted ({name}); {resume}"
+    return (f"{doing}: interrupted ({name}); what it finished is stored and nothing half-written was "
+            "kept: run the same command again to go on from there")
+
+
+#: The attribute of an interrupt that says how to resume what it stopped, where that is not
+#: "the same command again" (a training run: ``train --resume RUN``); the outermost setter wins.
+RESUME = "cutlab_resume"
+
+
+def say_how_to_resume(exc: BaseException, how: str) -> None:
+    """Attach ``how`` to an interrupt or a resource error passing through, for
+    :func:`interrupted_message` and :func:`resource_message`."""
+    with contextlib.suppress(AttributeError, TypeError):  # a built-in exception without a __dict__
+        setattr(exc, RESUME, how)
+
+
+def resource_message(exc: BaseException, command: str | None) -> str | None:
+    """A one-line account of the machine running out of something (memory, threads) while
+    ``command`` ran, or None when ``exc`` is not such a failure."""
+    doing = f"cutlab {command}" if command else "cutlab"
+    then = getattr(exc, RESUME, None) or "what it finished is stored: run the same command again"
+    if isinstance(exc, MemoryError):
+        return (f"{doing}: out of memory ({type(exc).__name__}); free memory (or raise the process's "
+                f"memory limit); {then}")
+    text = str(exc)
+    if isinstance(exc, ImportError) and exc.name:
+        return (f"{doing}: could not load the package {exc.name!r} ({text}); if it is installed, the "
+                f"process may be short of memory (a ulimit -v): raise the limit; {then}")
+    threads = isinstance(exc, RuntimeError) or type(exc).__module__.startswith("pyarrow")
+    low = text.lower()
+    if threads and "thread" in low and any(w in low for w in ("launch", "start new", "create")):
+        return (f"{doing}: could not start a thread ({text}); the process is at a limit on threads or "
+                f"memory: raise it (ulimit -u, ulimit -v); {then}")
+    return None

@@ -117,8 +117,8 @@ def velocity_check(log: TrialLog) -> VelocityCheck | None:
 
     None where the log lacks the reference force or is shorter than a few windows.
     """
-    pose, wrench, fref = log.series["ee_pose"], log.series["wrench"], log.series.get("reference_force")
-    if fref is None:
+    pose, wrench, fref = log.series.get("ee_pose"), log.series["wrench"], log.series.get("reference_force")
+    if fref is None or pose is None:
         return None
     t0 = max(int(pose.t_ns[0]), int(wrench.t_ns[0]), int(fref.t_ns[0]))
     t1 = min(int(pose.t_ns[-1]), int(wrench.t_ns[-1]), int(fref.t_ns[-1]))
@@ -169,7 +169,7 @@ def identify(log: TrialLog, described_k_a: float | None = None, z_decrement: flo
     """
     if described_k_a is not None and not described_k_a > 0:
         raise InputError(f"described K_a must be positive, got {described_k_a!r}")
-    pose = log.series["ee_pose"]
+    pose = log.require_pose("the log", "identifying the gains")
     t = pose.t_ns
     ts = (t - t[0]) * 1e-9
     y, z = pose.values[:, 1], pose.values[:, 2]

@@ -84,10 +84,25 @@ def run_unordered(fn: Callable[..., R], items: Sequence[T], backend: Backend, sh
         try:
             for fut in as_completed(futures):
                 yield futures[fut], fut.result()
-        except BaseException:
+        except Exception:
             for f in futures:
                 f.cancel()
             raise
+        except BaseException:  # Ctrl-C, SIGTERM: stop the jobs now, not after them
+            _stop_workers(pool)
+            raise
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """End a pool's worker processes at once (their jobs' results would be thrown away: only the
+    driver writes, so nothing of theirs is half-written), so that leaving the pool does not wait for
+    the running jobs to finish. The pool then fails its pending jobs as broken; they are not
+    cancelled first (CPython 3.11's pool raises InvalidStateError on a cancelled one)."""
+    # the executor keeps no public handle on its processes; _processes is what shutdown() joins
+    procs = getattr(pool, "_processes", None) or {}
+    for proc in list(procs.values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()
 
 
 def _one_thread() -> None:
@@ -115,6 +130,11 @@ def _worker_init(parent: int, one_thread: bool) -> None:
             ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG = 1
     if os.getppid() != parent:  # it died before the signal was armed
         os._exit(1)
+    # Ctrl-C reaches the whole process group: the driver stops the workers, which would otherwise
+    # each print a KeyboardInterrupt traceback; SIGTERM (the driver's terminate) ends a worker at
+    # once, not through the driver's handler that a forked worker inherits
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
     def watch() -> None:
         while True:

@@ -6,7 +6,9 @@ file ever chooses where something is written.
 
 from __future__ import annotations
 
+import itertools
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,7 +17,7 @@ from cutlab.errors import InputError
 # \Z, not $: "$" also matches before a trailing newline ("nl\n" would pass).
 _NAME_RE = re.compile(r"[a-z0-9][a-z0-9_\-]{0,63}\Z")
 _TRIAL_ID_RE = re.compile(r"[0-9a-f]{64}\Z")
-_REF_RE = re.compile(r"^(?P<name>[^@]+)(?:@v(?P<version>[0-9]+))?$")
+_REF_RE = re.compile(r"(?P<name>[^@]+)(?:@v(?P<version>[0-9]+))?\Z")
 
 
 def slug(name: str) -> str:
@@ -51,8 +53,8 @@ class DatasetRef:
 
 
 def parse_ref(text: str) -> DatasetRef:
-    """``NAME`` or ``NAME@vK``."""
-    m = _REF_RE.match(text.strip())
+    """``NAME`` or ``NAME@vK``, exactly as typed (a name with a trailing newline is not the name)."""
+    m = _REF_RE.match(text)
     if not m:
         raise InputError(f"dataset {text!r}: expected NAME or NAME@vK")
     name = check_name(m.group("name"))
@@ -116,3 +118,41 @@ class Home:
     @property
     def reports(self) -> Path:
         return self.root / "reports"
+
+
+# -- one rule for every id a command takes (issue 31): the whole id, or any prefix that only one id
+# begins with. Runs, campaigns, trials and dataset names all resolve through resolve_prefix; an
+# ambiguous prefix is answered with how many characters tell the candidates apart.
+_LISTED = 6
+
+
+def distinguishing_length(ids: Sequence[str]) -> int:
+    """The fewest leading characters that tell every id of ``ids`` apart (their longest common
+    prefix between neighbours, plus one; at most the longest id)."""
+    ordered = sorted(set(ids))
+    need = 1
+    for a, b in itertools.pairwise(ordered):
+        common = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), min(len(a), len(b)))
+        need = max(need, common + 1)
+    return min(need, max((len(i) for i in ordered), default=1))
+
+
+def resolve_prefix(kind: str, given: str, known: Sequence[str], where: str) -> str:
+    """The id of ``known`` that ``given`` names: itself, or the one id it is a prefix of.
+
+    Raises:
+        InputError: no id begins with ``given`` (the latest few are listed), or several do (they
+            are listed, with the number of characters that tells them apart).
+    """
+    if given in known:
+        return given
+    matches = sorted(k for k in known if k.startswith(given))
+    if len(matches) == 1:
+        return matches[0]
+    if matches:
+        shown = ", ".join(matches[:_LISTED]) + (", ..." if len(matches) > _LISTED else "")
+        raise InputError(f"{kind} {given!r}: {len(matches)} {kind}s begin so ({shown}); give at least "
+                         f"{distinguishing_length(matches)} characters of one")
+    latest = sorted(known)[-5:]
+    raise InputError(f"{kind} {given!r}: no such {kind} {where} "
+                     f"({f'{kind}s: ' + ', '.join(latest) if latest else f'no {kind}s yet'})")

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from cutlab.errors import InputError
+
 
 def _table(value: Any) -> Mapping[str, Any]:
     return value if isinstance(value, Mapping) else {}
@@ -151,8 +153,17 @@ ROLE_WIDTHS: dict[str, int] = {
     "cmd_vel": 6,  # linear (m/s), angular (rad/s)
     "desired_pose": 7,  # p_d (m), orientation quaternion
 }
-#: Roles every stored trial has; the others are optional.
+#: Roles every stored trial has; the others are optional. A force-only trial (below) has the wrench.
 REQUIRED_ROLES = ("wrench", "ee_pose")
+#: The metadata key and value that mark a force-only trial: a log with a wrist wrench but no pose
+#: (``cutlab ingest --force-only``). Still data for force models and for viewing; every command
+#: that needs positions refuses it by name (:meth:`TrialLog.require_pose`).
+POSE_KEY, POSE_NOT_RECORDED = "pose", "not recorded"
+
+
+def required_roles(metadata: dict[str, Any]) -> tuple[str, ...]:
+    """The roles a log with this metadata must have: a force-only one needs only the wrench."""
+    return ("wrench",) if metadata.get(POSE_KEY) == POSE_NOT_RECORDED else REQUIRED_ROLES
 
 
 @dataclass
@@ -209,6 +220,23 @@ class TrialLog:
     def info(self) -> TrialInfo:
         """The typed view of :attr:`metadata`."""
         return TrialInfo.of(self.metadata)
+
+    @property
+    def force_only(self) -> bool:
+        """A wrench and no pose (:data:`POSE_NOT_RECORDED`)."""
+        return self.metadata.get(POSE_KEY) == POSE_NOT_RECORDED
+
+    def require_pose(self, name: str, needed_for: str) -> Series:
+        """The ``ee_pose`` series, or the refusal of a force-only trial.
+
+        Raises:
+            InputError: ``"{name}: a force-only trial (no pose recorded): {needed_for} needs the
+                knife's positions"``.
+        """
+        if "ee_pose" not in self.series:
+            raise InputError(f"{name}: a force-only trial (no pose recorded): {needed_for} needs the "
+                             "knife's positions")
+        return self.series["ee_pose"]
 
     @property
     def duration_s(self) -> float:

@@ -72,7 +72,7 @@ LAYERS = (
     {"eval", "calibrate", "viz", "export", "doctor", "envs"},
     {"workflows"},
     {"cli"},
-    {"__main__"},
+    {"entry", "__main__"},
 )
 
 
@@ -140,8 +140,8 @@ def test_workflows_live_in_their_package():
     """The top level holds the foundations (errors, config, paths, documents, the trial's data model,
     ...), the gym entry point and the console entry point; every workflow is in cutlab/workflows/."""
     top = sorted(p.stem for p in ROOT.glob("*.py"))
-    assert top == ["__init__", "__main__", "atomic", "config", "documents", "envs", "errors", "gains",
-                   "memory", "parallel", "paths", "progress", "timestamps", "trial", "versions"], top
+    assert top == ["__init__", "__main__", "atomic", "config", "documents", "entry", "envs", "errors",
+                   "gains", "memory", "parallel", "paths", "progress", "timestamps", "trial", "versions"], top
     assert {p.stem for p in (ROOT / "workflows").glob("*.py")} >= {
         "steps", "collect", "demo", "improve", "replay", "campaign", "train"}
 

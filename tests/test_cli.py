@@ -99,7 +99,9 @@ def test_rig_run_json_outcome_and_log_reads_back_with_the_official_readers(tmp_p
 
 def test_a_bad_config_value_names_the_option_that_set_it(tmp_path):
     """The flag is found from the command's own options (its parameter named like the key), or from
-    the KEY=VALUE option that set the key's section: no table of keys to flags to keep."""
+    the KEY=VALUE option that set the key's section: no table of keys to flags to keep. An option
+    that is the key takes its place in the message, the key in brackets after (issue 31: flags in a
+    user's words); an option of KEY=VALUE items is named beside the key."""
     out = str(tmp_path / "out")
     cases = [
         (["eval", "--run", "r", "--tuning-candidates", "0"], "tuning.candidates", "--tuning-candidates"),
@@ -118,4 +120,7 @@ def test_a_bad_config_value_names_the_option_that_set_it(tmp_path):
     for args, key, flag in cases:
         res = runner.invoke(app, ["--home", str(tmp_path), *args])
         assert res.exit_code == 2, (args, res.output)
-        assert key in res.stderr and f"(set by {flag})" in res.stderr, (args, res.stderr)
+        if "KEY=VALUE" in flag:
+            assert f"error: {key}" in res.stderr and f"(set by {flag})" in res.stderr, (args, res.stderr)
+        else:
+            assert f"error: {flag}" in res.stderr and f"({key})" in res.stderr, (args, res.stderr)

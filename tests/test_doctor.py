@@ -274,3 +274,18 @@ def test_an_optional_package_missing_is_a_note_not_a_failure(monkeypatch):
     check = next(c for c in environment.check_packages() if c.name == "gymnasium")
     assert check.status == "ok" and "optional, not installed" in check.detail and "gym extra" in check.detail
 
+
+
+def test_a_home_behind_a_loop_of_links_fails(tmp_path):
+    """Issue 32 item 10: with l1 -> l2 -> l1 the home was reported creatable."""
+    from cutlab.doctor.check import FAIL
+    from cutlab.doctor.environment import check_home
+
+    (tmp_path / "l1").symlink_to("l2")
+    (tmp_path / "l2").symlink_to("l1")
+    for home in (tmp_path / "l1", tmp_path / "l1" / "sub"):
+        (first, *_) = check_home(home, 0.0)
+        assert first.status == FAIL and "l1 is a link that leads nowhere (to l2" in first.detail, first
+    (tmp_path / "gone").symlink_to("nothing")
+    (first, *_) = check_home(tmp_path / "gone", 0.0)
+    assert first.status == FAIL and "to nothing" in first.detail

@@ -197,8 +197,91 @@ def test_a_place_that_is_no_folder(args, needle, tmp_path):
     assert res.exit_code == 2 and "Traceback" not in res.output and needle in res.output, res.output
 
 
+# -- a stored trial's bytes, damaged (issue 32) ------------------------------------------------------
+
+#: Where one byte of a short canonical trial log is flipped: 64 places spread over the whole file,
+#: and every byte of its last 96 (footer, summary offsets, data-end record), where a flip was once
+#: read past. Fractions of the file's size, so the cases do not depend on its exact length.
+FLIP_CASES = [("spread", k / 63) for k in range(64)] + [("tail", -k) for k in range(1, 97)]
+#: Where the same file is cut short (fractions of its size).
+CUT_CASES = [k / 24 for k in range(24)]
+
+
+@pytest.fixture(scope="module")
+def canonical_log(tmp_path_factory) -> bytes:
+    from tests.store.fixtures import sim_trial
+
+    return sim_trial(tmp_path_factory.mktemp("flip") / "t.mcap", "cake", 0, time_limit=0.5).read_bytes()
+
+
+def _refused(path: Path, home: Path) -> None:
+    res = runner.invoke(app, ["--json", "--home", str(home), "ingest", str(path)])
+    assert res.exit_code == 2 and "Traceback" not in res.output, f"{path.name}: {res.output[-400:]}"
+    assert '"rejected"' in res.stdout and path.name in res.stdout, res.stdout[-400:]
+    assert not list((home / "datasets" / "trials").glob("*/*.mcap"))  # nothing stored
+
+
+@pytest.mark.parametrize(("where", "at"), FLIP_CASES, ids=[f"{w}{a:+.3f}" if w == "spread" else f"{w}{a}"
+                                                            for w, a in FLIP_CASES])
+def test_a_flipped_byte_anywhere_is_a_rejected_file(where, at, canonical_log, tmp_path):
+    data = bytearray(canonical_log)
+    pos = round(at * (len(data) - 1)) if where == "spread" else len(data) + at
+    data[pos] ^= 0x20
+    (tmp_path / "flipped.mcap").write_bytes(bytes(data))
+    _refused(tmp_path / "flipped.mcap", tmp_path / "home")
+
+
+@pytest.mark.parametrize("at", CUT_CASES, ids=[f"{a:.3f}" for a in CUT_CASES])
+def test_a_file_cut_anywhere_is_a_rejected_file(at, canonical_log, tmp_path):
+    (tmp_path / "cut.mcap").write_bytes(canonical_log[:round(at * len(canonical_log))])
+    _refused(tmp_path / "cut.mcap", tmp_path / "home")
+
+
+def _special(kind: str, folder: Path) -> Path:
+    import os
+    import socket
+
+    path = folder / "x.mcap"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "socket":
+        sock = socket.socket(socket.AF_UNIX)
+        sock.bind(str(path))
+        sock.close()
+    elif kind == "folder":
+        path.mkdir()
+    elif kind == "dangling-link":
+        path.symlink_to(folder / "nothing.mcap")
+    elif kind == "link-loop":
+        path.symlink_to(folder / "y.mcap")
+        (folder / "y.mcap").symlink_to(path)
+    return path
+
+
+#: Files that are not what their name claims, given as the path and met inside a searched folder.
+SPECIAL_CASES = [(k, inside) for k in ("fifo", "socket", "folder", "dangling-link", "link-loop")
+                 for inside in (False, True)]
+
+
+@pytest.mark.parametrize(("kind", "inside"), SPECIAL_CASES,
+                         ids=[f"{k}{'-in-folder' if i else ''}" for k, i in SPECIAL_CASES])
+def test_a_file_that_is_not_what_it_claims_is_refused_at_once(kind, inside, tmp_path):
+    import os
+
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no named pipes here")
+    folder = tmp_path / "in"
+    folder.mkdir()
+    path = _special(kind, folder)
+    res = runner.invoke(app, ["--home", str(tmp_path / "home"), "ingest", str(folder if inside else path)])
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output[-400:]
+    assert "x.mcap" in res.output or str(folder) in res.output, res.output[-400:]
+
+
 def test_the_matrix_is_large():
     """The note reports this count (issue 16: at least the cases it lists)."""
     n = (len(RIG_CASES) + 2 * len(RIG_CASES[::5]) + len(MPC_CASES) + len(RANGE_CASES) + len(OPTION_CASES)
          + len(TRAIN_CASES) + len(STORE_CASES) + len(FILE_CASES) + len(PLACE_CASES))
     assert n >= 250
+    damaged = len(FLIP_CASES) + len(CUT_CASES) + len(SPECIAL_CASES)  # issue 32's families
+    assert damaged >= 190 and n + damaged >= 440

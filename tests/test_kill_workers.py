@@ -104,21 +104,14 @@ def _stable(results_file: Path):
 
 
 def test_a_killed_eval_leaves_no_worker_and_resumes_to_the_same_results(tmp_path):
-    import shutil
-
     from typer.testing import CliRunner
 
     from cutlab.cli import app
-    from tests.eval.campaign_helpers import tiny_run
+    from tests.eval.campaign_helpers import small_eval, twin_homes
 
-    home = tmp_path / "home"
-    run = tiny_run(home)
-    clean_home = tmp_path / "clean"
-    shutil.copytree(home, clean_home)
+    home, clean_home, run = twin_homes(tmp_path)
     reports = home / "reports"
-    args = ["eval", "--run", run, "--objects", "carrot,zucchini", "--trials", "3",
-            "--controllers", "mpc,baseline", "--tuning-candidates", "2", "--tuning-seeds", "1",
-            "--mpc", "samples=32", "--param", "time_limit=12", "--workers", "2"]
+    args = small_eval(run, "carrot,zucchini")
     # Killed in the trial phase, once the first evaluation trial is stored.
     workers = _kill_mid_run(["--home", str(home), *args],
                             lambda: any(reports.glob("eval-*/trials/*.mcap")))

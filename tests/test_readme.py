@@ -39,6 +39,22 @@ TRIAL_ROW = re.compile(r"^([0-9a-f]{12})\s.*\s(\S+)$")  # `trials list`: id ... 
 HEX = re.compile(r"\b[0-9a-f]{6,}\b")
 
 
+def shell_words(command: str, cwd: Path | None = None) -> list[str]:
+    """The words a shell would pass: split, and a word with ``*`` expanded against ``cwd`` (the
+    walk-through is pasted into a shell: `cutlab view reports/eval-*/campaign.rrd`); a pattern
+    matching nothing stays as written, as in sh."""
+    import glob
+
+    out = []
+    for word in shlex.split(command):
+        if "*" in word:
+            found = sorted(glob.glob(word, root_dir=cwd))
+            out.extend(found or [word])
+        else:
+            out.append(word)
+    return out
+
+
 @dataclass
 class Step:
     """One ``$ `` line of a console block and the README's output below it."""
@@ -206,7 +222,7 @@ def test_readme_command(step: Step, tour: Tour, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     command = resolve(tour.ids.apply(step.command))
-    res = CliRunner().invoke(app, shlex.split(command)[1:])
+    res = CliRunner().invoke(app, shell_words(command)[1:])
     expected = "\n".join(step.expected)
     tour.ids.learn(expected, res.stdout)
     want = 2 if step.expects_error else 0
@@ -287,7 +303,7 @@ def regenerate() -> None:
         for step in STEPS:
             command = resolve(ids.apply(step.command))
             print(f"$ {command}", flush=True)
-            exe = [sys.executable, "-m", "cutlab", *shlex.split(command)[1:]]
+            exe = [sys.executable, "-m", "cutlab", *shell_words(command, home)[1:]]
             res = subprocess.run(exe, cwd=home, env=env, capture_output=True, text=True)
             out = (res.stderr if step.expects_error else res.stdout).rstrip("\n").splitlines()
             out = [o for o in out if not step.expects_error or o.startswith("error:")] or out

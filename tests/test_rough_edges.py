@@ -79,6 +79,6 @@ def test_help_shows_no_value_for_a_flag_and_the_element_of_a_repeatable_option()
     res = runner.invoke(app, ["eval", "--help"], env={"COLUMNS": "200", "TERM": "dumb"})
     assert res.exit_code == 0
     assert "<bool>" not in res.output and "<list[" not in res.output
-    assert re.search(r"--mpc\s+<str>\.\.\.", res.output)
+    assert re.search(r"--mpc\s+<str> \(repeatable\)", res.output)
     res = runner.invoke(app, ["train", "--help"], env={"COLUMNS": "200", "TERM": "dumb"})
     assert re.search(r"--cv\s+Cross-validate", res.output)

@@ -77,7 +77,7 @@ def arm_run(log: TrialLog, run_id: str, object_name: str) -> ArmRun:
     params = log.info.controller_params
     ctrl = identify(log, params.get("k_a"), params.get("z_decrement"), params.get("stroke_duration"),
                     check_velocity=False)
-    pose, wrench = log.series["ee_pose"], log.series["wrench"]
+    pose, wrench = log.require_pose(f"run {run_id}", "the arm's identification"), log.series["wrench"]
     t0 = max(int(pose.t_ns[0]), int(wrench.t_ns[0]), int(fref.t_ns[0]))
     t1 = min(int(pose.t_ns[-1]), int(wrench.t_ns[-1]), int(fref.t_ns[-1]))
     grid = np.arange(0.0, (t1 - t0) * 1e-9, GRID_DT)

@@ -92,6 +92,7 @@ class CalibrationDoc(Document):
     evaluations: int | None = None
     rig_factors: dict[str, float] | None = None  # multipliers of RigConfig's values
     rig_values: dict[str, float] | None = None  # the resulting RigConfig values
+    rig_bound: float | None = None  # each rig-wide factor's bound, a multiplier either way
     rig_toml: str | None = None
     spread: dict[str, ParameterSpread] = field(default_factory=dict)
     transfer: list[Transfer] = field(default_factory=list)

@@ -42,7 +42,8 @@ RIG_FACTORS = ("toughness_scale", "face_pressure_scale", "friction_scale")
 #: Bound of each log-multiplier (see the module docstring).
 LOG_BOUND = math.log(3.0)
 LOG_BOUNDS = {"face_pressure": math.log(6.0)}
-RIG_LOG_BOUND = math.log(6.0)
+RIG_BOUND = 6.0  # each rig-wide factor's default bound, a multiplier either way
+RIG_LOG_BOUND = math.log(RIG_BOUND)
 #: Weight of the normalised trace RMS terms in the loss (the four ratio terms have weight 1).
 RMS_WEIGHT = 0.25
 #: Scatter (sd) of one run's log sim/real ratio that the material cannot explain, assumed; it
@@ -94,6 +95,8 @@ class Problem:
     rig_factors: tuple[str, ...]  # the free rig-wide factors (names of RIG_FACTORS; () for none)
     config: RigConfig
     seed: int
+    # Bound of each rig-wide factor, as a multiplier either way of ``config``'s value.
+    rig_bound: float = RIG_BOUND
 
     @property
     def fit_rig(self) -> bool:
@@ -106,7 +109,8 @@ class Problem:
         return rig + tuple(per)
 
     def bounds(self) -> np.ndarray:
-        return np.array([RIG_LOG_BOUND if n.startswith("rig.") else
+        rig = math.log(self.rig_bound)
+        return np.array([rig if n.startswith("rig.") else
                          LOG_BOUNDS.get(n.split(".", 1)[1], LOG_BOUND) for n in self.names])
 
     def split(self, x: np.ndarray) -> tuple[dict[str, float], dict[str, np.ndarray]]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +60,14 @@ def _table(rows: list[RunRatios]) -> list[str]:
     return out
 
 
+def _at_bound(factor: float, bound: float | None) -> str:
+    """' (at its bound)' where a factor lies within 2 % of its bound's log: the fit wanted more."""
+    if not bound or factor <= 0:
+        return ""
+    near = abs(abs(math.log(factor)) - math.log(bound)) < 0.02 * math.log(bound)
+    return " (**at its bound**)" if near else ""
+
+
 def _nanmedian(values: list[float]) -> float:
     finite = [v for v in values if np.isfinite(v)]
     return float(np.median(finite)) if finite else float("nan")
@@ -82,8 +91,10 @@ def write_report(folder: Path, doc: CalibrationDoc, fitted: dict[str, ObjectClas
         lines += [f"Loss {doc.loss:.4f} (literature prior {doc.prior_loss:.4f}) after {doc.evaluations} "
                   "rig evaluations (CMA-ES).", ""]
     if doc.rig_factors:
-        lines += ["Rig-wide factors (multipliers of the current RigConfig values): "
-                  + ", ".join(f"{k} ×{v:.3f} → {doc.rig_values[k]:.4g}" for k, v in doc.rig_factors.items())
+        bounds = f"; bounds ×{1 / doc.rig_bound:.3g}–×{doc.rig_bound:.3g}" if doc.rig_bound else ""
+        lines += [f"Rig-wide factors (multipliers of the current RigConfig values{bounds}): "
+                  + ", ".join(f"{k} ×{v:.3f} → {doc.rig_values[k]:.4g}{_at_bound(v, doc.rig_bound)}"
+                              for k, v in doc.rig_factors.items())
                   + ".", ""]
     conflicts = doc.conflicts
     lines += ["## Gains", "", f"{len(doc.gains)} runs; replayed with the {doc.gain} K_a. "

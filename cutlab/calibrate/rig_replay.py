@@ -75,6 +75,7 @@ def real_run(log: TrialLog, run_id: str, gain: GainSource = "identified", start:
     """
     if start not in STARTS:
         raise InputError(f"replay start {start!r}: expected one of {', '.join(STARTS)}")
+    log.require_pose(f"run {run_id}", "a replay on the rig")
     params = log.info.controller_params
     try:
         ctrl = identify(log, params.get("k_a"), params.get("z_decrement"), params.get("stroke_duration"),

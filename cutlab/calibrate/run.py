@@ -10,6 +10,7 @@ rig-wide factors it teaches are checked on the other classes' held-out runs
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +19,16 @@ import numpy as np
 
 from cutlab import __version__
 from cutlab.calibrate.document import CalibrationDoc, ClassResult, Medians, RunGain, RunRatios, Transfer
-from cutlab.calibrate.fit import RIG_FACTORS, ClassRuns, FitResult, Problem, evaluate, fit, split_runs
+from cutlab.calibrate.fit import (
+    RIG_BOUND,
+    RIG_FACTORS,
+    ClassRuns,
+    FitResult,
+    Problem,
+    evaluate,
+    fit,
+    split_runs,
+)
 from cutlab.calibrate.rig_replay import METRICS, STARTS, RealRun, real_run
 from cutlab.calibrate.spread import bootstrap
 from cutlab.calibrate.toml import object_toml, rig_toml
@@ -45,6 +55,8 @@ class CalibrateConfig:
         fit_rig: fit the rig-wide factors too (None: when there are several classes).
         rig_factors: which of :data:`RIG_FACTORS` that fit frees (the others keep ``rig``'s).
         transfer: also fit each class alone and check its rig-wide factors on the others.
+        rig_bound: bound of each rig-wide factor, a multiplier either way of ``rig``'s value
+            (default x6; a wider one shows where an optimum that sits at the bound lands).
         rig: the rig the replays run on; rig-wide factors multiply its values.
     """
 
@@ -66,6 +78,7 @@ class CalibrateConfig:
     fit_rig: bool | None = None
     transfer: bool = False
     rig_factors: tuple[str, ...] = RIG_FACTORS  # which rig-wide factors a rig fit frees
+    rig_bound: float = field(default=RIG_BOUND, metadata=LATER)
     rig: RigConfig = field(default_factory=RigConfig)  # the rig the fit starts from
 
 
@@ -129,6 +142,8 @@ def _check(cfg: CalibrateConfig) -> None:
         raise ConfigError("calibrate.gain", f" = {cfg.gain!r}: expected identified or described")
     if cfg.start not in STARTS:
         raise ConfigError("calibrate.start", f" = {cfg.start!r}: expected one of {', '.join(STARTS)}")
+    if not (math.isfinite(cfg.rig_bound) and cfg.rig_bound > 1.0):
+        raise ConfigError("calibrate.rig_bound", f" = {cfg.rig_bound!r}: expected a factor above 1")
     if not cfg.objects:
         raise InputError("calibrate: name at least one object class")
     if len(set(cfg.objects)) != len(cfg.objects):
@@ -185,7 +200,7 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
     problem: Problem | None = None
     if not cfg.check_only:
         fit_sets = {n: ClassRuns(priors[n], tuple(runs[n][r] for r in splits[n][0])) for n in cfg.objects}
-        problem = Problem(fit_sets, cfg.rig_factors if fit_rig else (), config, cfg.seed)
+        problem = Problem(fit_sets, cfg.rig_factors if fit_rig else (), config, cfg.seed, cfg.rig_bound)
         result = fit(problem, cfg.budget, cfg.backend, progress)
         fitted_config, fitted = problem.fitted(result.x)
 
@@ -217,7 +232,8 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
         doc = doc.replace(loss=result.loss, prior_loss=result.prior_loss, evaluations=result.evaluations,
                           spread=ensemble.spread)
         if fit_rig:
-            doc = doc.replace(rig_factors=rig, rig_values={k: getattr(fitted_config, k) for k in rig})
+            doc = doc.replace(rig_factors=rig, rig_values={k: getattr(fitted_config, k) for k in rig},
+                              rig_bound=cfg.rig_bound)
         new_classes = {}
         for name in cfg.objects:
             params, samples = ensemble.class_samples(problem, result.x, name)
@@ -243,7 +259,7 @@ def _transfer(problem: Problem, priors: dict[str, ObjectClass], runs: dict[str, 
     runs with only those rig-wide factors (their own values stay at the prior)."""
     out = []
     for name in cfg.objects:
-        alone = Problem({name: problem.classes[name]}, cfg.rig_factors, config, cfg.seed)
+        alone = Problem({name: problem.classes[name]}, cfg.rig_factors, config, cfg.seed, cfg.rig_bound)
         res = fit(alone, cfg.budget, cfg.backend)
         rig, _ = alone.split(res.x)
         rig_config, _ = alone.fitted(res.x)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -33,26 +34,49 @@ from cutlab.cli import (
     train,
     view,
 )
-from cutlab.cli._state import CliState, stderr
-from cutlab.errors import os_failure
+from cutlab.cli._state import CliState
+from cutlab.errors import (
+    interrupt_exit_code,
+    interrupted_message,
+    os_failure,
+    raise_interrupted,
+    resource_message,
+)
 
 
 class _CutlabGroup(TyperGroup):
     """The root command: an operating-system failure no command expected (a full disk, a folder
     made read-only, a file vanishing under a command) is a one-line message and exit 1, never a
-    traceback. Writes are atomic, so what was there before is intact."""
+    traceback. Writes are atomic, so what was there before is intact. So is the machine running
+    short (memory, threads, an import failing under a memory limit): exit 1. Ctrl-C and SIGTERM
+    end a command alike (:class:`cutlab.errors.Interrupted`): its clean-ups run, then one line
+    and exit 130 or 143."""
 
     def invoke(self, ctx: typer.Context) -> object:
+        code = 1
         try:
             return super().invoke(ctx)
         except OSError as exc:
-            message = os_failure(exc)
+            message = f"error: {os_failure(exc)}"
         except sqlite3.OperationalError as exc:  # "database or disk is full", "disk I/O error"
-            message = f"the trial catalog: {exc}"
-        stderr.print(f"error: {message}", markup=False)
+            message = f"error: the trial catalog: {exc}"
+        except KeyboardInterrupt as exc:
+            message, code = interrupted_message(exc, ctx.invoked_subcommand), interrupt_exit_code(exc)
+        except (typer.Exit, typer.Abort):
+            raise  # a command's chosen exit code
+        except Exception as exc:
+            # MemoryError, an ImportError under a memory limit, a thread that could not start
+            # (pyarrow's "Failed to launch worker thread" is an ArrowException)
+            text = resource_message(exc, ctx.invoked_subcommand)
+            if text is None:
+                raise
+            message = f"error: {text}"
+        # plain write, not rich: under a memory limit rich's own imports fail while printing
+        sys.stderr.write(message + "\n")
+        sys.stderr.flush()
         if isinstance(ctx.obj, CliState) and ctx.obj.json:
-            typer.echo(json.dumps({"error": message, "exit_code": 1}))
-        raise typer.Exit(code=1)
+            typer.echo(json.dumps({"error": message.removeprefix("error: "), "exit_code": code}))
+        raise typer.Exit(code=code)
 
 
 _help.install()
@@ -64,23 +88,30 @@ app = typer.Typer(
     pretty_exceptions_show_locals=False,
     help="Learned-dynamics MPC for robotic food cutting: rig, trial store, training, evaluation.",
 )
-app.add_typer(objects.app, name="objects", help="The object classes the rig can cut.")
-app.add_typer(rig.app, name="rig", help="Run trials on the simulated cutting rig.")
+
+
+def _group(sub: typer.Typer, name: str, what: str) -> None:
+    """Add a command group whose help lists its subcommands as registered (never a stale list)."""
+    names = [c.name or (c.callback.__name__ if c.callback else "?") for c in sub.registered_commands]
+    app.add_typer(sub, name=name, help=f"{what}: {', '.join(names)}.")
+
+
+_group(objects.app, "objects", "The object classes the rig can cut")
+_group(rig.app, "rig", "Trials on the simulated cutting rig")
 app.command("collect")(store.collect_command)
 app.command("ingest")(store.ingest_command)
-app.add_typer(store.trials_app, name="trials",
-              help="Stored trials: list, show, verify, relabel, rebuild-catalog.")
-app.add_typer(store.dataset_app, name="dataset", help="Immutable dataset versions NAME@vK.")
+_group(store.trials_app, "trials", "Stored trials")
+_group(store.dataset_app, "dataset", "Immutable dataset versions NAME@vK")
 app.command("calibrate")(calibrate.calibrate_command)
 app.command("arm")(arm.arm_command)
 app.command("preprocess")(preprocess.preprocess_command)
-app.add_typer(preprocess.blocks_app, name="blocks", help="Preprocessed blocks: show.")
+_group(preprocess.blocks_app, "blocks", "Preprocessed blocks")
 app.command("train")(train.train_command)
-app.add_typer(train.runs_app, name="runs", help="Training runs: list, show, evaluate.")
+_group(train.runs_app, "runs", "Training runs")
 app.command("eval")(evaluate.eval_command)
-app.add_typer(campaigns.app, name="campaigns", help="Evaluation campaigns: list, show, compare.")
+_group(campaigns.app, "campaigns", "Evaluation campaigns")
 app.command("improve")(improve.improve_command)
-app.add_typer(export.app, name="export", help="Exports for other tools: lerobot.")
+_group(export.app, "export", "Exports for other tools")
 app.command("demo")(demo.demo_command)
 app.command("doctor")(doctor.doctor_command)
 app.command("view")(view.view_command)
@@ -109,5 +140,8 @@ def root(
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: SIGTERM is handled as Ctrl-C is (see :class:`_CutlabGroup`)."""
+    import signal
+
+    signal.signal(signal.SIGTERM, raise_interrupted)
     app()

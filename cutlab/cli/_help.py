@@ -1,7 +1,8 @@
 """How ``--help`` shows an option's value: typer 0.29 writes ``<bool>`` for a flag, which takes no
 value, and ``<list[str]>`` for a repeatable option, which takes one value each time it is given.
-Here a flag shows nothing, a repeatable option its element (``<str>...``), and an option with a
-``metavar`` that metavar (``KEY=VALUE``)."""
+Here a flag shows nothing, a repeatable option its element and that it repeats (``<str>
+(repeatable)``: ``<str>...`` read as several values to one flag), and an option with a ``metavar``
+that metavar (``KEY=VALUE``)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ def _display_type(self: TyperOption, ctx: Any) -> str:
         return self.metavar
     label = _typer_display_type(self, ctx)
     if label.startswith("<list[") and label.endswith("]>"):
-        return f"<{label[6:-2]}>..."
+        return f"<{label[6:-2]}> (repeatable)"
     return label
 
 

@@ -9,15 +9,17 @@ from collections.abc import Iterator
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 
-from cutlab.cli._state import stderr
+from cutlab.cli._state import state, stderr
 from cutlab.progress import Progress as ProgressCallback
 
 
 @contextlib.contextmanager
 def progress_bars(ctx: typer.Context, prefix: str = "") -> Iterator[ProgressCallback]:
     """A ``progress(phase, done, total)`` callback drawing one bar per phase (its label ``prefix +
-    phase``) while the block runs."""
-    del ctx  # the global options (``--json``) will choose how progress shows
+    phase``) on stderr while the block runs; with ``--json``, none (a machine reads the result)."""
+    if state(ctx).json:
+        yield lambda phase, done, total: None
+        return
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=stderr, transient=False) as bar:
         tasks: dict[str, TaskID] = {}

@@ -55,6 +55,19 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def _option_for(ctx: typer.Context, key: str) -> str | None:
+    """The option of this command line named after config key ``key`` (its last part, or the key
+    with dots as underscores), if any."""
+    wanted = {key.replace(".", "_"), key.rsplit(".", 1)[-1]}
+    here: typer.Context | None = ctx
+    while here is not None:
+        for param in here.command.params:
+            if param.name in wanted and param.param_type_name == "option":
+                return max(param.opts, key=len)
+        here = here.parent
+    return None
+
+
 def flag_of(ctx: typer.Context, key: str) -> str | None:
     """The option of this command line that sets config key ``key`` (``campaign.trials`` -> ``--trials``).
 
@@ -63,13 +76,9 @@ def flag_of(ctx: typer.Context, key: str) -> str | None:
     ``KEY=VALUE`` items or a TOML file sets the whole section it was parsed into
     (:func:`parse_params`, :func:`sets_section`), the longest such section that holds the key.
     """
-    wanted = {key.replace(".", "_"), key.rsplit(".", 1)[-1]}
-    here: typer.Context | None = ctx
-    while here is not None:
-        for param in here.command.params:
-            if param.name in wanted and param.param_type_name == "option":
-                return max(param.opts, key=len)
-        here = here.parent
+    option = _option_for(ctx, key)
+    if option is not None:
+        return option
     sections = state(ctx).sections
     owner = max((s for s in sections if key == s or key.startswith(s + ".")), key=len, default=None)
     return sections[owner] if owner is not None else None
@@ -82,9 +91,14 @@ def sets_section(ctx: typer.Context, section: str, flag: str) -> None:
 
 def fail(ctx: typer.Context, error: CutlabError) -> None:
     """Report a failure on stderr (and as JSON on stdout with ``--json``) and exit. A config error
-    also names the option that sets its key."""
-    if isinstance(error, ConfigError) and (flag := flag_of(ctx, error.key)):
-        error = type(error)(error.key, f"{error.problem} (set by {flag})")
+    speaks of the option that sets its key: in its place where one option is that key
+    (``--trials = 0: ... (campaign.trials)``), beside the key where the key came in through an
+    option of ``KEY=VALUE`` items or a file (``rig.time_limit = -1: ... (set by --param KEY=VALUE)``)."""
+    if isinstance(error, ConfigError):
+        if option := _option_for(ctx, error.key):
+            error = type(error)(option, f"{error.problem} ({error.key})")
+        elif flag := flag_of(ctx, error.key):
+            error = type(error)(error.key, f"{error.problem} (set by {flag})")
     stderr.print(f"error: {error}", markup=False)
     if state(ctx).json:
         sys.stdout.write(json.dumps({"error": str(error), "exit_code": error.exit_code}) + "\n")
@@ -102,3 +116,12 @@ def parse_params(ctx: typer.Context, items: list[str] | None, flag: str = "--par
 def csv_items(text: str | None) -> tuple[str, ...]:
     """``"a, b,,c"`` -> ``("a", "b", "c")``: a comma-separated option's items."""
     return tuple(x.strip() for x in (text or "").split(",") if x.strip())
+
+
+def compile_notice() -> None:
+    """Say so on stderr when the rig's compiled code is not on disk yet: the first trial after an
+    install or an edit compiles for about half a minute, which must not look like a hang."""
+    from cutlab.rig.compiled import COMPILE_SECONDS, rig_compiled
+
+    if not rig_compiled():
+        stderr.print(f"compiling the rig, once (about {COMPILE_SECONDS} s; later runs reuse it) ...")

@@ -8,10 +8,9 @@ from typing import Annotated
 import typer
 
 from cutlab.cli._progress import progress_bars
-from cutlab.cli._state import emit, fail, parse_params, state
+from cutlab.cli._state import compile_notice, emit, fail, parse_params, state
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
-from cutlab.rig.config import rig_config
 
 
 def arm_command(
@@ -32,11 +31,13 @@ def arm_command(
 ) -> None:
     """Fit the arm's gain, lag and dead time per axis from command vs realised velocity; report."""
     from cutlab.calibrate.arm_report import ArmRequest, run_arm
+    from cutlab.rig.config import rig_config
     from cutlab.store.trials import TrialStore
 
     try:
         req = ArmRequest(dataset=dataset, out=out, overlay_run=run, rig=rig_config(parse_params(ctx, param)),
                          replays=replays, start=start)
+        compile_notice()
         with TrialStore(Home(state(ctx).home)) as store, progress_bars(ctx) as tick:
             result = run_arm(store, req, tick)
     except CutlabError as exc:

@@ -9,10 +9,9 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
-from cutlab.cli._state import emit, fail, parse_params, state, stderr
+from cutlab.cli._state import compile_notice, emit, fail, parse_params, state, stderr
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
-from cutlab.rig.config import rig_config
 
 
 def calibrate_command(
@@ -46,11 +45,14 @@ def calibrate_command(
     rig_factors: Annotated[str, typer.Option(
         "--rig-factors", help="Comma-separated rig-wide factors a rig fit frees.")]
         = "toughness_scale,face_pressure_scale,friction_scale",
+    rig_bound: Annotated[float, typer.Option(
+        "--rig-bound", help="Each rig-wide factor's bound, a multiplier either way of its value.")] = 6.0,
     param: Annotated[list[str] | None, typer.Option(
         "--param", help="Rig override KEY=VALUE of the replays (e.g. toughness_scale=0.3333).")] = None,
 ) -> None:
     """Replay real runs with their own controller gains; fit material and rig-wide factors."""
     from cutlab.calibrate.run import CalibrateConfig, calibrate
+    from cutlab.rig.config import rig_config
     from cutlab.store.trials import TrialStore
 
     try:
@@ -62,12 +64,14 @@ def calibrate_command(
                           budget=budget, check_only=check_only, out=out, backend=where,
                           objects_files=tuple(str(p) for p in objects_file or []), runs=tuple(run or ()),
                           gain=gain, start=start, fit_rig=fit_rig, transfer=transfer, rig=rig,
+                          rig_bound=rig_bound,
                           rig_factors=tuple(f.strip() for f in rig_factors.split(",") if f.strip()))  # type: ignore[arg-type]
     try:
+        compile_notice()
         with TrialStore(Home(state(ctx).home)) as store, Progress(
                 TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                 TimeRemainingColumn(), TextColumn("loss {task.fields[loss]}"), console=stderr,
-                disable=check_only) as bar:  # --check-only replays once: nothing to follow
+                disable=check_only or state(ctx).json) as bar:  # --check-only replays once
             task = bar.add_task("calibrating", total=budget, loss="-")
 
             def tick(done: int, total: int, loss: float) -> None:

@@ -32,7 +32,7 @@ def campaigns_list(ctx: typer.Context) -> None:
         infos = list_campaigns(Home(state(ctx).home))
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = []
+    lines = [f"{'campaign':<28} {'trials':<9} {'updated':<20} objects; controllers; runs"] if infos else []
     for i in infos:
         if i.problem:
             lines.append(f"{i.id:<28} unreadable: {i.problem}")

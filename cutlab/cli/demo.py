@@ -8,7 +8,7 @@ import typer
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._progress import progress_bars
-from cutlab.cli._state import emit, fail, state
+from cutlab.cli._state import compile_notice, emit, fail, state
 from cutlab.cli.evaluate import result_lines
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
@@ -30,6 +30,7 @@ def demo_command(
     home = Home(state(ctx).home)
     try:
         cfg = dataclasses.replace(cfg, backend=backend_of(backend, workers, address))
+        compile_notice()
         with progress_bars(ctx) as tick:
             out = run_demo(cfg, home, tick)
     except CutlabError as exc:

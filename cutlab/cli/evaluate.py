@@ -10,7 +10,7 @@ import typer
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._progress import progress_bars
-from cutlab.cli._state import csv_items, emit, fail, parse_params, sets_section, state, stderr
+from cutlab.cli._state import compile_notice, csv_items, emit, fail, parse_params, sets_section, state, stderr
 from cutlab.cli._track import TrackOption, TrackUriOption, tracked_lines, tracking_of
 from cutlab.config import to_table
 from cutlab.errors import CutlabError
@@ -108,6 +108,7 @@ def eval_command(
             tune_mpc=not no_tune_mpc,
             tune_baseline=not no_tune_baseline, rig=rig_config(parse_params(ctx, param)), objects_files=files,
             seed_base=seed_base)
+        compile_notice()
         with progress_bars(ctx) as tick:
             outcome = evaluate_campaign(cfg, home, tick, tracking)
     except CutlabError as exc:

@@ -1,4 +1,5 @@
-"""``cutlab export lerobot``: a dataset version in the formats other tools read."""
+"""``cutlab export lerobot`` and ``cutlab export rosbag2``: a dataset version in the formats other
+tools read."""
 
 from __future__ import annotations
 
@@ -42,3 +43,25 @@ def export_lerobot_command(
          f"{done.frames} frames at {done.fps} fps in {done.data_files} data file"
          f"{'s' if done.data_files != 1 else ''}; tasks: {', '.join(done.tasks)}"
          + "".join(f"\nleft out trial {t[:12]}: no logged reference force" for t in done.skipped))
+
+
+@app.command("rosbag2")
+def export_rosbag2_command(
+    ctx: typer.Context,
+    dataset: Annotated[str, typer.Argument(help="Dataset version NAME@vK (NAME: the latest).")],
+    out: Annotated[Path, typer.Argument(help="The folder of bags to write (new, or empty).",
+                                        file_okay=False)],
+    storage: Annotated[str, typer.Option("--storage", help="The bags' storage: mcap or sqlite3.")] = "mcap",
+) -> None:
+    """One ROS 2 bag per trial: the standard messages on cutlab's topics and the knife on /tf, for
+    ROS tools and as a real bag to start from (cutlab ingest reads them back); see docs/ros.md."""
+    from cutlab.export.rosbag2 import Rosbag2ExportConfig, export_rosbag2
+
+    try:
+        with progress_bars(ctx) as tick:
+            done = export_rosbag2(Home(state(ctx).home), Rosbag2ExportConfig(dataset, out, storage), tick)
+    except CutlabError as exc:
+        fail(ctx, exc)
+    verb = "wrote" if done.status == "written" else "already there:"
+    emit(ctx, done, f"{verb} {done.folder}: {done.dataset} as {len(done.bags)} rosbag2 bags "
+         f"({done.storage}), {done.messages} messages")

@@ -8,7 +8,7 @@ import typer
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._progress import progress_bars
-from cutlab.cli._state import csv_items, emit, fail, parse_params, state
+from cutlab.cli._state import compile_notice, csv_items, emit, fail, parse_params, state
 from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
@@ -26,8 +26,10 @@ def improve_command(
     objects: Annotated[str, typer.Option(
         "--objects", help="Classes each round evaluates, or 'all'.")] = "all",
     eval_trials: Annotated[int, typer.Option("--trials", help="Evaluation seeds per class.")] = 3,
-    tuning_candidates: Annotated[int, typer.Option("--tuning-candidates")] = 32,
-    tuning_seeds: Annotated[int, typer.Option("--tuning-seeds")] = 3,
+    tuning_candidates: Annotated[int, typer.Option(
+        "--tuning-candidates", help="Candidates of each round's tuning search (as `cutlab eval`).")] = 32,
+    tuning_seeds: Annotated[int, typer.Option(
+        "--tuning-seeds", help="Tuning seeds per class of each round's campaign.")] = 3,
     tuning_method: Annotated[str, typer.Option("--tuning-method", help="random or halving.")] = "halving",
     horizon: Annotated[int, typer.Option("--horizon", help="Blocks of the prediction-error check.")] = 10,
     mpc: Annotated[list[str] | None, typer.Option(
@@ -56,6 +58,7 @@ def improve_command(
             mpc=MpcConfig.from_dict(parse_params(ctx, mpc, "--mpc", "mpc")), horizon=horizon,
             backend=backend_of(backend, workers, address), rig=rig_config(parse_params(ctx, param)),
             real=real)
+        compile_notice()
         with progress_bars(ctx) as tick:
             doc, folder = improve(cfg, Home(state(ctx).home), tick)
     except CutlabError as exc:

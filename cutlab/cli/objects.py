@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
 from cutlab.cli._state import emit, fail
 from cutlab.errors import CutlabError
-from cutlab.rig.config import RigConfig
-from cutlab.rig.objects import MATERIAL_FIELDS, ObjectClass, get_object, object_registry
+
+if TYPE_CHECKING:  # the classes (and numpy) load only when a command runs: the CLI starts at once
+    from cutlab.rig.objects import ObjectClass
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -22,6 +22,8 @@ ObjectsFile = Annotated[list[Path] | None, typer.Option(
 @app.command("list")
 def list_objects(ctx: typer.Context, objects_file: ObjectsFile = None) -> None:
     """List the object classes: built-in ones and those of --objects-file."""
+    from cutlab.rig.objects import object_registry
+
     try:
         reg = object_registry(objects_file or [])
     except CutlabError as exc:
@@ -44,6 +46,8 @@ RIG_FACTOR_OF = {"toughness": "toughness_scale", "face_pressure": "face_pressure
 
 def _ensemble_range(obj: ObjectClass, layer: str, key: str) -> tuple[float, float] | None:
     """5th-95th percentile multiplier of a field over the class's calibration ensemble."""
+    import numpy as np
+
     cal = obj.calibration
     # The dwell stiction is a fraction of the static coefficient and is scaled with it.
     name = f"toughness.{layer}" if key == "toughness" else {"dwell_stiction": "static_friction"}.get(key, key)
@@ -59,6 +63,9 @@ def show_object(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Ob
                 objects_file: ObjectsFile = None) -> None:
     """Show one class: shape, variation, every layer's parameters with units, where each value
     came from, what the rig-wide factors make of it and the calibration's spread."""
+    from cutlab.rig.config import RigConfig
+    from cutlab.rig.objects import MATERIAL_FIELDS, get_object
+
     try:
         obj = get_object(name, objects_file or [])
     except CutlabError as exc:

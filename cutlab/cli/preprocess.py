@@ -20,7 +20,9 @@ def preprocess_command(
     ctx: typer.Context,
     ref: Annotated[str, typer.Argument(help="Dataset version NAME or NAME@vK.")],
     block_size: Annotated[int, typer.Option("--block-size", help="Steps per block (M).")] = 10,
-    rate_hz: Annotated[float, typer.Option("--rate", help="Uniform grid rate (Hz).")] = 100.0,
+    rate_hz: Annotated[float | None, typer.Option(
+        "--rate", help="Uniform grid rate (Hz); default 100, or the highest every trial supports when "
+        "lower.")] = None,
     split: Annotated[str | None, typer.Option(
         "--split", help="Fractions by trial, e.g. train=0.8,val=0.1,test=0.1 (the default).")] = None,
     split_file: Annotated[Path | None, typer.Option(
@@ -28,9 +30,10 @@ def preprocess_command(
     folds: Annotated[int | None, typer.Option(
         "--folds", help="Grouped k-fold by trial instead of splits (stats from all trials).")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the split assignment.")] = 0,
-    input_kind: Annotated[str, typer.Option(
-        "--input", help="reference_force (the logged F_r, the MPC's action; default) or measured_force "
-        "(the paper's; on the rig its MPC does not cut, docs/mpc.md).")] = "reference_force",
+    input_kind: Annotated[str | None, typer.Option(
+        "--input", help="reference_force (the logged F_r, the MPC's action) or measured_force (the "
+        "paper's; on the rig its MPC does not cut, docs/mpc.md); default: reference_force when every "
+        "trial logged one, else measured_force.")] = None,
 ) -> None:
     """Resample, cut into blocks, split by trial, normalise, write parquet shards (pre-<hash>/)."""
     from cutlab.preprocess import PreprocessConfig
@@ -53,6 +56,8 @@ def preprocess_command(
                else "held blocks of other trials (the version was re-created)")
         stderr.print(f"[yellow]warning:[/yellow] {summary.folder} {why}; moved aside to {summary.stale} "
                      "and rebuilt")
+    for option, why in summary.chosen.items():
+        stderr.print(f"chose {'--rate' if option == 'rate_hz' else '--input'} {why}", markup=False)
     head = "already preprocessed" if summary.status == "exists" else "preprocessed"
     emit(ctx, summary, f"{head} {summary.dataset} -> {summary.folder}: {parts}")
 
@@ -98,5 +103,7 @@ def blocks_show(
     lines.append(f"shards: {len(manifest.shards)} ("
                  + ", ".join(f"{s.file} {s.rows} rows" for s in manifest.shards) + ")")
     lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in manifest.versions.items()))
+    for problem in view.problems:  # shown as found; training refuses such a folder
+        stderr.print(f"warning: {problem}", markup=False)
     emit(ctx, {"folder": str(folder), "blocks": table, "stats": stats.to_dict(),
-               "manifest": manifest.to_dict()}, "\n".join(lines))
+               "manifest": manifest.to_dict(), "problems": list(view.problems)}, "\n".join(lines))

@@ -7,9 +7,8 @@ from typing import Annotated, Any
 
 import typer
 
-from cutlab.cli._state import emit, fail, parse_params, sets_section, stderr
+from cutlab.cli._state import compile_notice, emit, fail, parse_params, sets_section, stderr
 from cutlab.errors import CutlabError
-from cutlab.rig.config import rig_config
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -20,6 +19,14 @@ def _split_params(params: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any
             if k.startswith("controller.")}
     rig = {k: v for k, v in params.items() if not k.startswith("controller.")}
     return rig, ctrl
+
+
+def realtime(sim_s: float, wall_s: float) -> str:
+    """How much faster than real time a run was, never "0x": two significant digits below 10."""
+    if wall_s <= 0:
+        return "faster than the clock resolves"
+    rtf = sim_s / wall_s
+    return f"{rtf:.0f}x realtime" if rtf >= 10 else f"{rtf:.2g}x realtime"
 
 
 @app.command("run")
@@ -37,6 +44,7 @@ def run(
         "--objects-file", help="Extra object classes from a TOML file (repeatable).")] = None,
 ) -> None:
     """Run one trial and print its outcome (cutting rate, peak force, protective stops, ...)."""
+    from cutlab.rig.config import rig_config
     from cutlab.rig.runner import TrialRequest, run_request
 
     try:
@@ -45,6 +53,7 @@ def run(
         req = TrialRequest(object=object_name, seed=seed, controller=controller,
                            controller_params=ctrl_params, rig=rig_config(rig_params), log=log,
                            objects_files=tuple(str(p) for p in objects_file or []))
+        compile_notice()
         stderr.print(f"running {object_name} seed {seed} with the {controller} controller ...")
         result = run_request(req)
     except CutlabError as exc:
@@ -54,7 +63,7 @@ def run(
     if log is not None:
         out["log"] = str(log)
         out["log_sha256"] = result.log_sha256
-    rtf = out["sim_time_s"] / out["wall_time_s"] if out["wall_time_s"] > 0 else float("inf")
+    speed = realtime(out["sim_time_s"], out["wall_time_s"])
     cut_time = f"{out['cut_time_s']:.2f} s" if out["cut_time_s"] is not None else "-"
     human = "\n".join([
         f"{out['object']} seed {seed}: {out['outcome']}"
@@ -65,6 +74,6 @@ def run(
         f"  peak |F_s|     {out['peak_force_n']:.2f} N "
         f"(above critical {out['critical_time_s']:.2f} s)",
         f"  protective stops {out['protective_stops']}",
-        f"  sim {out['sim_time_s']:.2f} s in {out['wall_time_s']:.2f} s wall ({rtf:.0f}x realtime)",
+        f"  sim {out['sim_time_s']:.2f} s in {out['wall_time_s']:.2f} s wall ({speed})",
     ] + ([f"  log            {log}"] if log is not None else []))
     emit(ctx, out, human)

@@ -10,10 +10,9 @@ import typer
 
 from cutlab.cli._backend import AddressOption, BackendOption, WorkersOption, backend_of
 from cutlab.cli._progress import progress_bars
-from cutlab.cli._state import csv_items, emit, fail, parse_params, state, stderr
+from cutlab.cli._state import compile_notice, csv_items, emit, fail, parse_params, state, stderr
 from cutlab.errors import CutlabError, InputError
 from cutlab.paths import Home
-from cutlab.trial import ROLE_WIDTHS
 
 trials_app = typer.Typer(no_args_is_help=True)
 dataset_app = typer.Typer(no_args_is_help=True)
@@ -63,6 +62,7 @@ def collect_command(
                             backend=backend_of(backend, workers, address),
                             rig=rig_config(parse_params(ctx, param)),
                             objects_files=tuple(str(p) for p in objects_file or []))
+        compile_notice()
         with progress_bars(ctx) as tick:
             summary = collect(cfg, tick)
     except CutlabError as exc:
@@ -96,6 +96,8 @@ def _load_topic_map(path: Path | None, flags: dict[str, str | None], aux_items: 
             raise InputError(f"--aux {item!r}: expected NAME=TOPIC")
         aux[key.strip()] = topic.strip()
     mapping.update({k: v for k, v in flags.items() if v})
+    from cutlab.trial import ROLE_WIDTHS  # here, not at the top: numpy is not for every command
+
     for role in mapping:
         if role not in ROLE_WIDTHS:
             raise InputError(f"{path if path is not None else 'topic map'}: unknown role {role!r} "
@@ -112,8 +114,9 @@ def ingest_command(
     wrench_topic: Annotated[str | None, typer.Option(
         "--wrench-topic", help="The WrenchStamped topic of the wrist F/T sensor (role wrench).")] = None,
     pose_topic: Annotated[str | None, typer.Option(
-        "--pose-topic", help="The knife edge's PoseStamped / Vector3Stamped / PointStamped topic "
-                             "(role ee_pose).")] = None,
+        "--pose-topic", help="The knife edge's pose topic (role ee_pose): PoseStamped, TransformStamped, "
+                             "PoseWithCovarianceStamped, Odometry, or a Vector3Stamped / PointStamped "
+                             "position.")] = None,
     reference_force_topic: Annotated[str | None, typer.Option(
         "--reference-force-topic", help="The Vector3Stamped topic of the commanded reference force "
                                         "(role reference_force).")] = None,
@@ -131,8 +134,11 @@ def ingest_command(
     aux: Annotated[list[str] | None, typer.Option(
         "--aux", help="NAME=TOPIC: every numeric field of TOPIC (any message type) as aux series NAME_*.")
     ] = None,
+    force_only: Annotated[bool, typer.Option(
+        "--force-only", help="ROS recordings without a pose: store the wrench alone, marked force-only "
+        "(viewable, not for commands that need positions).")] = False,
 ) -> None:
-    """Validate and store trials: cutlab MCAP, ROS 2 bags / MCAP, rostopic CSV run folders."""
+    """Validate and store trials: cutlab MCAP, ROS 2 bags / MCAP, ROS 1 bags, rostopic CSV run folders."""
     from cutlab.ingest.run import IngestOptions, ingest
     from cutlab.store.trials import TrialStore
 
@@ -148,13 +154,16 @@ def ingest_command(
         from cutlab.ingest.tf import parse_frames
 
         options = IngestOptions(topic_map=tmap, descriptions=desc, object_name=object_name,
-                                tf_frames=parse_frames(tf) if tf is not None else None, aux_topics=aux_map)
+                                tf_frames=parse_frames(tf) if tf is not None else None, aux_topics=aux_map,
+                                force_only=force_only)
         with TrialStore(_home(ctx)) as store, progress_bars(ctx) as tick:
             def rejected(result) -> None:
                 if result.status == "rejected":
                     stderr.print(f"rejected {result.path}: {result.reason}", markup=False)
+                elif result.status == "ignored":
+                    stderr.print(f"ignored {result.path}: {result.reason}", markup=False)
                 elif result.warning:
-                    stderr.print(f"warning: {result.warning}", markup=False)
+                    stderr.print(f"warning: {result.path}: {result.warning}", markup=False)
 
             summary = ingest(store, paths, options, tick, rejected)
     except CutlabError as exc:
@@ -163,9 +172,14 @@ def ingest_command(
     out = {**counts, "files": [r.to_dict() for r in summary.results]}
     flagged = sum(1 for r in summary.results if r.warning)
     human = (f"{counts['added']} added, {counts['duplicate']} already stored, "
-             f"{counts['rejected']} rejected" + (f", {flagged} flagged" if flagged else ""))
+             f"{counts['rejected']} rejected" + (f", {flagged} flagged" if flagged else "")
+             + (f", {counts['ignored']} ignored" if counts["ignored"] else ""))
     emit(ctx, out, human)
     if summary.rejected:
+        raise typer.Exit(code=2)
+    if summary.stored_nothing:  # files, but none of them a recording: say so, and fail
+        stderr.print(f"error: nothing to ingest in {', '.join(map(str, paths))}: no file there is a "
+                     "recording", markup=False)
         raise typer.Exit(code=2)
 
 
@@ -179,7 +193,8 @@ def trials_list(
     ctx: typer.Context,
     object_name: Annotated[str | None, typer.Option("--object", help="Comma-separated classes.")] = None,
     source: Annotated[str | None, typer.Option("--source", help="sim or real.")] = None,
-    controller: Annotated[str | None, typer.Option("--controller")] = None,
+    controller: Annotated[str | None, typer.Option(
+        "--controller", help="Only trials of this controller (fixed, mpc, reference, unknown, ...).")] = None,
 ) -> None:
     """List stored trials, filtered by object, source and controller."""
     from cutlab.store.trials import TrialStore
@@ -189,7 +204,8 @@ def trials_list(
             rows = store.catalog.trials(list(csv_items(object_name)) or None, source, controller)
     except CutlabError as exc:
         fail(ctx, exc)
-    header = f"{'id':<12}  {'object':<12} {'src':<5} {'ctrl':<8} {'duration':>10} {'samples':>7}  format"
+    header = (f"{'id':<12}  {'object':<12} {'src':<5} {'ctrl':<8} {'duration':>10} {'samples':>7}  "
+              f"{'format':<13} source")
     emit(ctx, {"trials": [r.to_dict() for r in rows]},
          "\n".join([header, *(_row_line(r) for r in rows), f"{len(rows)} trials"]))
 
@@ -209,11 +225,14 @@ def trials_show(ctx: typer.Context, trial: Annotated[str, typer.Argument(help="I
     extra = {f"{kind}/{name}": {"samples": len(s), "rate_hz": round(s.rate_hz, 3)}
              for kind, group in (("sim", log.sim), ("aux", log.aux)) for name, s in group.items()}
     out = {**row.to_dict(), "path": str(view.path), "topics": series, "extra": extra,
-           "attachments": sorted(log.attachments), "metadata": log.metadata}
+           "attachments": sorted(log.attachments), "metadata": log.metadata, "force_only": log.force_only}
     lines = [f"trial {row.id}", f"  object {row.object}, source {row.source}, controller "
              f"{row.controller} {json.dumps(row.params)}",
              f"  {row.duration_s:.2f} s, {row.samples} samples, format {row.format}, from "
-             f"{row.source_name}", "  topics:"]
+             f"{row.source_name}"]
+    if log.force_only:
+        lines.append("  force only: no pose recorded (viewable; commands that need positions refuse it)")
+    lines.append("  topics:")
     w = max([16, *(len(k) for k in series), *(len(k) for k in extra)])
     lines += [f"    {k:<{w}} {v['samples']:7d} samples at {v['rate_hz']:.1f} Hz" for k, v in series.items()]
     lines += [f"    {k:<{w}} {v['samples']:7d} samples" for k, v in extra.items()]
@@ -264,7 +283,11 @@ def trials_rebuild_catalog(ctx: typer.Context) -> None:
         fail(ctx, exc)
     lines = [f"rebuilt {result.catalog}: {result.trials} trials, {result.relabelled} relabelled, "
              f"{len(result.versions)} dataset versions ({', '.join(result.versions) or 'none'})"]
-    lines += [f"kept the old catalog as {p}" for p in result.moved_aside]
+    if result.moved_aside:  # the catalog and its SQLite -wal/-shm files, renamed together
+        main, *rest = result.moved_aside
+        extra = [Path(p).name.split(".aside-")[0].rsplit("-", 1)[-1] for p in rest]
+        lines.append(f"set the old catalog aside as {main}" + (f" (with its {', '.join(extra)} files beside "
+                     "it)" if extra else "") + "; delete them once the rebuilt catalog serves you")
     lines += [f"damaged, left out: {p}" for p in result.damaged]
     lines += [f"version left out: {v}" for v in result.versions_left_out]
     emit(ctx, result, "\n".join(lines))
@@ -309,8 +332,12 @@ def dataset_create(
     include_unknown: Annotated[bool, typer.Option(
         "--include-unknown", help="Also take trials whose object is 'unknown' (left out by default).")
     ] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Make a new version even if the latest one holds the same trials and labels.")
+    ] = False,
 ) -> None:
-    """Make an immutable version of the matching trials (all labelled ones without filters)."""
+    """Make an immutable version of the matching trials (all labelled ones without filters); the
+    same selection as the latest version makes none (it says so) unless --force."""
     from cutlab.store.datasets import Selection, create_version
     from cutlab.store.trials import TrialStore
 
@@ -319,11 +346,12 @@ def dataset_create(
                         base=base, exclude=csv_items(exclude), add=csv_items(add),
                         include_unknown=include_unknown)
         with TrialStore(_store_home(ctx)) as store:
-            doc = create_version(store, name, sel)
+            doc = create_version(store, name, sel, force=force)
     except CutlabError as exc:
         fail(ctx, exc)
-    emit(ctx, doc, f"created {doc.ref}: {doc.n_trials} trials "
-                   f"({', '.join(f'{k} {v}' for k, v in doc.objects.items())})")
+    counts = f"{doc.n_trials} trials ({', '.join(f'{k} {v}' for k, v in doc.objects.items())})"
+    emit(ctx, doc, f"created {doc.ref}: {counts}" if doc.created else
+         f"{doc.ref} already holds these {counts} with these labels: no new version (--force makes one)")
 
 
 @dataset_app.command("list")

@@ -173,7 +173,8 @@ def runs_show(ctx: typer.Context, run: Annotated[str, typer.Argument(help="Run i
 
 @runs_app.command("compare")
 def runs_compare(ctx: typer.Context,
-                 runs: Annotated[list[str], typer.Argument(help="Two or more run ids.")]) -> None:
+                 runs: Annotated[list[str], typer.Argument(
+                     help="Two or more run ids (or unique prefixes).")]) -> None:
     """Runs side by side: the configuration keys that differ, datasets and best val losses."""
     from cutlab.model.stored import compare_runs
 
@@ -182,7 +183,9 @@ def runs_compare(ctx: typer.Context,
     except CutlabError as exc:
         fail(ctx, exc)
     rows, differ = cmp.runs, cmp.config_differences
-    width = max(len(r) for r in runs) + 2
+    # Columns as wide as the widest cell (the whole run ids, whatever prefix named them).
+    cells = [r["run"] for r in rows] + [str(v) for vals in differ.values() for v in vals]
+    width = max(len(c) for c in cells) + 2
     lines = ["".ljust(28) + "".join(r["run"].ljust(width) for r in rows)]
     lines.append("dataset".ljust(28) + "".join(r["dataset"].ljust(width) for r in rows))
     for stage in ("ae", "single", "full"):
@@ -213,12 +216,15 @@ def runs_evaluate(
     from cutlab.model.stored import evaluate_run
 
     try:
-        done = evaluate_run(Home(state(ctx).home), run, dataset, preprocessing, split, horizon, save)
+        with progress_bars(ctx) as tick:
+            done = evaluate_run(Home(state(ctx).home), run, dataset, preprocessing, split, horizon, save,
+                                tick)
     except CutlabError as exc:
         fail(ctx, exc)
     ev = done.evaluation
     result = ev.to_dict()
-    lines = [f"{run} on {ev.dataset} {split} ({ev.windows} windows), RMSE mm per block 1..{ev.horizon}:",
+    lines = [f"{ev.run_id} on {ev.dataset} {split} ({ev.windows} windows), RMSE mm per block "
+             f"1..{ev.horizon}:",
              *_table_lines(ev.horizon_rmse_mm)]
     if done.saved is not None:
         result["saved"] = str(done.saved)

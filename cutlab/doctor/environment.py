@@ -173,6 +173,11 @@ def check_home(root: Path, min_free_gb: float) -> list[Check]:
     other = "or pass another --home"
     if root.exists() and not root.is_dir():
         return [Check("home", FAIL, f"{where} is a file, not a folder", f"move it away {other}")]
+    broken = next((p for p in (root, *root.parents) if os.path.lexists(p) and not p.exists()), None)
+    if broken is not None:  # a link to nothing, or links in a loop: nothing can be made there
+        target = os.readlink(broken) if broken.is_symlink() else "?"
+        return [Check("home", FAIL, f"{broken.absolute()} is a link that leads nowhere (to {target}: "
+                                    "missing, or a loop of links)", f"point it at a folder {other}")]
     if root.is_dir():
         checks, target = [Check("home", OK, str(where))], root
     else:

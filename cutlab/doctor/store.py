@@ -45,7 +45,19 @@ def check_store(home: Home) -> list[Check]:
     if catalog.status == FAIL:
         return [catalog, check_preprocessings(home), check_scratch(home), check_reports(home)]
     return [catalog, *check_trials(home), check_preprocessings(home), check_scratch(home),
-            check_reports(home)]
+            check_reports(home), *check_labels(home)]
+
+
+def check_labels(home: Home) -> list[Check]:
+    """A torn last line of labels.jsonl (a relabel cut short): said, never silently skipped."""
+    from cutlab.store.labels import torn_tail
+
+    tail = torn_tail(home.labels)
+    if not tail:
+        return []
+    return [Check("labels", WARN, f"{home.labels} ends in a torn line ({len(tail)} bytes, a relabel cut "
+                  "short before it reached the catalog)", "nothing to do: the next `cutlab trials relabel` "
+                  "sets it aside into labels.jsonl.torn; rebuild-catalog skips it")]
 
 
 def check_reports(home: Home) -> Check:

@@ -71,14 +71,10 @@ def campaign_dir_of(home: Home, campaign: str) -> Path:
     exact = home.reports / campaign
     if CampaignDoc.exists_in(exact):
         return exact
+    from cutlab.paths import resolve_prefix
+
     known = [p.name for p in campaign_dirs(home)]
-    matches = [k for k in known if k.startswith(campaign)]
-    if len(matches) == 1:
-        return home.reports / matches[0]
-    if matches:
-        raise InputError(f"campaign {campaign!r}: ambiguous, it begins {', '.join(matches[:8])}")
-    raise InputError(f"campaign {campaign!r}: no such campaign under {home.reports} "
-                     f"({'campaigns: ' + ', '.join(known[-5:]) if known else 'no campaigns yet'})")
+    return home.reports / resolve_prefix("campaign", campaign, known, f"under {home.reports}")
 
 
 def load_results(folder: Path) -> pd.DataFrame:

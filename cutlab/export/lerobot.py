@@ -165,6 +165,7 @@ def _read_episodes(store: Any, ids: Sequence[str], objects: dict[str, str], cfg:
     for i, tid in enumerate(ids):
         path = store.path_of(tid)
         log = read_log(path)
+        log.require_pose(f"trial {tid} ({path})", "a LeRobot episode (observation.state)")
         slowest = min(log.series[r].rate_hz for r in ("ee_pose", "wrench"))
         if fps > slowest * 1.01:
             raise ConfigError("export.fps", f" = {fps}: above what trial {tid} ({path}) supports (its "

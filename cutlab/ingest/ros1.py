@@ -25,7 +25,7 @@ FORMAT_ROSBAG1 = "rosbag1"
 
 def read_ros1(path: str | os.PathLike, topic_map: dict[str, str] | None = None, *,
               object_name: str | None = None, tf_frames: tuple[str, str] | None = None,
-              aux_topics: dict[str, str] | None = None) -> TrialLog:
+              aux_topics: dict[str, str] | None = None, force_only: bool = False) -> TrialLog:
     """Read a ROS 1 bag as a TrialLog (arguments and result as :func:`cutlab.ingest.ros2.read_ros2`;
     ``provenance.format`` is ``"rosbag1"``).
 
@@ -54,7 +54,7 @@ def read_ros1(path: str | os.PathLike, topic_map: dict[str, str] | None = None, 
             raise InputError(f"{name}: not a readable ROS 1 bag ({_reason(exc)})") from None
         try:
             log = read_ros2(out, topic_map, object_name=object_name, tf_frames=tf_frames,
-                            aux_topics=aux_topics)
+                            aux_topics=aux_topics, force_only=force_only)
         except InputError as exc:  # name the user's bag, not the temporary copy
             raise InputError(str(exc).replace(str(out), name)) from None
     prov: dict[str, Any] = dict(log.metadata["provenance"])

@@ -14,11 +14,13 @@ Which topic is which role:
 * ``topic_map`` (role -> topic) names them; a named topic must exist and have a type the role
   accepts (:data:`ROLE_TYPES`).
 * Roles not in the map are detected by type, among the non-empty topics not already used:
-  ``wrench`` is the one ``WrenchStamped`` topic; ``ee_pose`` the one ``PoseStamped`` topic or, when
-  there is none, the one ``Vector3Stamped`` / ``PointStamped`` topic (a position only: the
+  ``wrench`` is the one ``WrenchStamped`` topic; ``ee_pose`` the one ``PoseStamped`` topic, else the
+  one ``TransformStamped`` / ``PoseWithCovarianceStamped`` topic (:mod:`cutlab.ingest.poses`), else
+  the one ``Vector3Stamped`` / ``PointStamped`` topic (a position only: the
   orientation becomes the identity quaternion and the metadata says
   ``"pose_orientation": "not recorded"``); ``cmd_vel`` the one ``TwistStamped`` topic, if there is
-  exactly one. ``reference_force`` and ``desired_pose`` come only through the map (their types
+  exactly one. ``nav_msgs/Odometry`` is a pose only when named (``--pose-topic``): it is more often a
+  mobile base's. ``reference_force`` and ``desired_pose`` come only through the map (their types
   are those of positions and poses).
 * Two candidates for a required role is an error naming them and the flag that picks one
   (``--wrench-topic``, ``--pose-topic``, ...).
@@ -46,27 +48,30 @@ import yaml
 from cutlab.atomic import sha256_file
 from cutlab.config import ConfigError
 from cutlab.errors import InputError
+from cutlab.ingest import identity, poses
 from cutlab.ingest.generic import aux_series_name, decode_generic, join_generic
 from cutlab.ingest.tf import TF_TYPE, TfTree, decode_tf
 from cutlab.logs import cdr, topics
 from cutlab.logs.mcap_read import McapContents, input_errors, read_mcap
-from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Series, TrialLog
+from cutlab.trial import POSE_KEY, POSE_NOT_RECORDED, REQUIRED_ROLES, ROLE_WIDTHS, Series, TrialLog
 
 PathLike = str | os.PathLike
 
 _POSITION_TYPES = (topics.VECTOR3_STAMPED, topics.POINT_STAMPED)
 #: Message types each role accepts through a topic map.
 ROLE_TYPES: dict[str, tuple[str, ...]] = {
-    "ee_pose": (topics.POSE_STAMPED, *_POSITION_TYPES),
+    "ee_pose": (topics.POSE_STAMPED, *poses.POSE_SOURCE_TYPES, *_POSITION_TYPES),
     "wrench": (topics.WRENCH_STAMPED,),
     "reference_force": (topics.VECTOR3_STAMPED,),
     "cmd_vel": (topics.TWIST_STAMPED,),
-    "desired_pose": (topics.POSE_STAMPED, *_POSITION_TYPES),
+    "desired_pose": (topics.POSE_STAMPED, *poses.POSE_SOURCE_TYPES, *_POSITION_TYPES),
 }
 #: Auto-detection: role -> tiers of types; the first tier with a candidate decides.
 AUTO_DETECT: dict[str, tuple[tuple[str, ...], ...]] = {
     "wrench": ((topics.WRENCH_STAMPED,),),
-    "ee_pose": ((topics.POSE_STAMPED,), _POSITION_TYPES),
+    # Odometry is never guessed: it is more often a mobile base's than a tool's (--pose-topic takes it).
+    "ee_pose": ((topics.POSE_STAMPED,), (poses.TRANSFORM_STAMPED, poses.POSE_WITH_COVARIANCE_STAMPED),
+                _POSITION_TYPES),
     "cmd_vel": ((topics.TWIST_STAMPED,),),
 }
 _IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
@@ -89,9 +94,11 @@ def _type_name(schema_name: str) -> str:
 
 
 def _readable(type_name: str, tf: bool = False) -> bool:
-    """A type whose messages are read: the fixed layouts of the bulk decoder, and /tf when the
+    """A type whose messages are read: the fixed layouts of the bulk decoder, the other pose types,
+    and /tf when the
     pose comes from it (decoding every TFMessage of a recording that has a pose topic is waste)."""
-    return type_name in cdr.MESSAGE_TYPES or (tf and type_name == TF_TYPE)
+    fixed = type_name in cdr.MESSAGE_TYPES or type_name in poses.POSE_SOURCE_TYPES
+    return fixed or (tf and type_name == TF_TYPE)
 
 
 def _decoder(numbered: dict[str, int], aux_topics: frozenset[str] = frozenset()) -> Any:
@@ -112,6 +119,8 @@ def _decoder(numbered: dict[str, int], aux_topics: frozenset[str] = frozenset())
             return decode_generic(_type_name(schema.name), text, raw)
         if _type_name(schema.name) == TF_TYPE:
             return decode_tf(payloads if isinstance(payloads, list) else [bytes(r) for r in payloads])
+        if _type_name(schema.name) in poses.POSE_SOURCE_TYPES:
+            return poses.decode_poses(_type_name(schema.name), payloads)
         return cdr.decode_batch(_type_name(schema.name), payloads, first)
 
     return transform
@@ -139,6 +148,7 @@ class _Source:
     files: list[tuple[Path, str]]  # (path, how errors name it)
     metadata_yaml: bytes | None = None
     rosbags_folder: Path | None = None  # read with rosbags (sqlite3 storage, compression)
+    custom_data: dict[str, str] = field(default_factory=dict)  # metadata.yaml's (cutlab.export.rosbag2)
 
 
 def _bag_source(path: Path, name: str) -> _Source:
@@ -181,7 +191,9 @@ def _bag_source(path: Path, name: str) -> _Source:
     # The fast path reads uncompressed mcap storage itself; sqlite3 storage and compressed bags go
     # through rosbags' reader (its storage plugins and decompression), the decoding stays ours.
     via_rosbags = storage == "sqlite3" or bool(compression)
-    return _Source(name, FORMAT_ROSBAG2, files, raw, path if via_rosbags else None)
+    custom = info.get("custom_data")
+    custom = {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
+    return _Source(name, FORMAT_ROSBAG2, files, raw, path if via_rosbags else None, custom)
 
 
 def _source(path: PathLike) -> _Source:
@@ -318,9 +330,10 @@ def _check_map(name: str, topic_map: Any) -> dict[str, str]:
 
 
 def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str],
-                  pose_from_tf: bool = False) -> dict[str, str]:
+                  pose_from_tf: bool = False, force_only: bool = False) -> dict[str, str]:
     """role -> topic: the map's, then auto-detected (see the module docstring); with
-    ``pose_from_tf`` the pose is not a topic's (it comes from /tf)."""
+    ``pose_from_tf`` the pose is not a topic's (it comes from /tf); with ``force_only`` there is
+    none (any pose topic is left out)."""
     roles: dict[str, str] = {}
     for role, topic in topic_map.items():
         if topic not in found:
@@ -338,8 +351,14 @@ def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str]
                 f"expected {' or '.join(ROLE_TYPES[role])}"
             )
         roles[role] = topic
+    for role, topic in topics.ROLE_TOPICS.items():  # cutlab's own names (an exported bag) by name
+        skip = role == "ee_pose" and (pose_from_tf or force_only)
+        info = found.get(topic)
+        if (role not in roles and not skip and info is not None and info.count and not info.mixed
+                and info.type == topics.TOPIC_SCHEMAS[topic] and topic not in roles.values()):
+            roles[role] = topic
     for role, tiers in AUTO_DETECT.items():
-        if role in roles or (role == "ee_pose" and pose_from_tf):
+        if role in roles or (role == "ee_pose" and (pose_from_tf or force_only)):
             continue
         used = set(roles.values())
         for tier in tiers:
@@ -360,7 +379,7 @@ def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str]
                     )
                 break  # an ambiguous optional role is left out
     for role in REQUIRED_ROLES:
-        if role not in roles and not (role == "ee_pose" and pose_from_tf):
+        if role not in roles and not (role == "ee_pose" and (pose_from_tf or force_only)):
             kinds = [t for tier in AUTO_DETECT[role] for t in tier]
             empty = sorted(t for t, info in found.items() if info.type in kinds and not info.count)
             if empty:  # the topic is there, but was never published on
@@ -371,6 +390,7 @@ def _assign_roles(name: str, found: dict[str, _Topic], topic_map: dict[str, str]
             raise InputError(
                 f"{name}: missing role '{role}': no {' or '.join(kinds)} topic (topics: {_listing(found)}); "
                 f"name it with {_ROLE_FLAGS.get(role, '--topic-map')} TOPIC (or a topic map){tf_hint}"
+                + ("; or store the forces alone with --force-only" if role == "ee_pose" else "")
             )
     return {role: roles[role] for role in ROLE_WIDTHS if role in roles}
 
@@ -455,6 +475,7 @@ def _source_sha256(source: _Source, digests: list[str]) -> str:
 def read_ros2(
     path: PathLike, topic_map: dict[str, str] | None = None, *, object_name: str | None = None,
     tf_frames: tuple[str, str] | None = None, aux_topics: dict[str, str] | None = None,
+    force_only: bool = False,
 ) -> TrialLog:
     """Read a ROS 2 recording (bare ``.mcap`` or rosbag2 folder with mcap storage) as a TrialLog.
 
@@ -467,6 +488,8 @@ def read_ros2(
             the /tf and /tf_static transforms (:mod:`cutlab.ingest.tf`).
         aux_topics: aux name -> topic of any message type: each numeric field becomes an aux
             series (:mod:`cutlab.ingest.generic`).
+        force_only: store the wrench without a pose (metadata ``pose = "not recorded"``): any
+            pose topic is left out.
 
     Returns:
         The log, ``source`` ``"real"``, with ``provenance``: ``format`` (``"ros2-mcap"`` or
@@ -515,7 +538,11 @@ def read_ros2(
                                  "a role's type: map it as a role (--topic-map)")
         if tf_frames is not None and "ee_pose" in topic_map:
             raise ConfigError("ingest.tf", f" and the topic map both give {name}'s pose: give one of them")
-        roles = _assign_roles(name, found, topic_map, pose_from_tf=tf_frames is not None)
+        if force_only and (tf_frames is not None or "ee_pose" in topic_map):
+            raise ConfigError("ingest.force_only", f": {name} is to be stored without a pose, but "
+                              f"{'--tf' if tf_frames is not None else 'the topic map'} gives one")
+        roles = _assign_roles(name, found, topic_map, pose_from_tf=tf_frames is not None,
+                              force_only=force_only)
         decoded = {role: _decode_role(name, role, found[topic]) for role, topic in roles.items()}
         if tf_frames is not None:
             decoded["ee_pose"], roles["ee_pose"] = _tf_pose(name, found, tf_frames)
@@ -524,7 +551,8 @@ def read_ros2(
             decoded = dict(sorted(decoded.items(), key=lambda kv: order.index(kv[0])))
         metadata: dict[str, Any] = {
             "source": "real",
-            "object": object_name or "unknown",
+            # A bag cutlab exported names its object class (cutlab.export.rosbag2).
+            "object": object_name or source.custom_data.get(topics.BAG_OBJECT_KEY) or "unknown",
             "controller": {"name": "unknown", "params": {}},
             "provenance": {
                 "format": source.fmt,
@@ -535,6 +563,8 @@ def read_ros2(
                 "frame_ids": {role: d.frame_ids for role, d in decoded.items()},
             },
         }
+        if force_only:
+            metadata[POSE_KEY] = POSE_NOT_RECORDED
         for role, key in (("ee_pose", "pose_orientation"), ("desired_pose", "desired_pose_orientation")):
             if role in decoded and decoded[role].position_only:
                 metadata[key] = "not recorded"
@@ -557,10 +587,13 @@ def read_ros2(
         # frames stay listed in the provenance.
         frames = {role: d.frame_ids[0] for role, d in decoded.items()
                   if len(d.frame_ids) == 1 and d.frame_ids[0] not in ("", topics.FRAME_ID)}
-        return TrialLog(
+        log = TrialLog(
             series={role: d.series for role, d in decoded.items()},
             aux=aux,
             metadata=metadata,
             attachments=attachments,
             frames=frames,
         )
+        # One recording, one trial, whichever container it came in (cutlab.ingest.identity).
+        metadata["provenance"][identity.KEY] = identity.messages_sha256(log)
+        return log

@@ -46,6 +46,10 @@ PathLike = str | os.PathLike[str]
 
 #: Files that make a folder a run folder.
 REQUIRED_FILES = ("forces.txt", "positions.txt")
+#: The largest text file of a run read (bytes): checked before reading, so a huge (or sparse) file
+#: is refused at once instead of read whole. The published runs' files are under 0.5 MB; 512 MiB
+#: holds hours of a 1 kHz topic.
+MAX_FILE_BYTES = 512 * 2**20
 #: Robot and sensor of the published runs.
 ROBOT = "ABB YuMi IRB 14000, OptoForce 6-axis F/T sensor"
 #: Media type and compression level of the attached original files.
@@ -436,6 +440,11 @@ def read_run(
             raise InputError(f"{folder / name}: a link to {target}, outside the run folder; copy the file "
                              "in or remove the link")
         try:
+            size = (folder / name).stat().st_size
+            if size > MAX_FILE_BYTES:
+                raise InputError(f"{folder / name}: {size / 2**20:.0f} MiB, more than the "
+                                 f"{MAX_FILE_BYTES // 2**20} MiB a run's file may be (hours of a 1 kHz "
+                                 "topic); a file this size is not a rostopic echo of one cut")
             raw[name] = (folder / name).read_bytes()
         except OSError as exc:
             raise InputError(f"{folder / name}: cannot read: {exc.strerror or exc}") from exc

@@ -11,7 +11,9 @@ Inputs, detected per path:
 * a folder holding any of these, searched recursively.
 
 Each input is validated and ingested on its own: a bad file is rejected with a one-line reason and
-does not stop the others.
+does not stop the others. Nothing is passed over in silence: in a folder, a file that looks like part
+of a recording but cannot be read on its own (a ``.db3`` without its ``metadata.yaml``, an unfinished
+``.bag.active``) is rejected with why, and any other file is listed as ignored (not a recording).
 """
 
 from __future__ import annotations
@@ -32,6 +34,20 @@ KIND_ROSBAG2 = "rosbag2"
 KIND_ROSBAG1 = "rosbag1"
 KIND_CSV = "rostopic-csv"
 KIND_UNKNOWN = "unknown"
+KIND_IGNORED = "ignored"  # a file in a searched folder that is no recording (a README, a CSV table)
+KIND_LINK = "link"  # a symbolic link met in a searched folder: refused, as inside bags and CSV runs
+KIND_SPECIAL = "special"  # a pipe, socket or device: never opened (a FIFO would block the ingest)
+KIND_CSV_PART = "rostopic-csv-part"  # a folder with some of a CSV run's required files: refused by name
+
+#: Files that belong to recordings but cannot be read alone: why, and what to do.
+PARTIAL_RECORDINGS = {
+    ".db3": "a rosbag2 sqlite3 file without its metadata.yaml beside it: ingest the bag's folder, or "
+            "recreate metadata.yaml with `ros2 bag reindex`",
+    ".active": "an unfinished recording (the recorder was still writing, or was killed): reindex it "
+               "(`rosbag reindex` for a ROS 1 bag) and ingest the result",
+    ".zst": "a compressed file: decompress it (`zstd -d`) and ingest the result",
+    ".bz2": "a compressed file: decompress it (`bunzip2`) and ingest the result",
+}
 
 
 @dataclass
@@ -52,6 +68,7 @@ class IngestOptions:
     object_name: str | None = None
     tf_frames: tuple[str, str] | None = None  # (parent, child): the pose from /tf
     aux_topics: dict[str, str] | None = None  # aux name -> topic of any type (cutlab.ingest.generic)
+    force_only: bool = False  # ROS recordings: store the wrench alone, no pose (cutlab.trial.POSE_KEY)
 
 
 @dataclass
@@ -60,7 +77,7 @@ class IngestResult:
 
     path: str
     kind: str
-    status: str  # added | duplicate | rejected
+    status: str  # added | duplicate | rejected | ignored
     trial_id: str | None = None
     object: str | None = None
     reason: str | None = None
@@ -80,17 +97,34 @@ class IngestSummary:
     def rejected(self) -> list[IngestResult]:
         return [r for r in self.results if r.status == "rejected"]
 
+    @property
+    def ignored(self) -> list[IngestResult]:
+        return [r for r in self.results if r.status == "ignored"]
+
     def counts(self) -> dict[str, int]:
-        out = {"added": 0, "duplicate": 0, "rejected": 0}
+        out = {"added": 0, "duplicate": 0, "rejected": 0, "ignored": 0}
         for r in self.results:
             out[r.status] += 1
         return out
+
+    @property
+    def stored_nothing(self) -> bool:
+        """Nothing was added or found already stored: an ingest that read nothing is a failure."""
+        return not any(r.status in ("added", "duplicate") for r in self.results)
 
 
 def _is_csv_run(path: Path) -> bool:
     from cutlab.ingest.rostopic_csv import is_run_folder
 
     return is_run_folder(path)
+
+
+def _csv_run_missing(path: Path) -> list[str]:
+    """The required files a folder holding some (not all) of a CSV run's lacks, else []."""
+    from cutlab.ingest.rostopic_csv import REQUIRED_FILES
+
+    missing = [name for name in REQUIRED_FILES if not (path / name).exists()]
+    return missing if len(missing) < len(REQUIRED_FILES) else []
 
 
 def discover(paths: Iterable[Path]) -> list[tuple[Path, str]]:
@@ -101,12 +135,15 @@ def discover(paths: Iterable[Path]) -> list[tuple[Path, str]]:
             found.append((path, KIND_UNKNOWN))
         elif path.is_file():
             found.append((path, _file_kind(path)))
+        elif not path.is_dir():
+            found.append((path, KIND_SPECIAL))
         elif (path / "metadata.yaml").exists():
             found.append((path, KIND_ROSBAG2))
         elif _is_csv_run(path):
             found.append((path, KIND_CSV))
         else:
-            found.extend(_discover_tree(path))
+            inside = _discover_tree(path)
+            found.extend(inside or [(path, KIND_UNKNOWN)])  # an empty folder is rejected, not passed over
     return found
 
 
@@ -114,9 +151,31 @@ def _file_kind(path: Path) -> str:
     return {".mcap": KIND_MCAP, ".bag": KIND_ROSBAG1}.get(path.suffix, KIND_UNKNOWN)
 
 
+#: cutlab's own companions of the trial logs in a folder it wrote: a collection's collect.json and an
+#: MPC trial's sidecar (``*.mpc.npz``). Not recordings, not the user's: passed over, not listed.
+COMPANIONS = ("collect.json",)
+COMPANION_SUFFIXES = (".mpc.npz",)
+
+
+def _found_file_kind(path: Path) -> str | None:
+    """The kind of a file met in a searched folder: a recording, a part of one (unknown: rejected
+    with why) or anything else (ignored, and listed as such); a link or a file that is not a regular
+    one is refused without being opened; None for cutlab's own companions (:data:`COMPANIONS`)."""
+    if path.name in COMPANIONS or path.name.endswith(COMPANION_SUFFIXES):
+        return None
+    if path.is_symlink():
+        return KIND_LINK
+    if not path.is_file():
+        return KIND_SPECIAL
+    kind = _file_kind(path)
+    if kind != KIND_UNKNOWN or path.name.startswith("."):
+        return kind
+    return KIND_UNKNOWN if path.suffix in PARTIAL_RECORDINGS else KIND_IGNORED
+
+
 def _discover_tree(root: Path) -> list[tuple[Path, str]]:
-    """Bags and run folders are taken whole (not searched inside); elsewhere, ``*.mcap`` and ``*.bag``
-    files."""
+    """Bags and run folders are taken whole (not searched inside); elsewhere every file, by its kind
+    (:func:`_found_file_kind`; hidden files and folders are passed over)."""
     out: list[tuple[Path, str]] = []
     for folder, subdirs, files in os.walk(root):
         here = Path(folder)
@@ -126,8 +185,12 @@ def _discover_tree(root: Path) -> list[tuple[Path, str]]:
         elif here != root and _is_csv_run(here):
             out.append((here, KIND_CSV))
             subdirs.clear()
+        elif _csv_run_missing(here):  # a run with a file lost: said so, not its other files ignored
+            out.append((here, KIND_CSV_PART))
+            subdirs.clear()
         else:
-            out.extend((here / f, _file_kind(here / f)) for f in files if f.endswith((".mcap", ".bag")))
+            kinds = ((here / f, _found_file_kind(here / f)) for f in files if not f.startswith("."))
+            out.extend((p, kind) for p, kind in kinds if kind is not None)
             subdirs[:] = sorted(d for d in subdirs if not d.startswith("."))
     return sorted(out)
 
@@ -156,10 +219,30 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
     from cutlab.logs.trial_mcap import read_log
 
     shown = str(path)
+    if kind == KIND_IGNORED:
+        return IngestResult(shown, kind, "ignored", reason="not a recording (expected a .mcap file, a ROS 1 "
+                            ".bag, a rosbag2 folder or a rostopic CSV run folder)")
     try:
+        if kind == KIND_CSV_PART:
+            from cutlab.ingest.rostopic_csv import REQUIRED_FILES
+
+            missing = ", ".join(_csv_run_missing(path))
+            raise InputError(f"{shown}: a rostopic CSV run folder without {missing} "
+                             f"(a run needs {' and '.join(REQUIRED_FILES)})")
+        if kind == KIND_SPECIAL:
+            raise InputError(f"{shown}: not a regular file (a pipe, socket or device): cutlab reads only "
+                             "files")
+        if kind == KIND_LINK:
+            raise InputError(f"{shown}: a symbolic link (to {os.path.realpath(path)}) inside the folder: "
+                             "links are not followed there (as inside bags); ingest the file itself")
         if kind == KIND_UNKNOWN:
             if not path.exists():
                 raise InputError(f"{shown}: no such file or folder")
+            partial = PARTIAL_RECORDINGS.get(path.suffix)
+            if partial is not None:
+                raise InputError(f"{shown}: {partial}")
+            if path.is_dir():
+                raise InputError(f"{shown}: an empty folder (no recordings in it)")
             raise InputError(f"{shown}: unknown format (expected a .mcap file, a ROS 1 .bag, a rosbag2 "
                              "folder or a rostopic CSV run folder)")
         if kind == KIND_MCAP and _has_cutlab_metadata(path):
@@ -173,7 +256,8 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
 
             read = read_ros1 if kind == KIND_ROSBAG1 else read_ros2
             log = read(path, options.topic_map, object_name=options.object_name,
-                       tf_frames=options.tf_frames, aux_topics=options.aux_topics)
+                       tf_frames=options.tf_frames, aux_topics=options.aux_topics,
+                       force_only=options.force_only)
             validate_log(log, shown)
             prov = log.info.provenance
             src = prov.get("source_sha256") or (sha256_file(path) if path.is_file() else "")
@@ -198,13 +282,17 @@ def ingest_one(store: TrialStore, path: Path, kind: str, options: IngestOptions)
     warning = _gain_warning(log, stored.row.source_name)
     if stored.added:  # said once, when the trial is stored
         warning = "; ".join(filter(None, [warning, _frame_warning(log)])) or None
-    if not stored.added:
+        if stored.row.object == "unknown":
+            warning = "; ".join(filter(None, [warning, (
+                f"stored as 'unknown': nothing named its object (pass --object, or `cutlab trials relabel "
+                f"{stored.trial_id[:12]} --object NAME`); dataset versions leave it out unless "
+                "--include-unknown")]))
+    else:
         warning = _relabel_warning(store, stored.trial_id, log) or warning
-    elif stored.row.object == "unknown":
-        warning = "; ".join(filter(None, [warning, (
-            f"stored as 'unknown': nothing named its object (pass --object, or `cutlab trials relabel "
-            f"{stored.trial_id[:12]} --object NAME`); dataset versions leave it out unless "
-            "--include-unknown")]))
+        if stored.same_messages:
+            warning = "; ".join(filter(None, [
+                f"the same recording as trial {stored.trial_id[:12]}, stored from {stored.row.source_name} "
+                f"({stored.row.format}): its messages are identical, so it is that trial", warning]))
     return IngestResult(shown, kind, "added" if stored.added else "duplicate",
                         trial_id=stored.trial_id, object=stored.row.object,
                         samples=stored.row.samples, duration_s=round(stored.row.duration_s, 3),

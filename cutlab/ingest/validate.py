@@ -15,10 +15,16 @@ import numpy as np
 from cutlab.errors import InputError
 from cutlab.logs import topics
 from cutlab.paths import check_object_name
-from cutlab.trial import REQUIRED_ROLES, ROLE_WIDTHS, Series, TrialLog
+from cutlab.trial import ROLE_WIDTHS, Series, TrialLog, required_roles
 
 #: Plausible mean sample rates of a recorded signal (Hz).
 MIN_RATE_HZ = 1.0
+#: The least a trial must hold to be cut into blocks by the default preprocessing (two blocks of
+#: M = 10 at 100 Hz): a pose and a wrench of at least this many samples each, overlapping at least
+#: this long. Said at ingest, not discovered by every later preprocessing (issue 32: a run with a
+#: 2-row forces.txt was stored, and every version holding it failed to preprocess).
+MIN_SAMPLES = 20
+MIN_OVERLAP_S = 0.19  # (2 M - 1) / 100 Hz: the span of twenty grid samples
 MAX_RATE_HZ = 20_000.0
 #: Latest time a canonical log can hold: header stamps have int32 seconds.
 _MAX_T_NS = (2**31 - 1) * 1_000_000_000
@@ -47,6 +53,23 @@ def _first(rows: int, bad_in: Any) -> int | None:
         if bad.size:
             return a + int(bad[0])
     return None
+
+
+def _check_enough(origin: str, log: TrialLog) -> None:
+    """At least :data:`MIN_SAMPLES` samples of each required role, the pose and the wrench
+    overlapping for :data:`MIN_OVERLAP_S`."""
+    for role in required_roles(log.metadata):
+        n = len(log.series[role])
+        if n < MIN_SAMPLES:
+            raise InputError(f"{origin}: {role} has {n} samples; a trial needs at least {MIN_SAMPLES} of "
+                             "each role (two blocks of the default preprocessing)")
+    if "ee_pose" in log.series:
+        p, w = log.series["ee_pose"].t_ns, log.series["wrench"].t_ns
+        overlap = (min(int(p[-1]), int(w[-1])) - max(int(p[0]), int(w[0]))) * 1e-9
+        if overlap < MIN_OVERLAP_S:
+            raise InputError(f"{origin}: ee_pose and wrench overlap for {max(overlap, 0.0):.3f} s; a trial "
+                             f"needs at least {MIN_OVERLAP_S:g} s of both (two blocks of the default "
+                             "preprocessing)")
 
 
 def _check_bounds(origin: str, role: str, values: np.ndarray) -> None:
@@ -113,6 +136,8 @@ def check_metadata(metadata: Any, origin: str) -> None:
     _check_known_keys(metadata, origin)
 
 
+#: What a trial's ``source`` may be: simulated on the rig, or recorded on a robot.
+SOURCES = ("sim", "real")
 #: Metadata keys the store and its commands read, and the JSON kind each must have.
 _KINDS: dict[str, tuple[type, ...]] = {
     "object": (str,), "source": (str,), "provenance": (dict,), "controller": (dict,),
@@ -141,6 +166,10 @@ def _check_known_keys(metadata: dict[str, Any], origin: str) -> None:
             check_object_name(metadata["object"])
         except InputError as exc:
             raise InputError(f"{origin}: metadata 'object': {exc}") from None
+    if "source" in metadata and metadata["source"] not in SOURCES:
+        # A flipped byte ('sam') must not become a third kind of trial the filters never name.
+        raise InputError(f"{origin}: metadata 'source' is {metadata['source']!r}, expected one of "
+                         f"{', '.join(SOURCES)}")
     seed = metadata.get("seed")
     if seed is not None and not (isinstance(seed, int) and not isinstance(seed, bool)):
         raise _kind_error(origin, "seed", seed, "an integer")
@@ -189,9 +218,11 @@ def validate_log(log: TrialLog, origin: str) -> None:
             a mean rate outside 1 Hz .. 20 kHz, a sim/aux name that is not a topic-name token;
             or the metadata is not JSON-serialisable.
     """
-    for role in REQUIRED_ROLES:
+    for role in required_roles(log.metadata):
         if role not in log.series:
             raise InputError(f"{origin}: missing role '{role}'")
+    if log.force_only and "ee_pose" in log.series:
+        raise InputError(f"{origin}: marked force-only (metadata pose = 'not recorded') but has an ee_pose")
     for role in log.series:
         if role not in ROLE_WIDTHS:
             raise InputError(f"{origin}: unknown role {role!r} (roles: {', '.join(ROLE_WIDTHS)})")
@@ -204,6 +235,7 @@ def validate_log(log: TrialLog, origin: str) -> None:
             if not isinstance(name, str) or not topics.SIM_NAME_RE.fullmatch(name):
                 raise InputError(f"{origin}: {kind} series name {name!r} is not a valid topic name")
             _check_series(origin, f"{kind}/{name}", named[name], tuple(topics.SERIES_SCHEMAS))
+    _check_enough(origin, log)
     check_metadata(log.metadata, origin)
     _check_attachments(log.attachments, origin)
 

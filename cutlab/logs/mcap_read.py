@@ -367,6 +367,50 @@ def _check_magic(name: str, buf: memoryview) -> None:
         )
 
 
+#: The Footer record before the end magic: opcode, length (20), summary start, summary offset
+#: start, summary CRC; and the DataEnd record before the summary: opcode, length (4), data CRC.
+_FOOTER = struct.Struct("<BQQQI")
+_DATA_END = struct.Struct("<BQI")
+_OP_FOOTER, _OP_DATA_END = 0x02, 0x0F
+_CRC_PIECE = 1 << 24
+
+
+def _crc32(buf: memoryview, start: int, end: int) -> int:
+    crc = 0
+    for at in range(start, end, _CRC_PIECE):
+        crc = zlib.crc32(buf[at : min(at + _CRC_PIECE, end)], crc)
+    return crc
+
+
+def _check_crcs(name: str, buf: memoryview) -> None:
+    """The summary section's and the data section's CRC-32s, where the writer recorded them (0
+    means it did not): a flipped byte in the summary or in a record outside every chunk (the trial
+    metadata record among them) is a corrupt file, never a new class or gain (issue 32)."""
+    size = len(buf)
+    footer_at = size - len(MAGIC) - _FOOTER.size
+    if footer_at < len(MAGIC):
+        return
+    op, length, summary_start, _offsets, summary_crc = _FOOTER.unpack_from(buf, footer_at)
+    if op != _OP_FOOTER or length != _FOOTER.size - 9:  # the footer is fixed-size, right before the magic
+        raise InputError(f"{name}: corrupt MCAP file (no footer record before its closing magic)")
+    if summary_start and summary_crc and not len(MAGIC) <= summary_start <= footer_at:
+        raise InputError(f"{name}: corrupt MCAP file (the footer points the summary outside the file)")
+    if summary_crc and _crc32(buf, summary_start or footer_at, size - len(MAGIC) - 4) != summary_crc:
+        raise InputError(f"{name}: corrupt MCAP file (its summary section's CRC does not match: a damaged "
+                         "or altered byte)")
+    data_end_at = (summary_start or footer_at) - _DATA_END.size
+    if data_end_at < len(MAGIC):
+        return
+    op, length, data_crc = _DATA_END.unpack_from(buf, data_end_at)
+    if (op != _OP_DATA_END or length != 4) and summary_crc:
+        # the data section ends with a data-end record right before the summary; a writer that
+        # records CRCs writes it whole (a flipped byte in its length was read past, issue 32)
+        raise InputError(f"{name}: corrupt MCAP file (no data-end record where its data section ends)")
+    if op == _OP_DATA_END and length == 4 and data_crc and _crc32(buf, 0, data_end_at) != data_crc:
+        raise InputError(f"{name}: corrupt MCAP file (its data section's CRC does not match: a damaged or "
+                         "altered byte in its records)")
+
+
 def read_mcap(
     path: PathLike,
     *,
@@ -403,6 +447,7 @@ def read_mcap(
         pages = _Pages(mm)
         buf = memoryview(mm)
         _check_magic(name, buf)
+        _check_crcs(name, buf)
         out = McapContents()
         if digest:
             sha = hashlib.sha256()

@@ -64,6 +64,10 @@ SIM_PREFIX = "/cutlab/sim/"
 #: Prefix of other recorded signals that are not canonical roles, ``/cutlab/aux/<name>``.
 AUX_PREFIX = "/cutlab/aux/"
 
+#: ``custom_data`` keys of a rosbag2 that cutlab exported (cutlab.export.rosbag2); ingest takes the
+#: object class from the first.
+BAG_OBJECT_KEY, BAG_TRIAL_KEY, BAG_SOURCE_KEY = "cutlab.object", "cutlab.trial_id", "cutlab.source"
+
 #: Topic of each canonical role (``cutlab.trial.ROLE_WIDTHS``), in channel order.
 ROLE_TOPICS: dict[str, str] = {
     "ee_pose": EE_POSE,

@@ -30,7 +30,6 @@ from cutlab.logs import cdr, layouts, msgdefs, topics
 from cutlab.logs.mcap_read import ChannelData, McapContents, input_errors, read_mcap
 from cutlab.logs.mcap_write import AttachmentData, Stream, encode_mcap, write_atomic
 from cutlab.trial import (
-    REQUIRED_ROLES,
     ROLE_WIDTHS,
     Plans,
     Series,
@@ -38,6 +37,7 @@ from cutlab.trial import (
     TrialLog,
     TrialRecord,
     record_to_log,
+    required_roles,
 )
 
 _LIBRARY = f"cutlab/{__version__}"
@@ -449,7 +449,7 @@ def _log_from(path: PathLike, contents: McapContents) -> TrialLog:
                 raise InputError(f"{path}: {topic}: messages in several frames ({', '.join(seen)})")
             if seen and seen[0] != topics.FRAME_ID:
                 frames[role] = seen[0]
-        elif role in REQUIRED_ROLES:
+        elif role in required_roles(metadata):
             raise InputError(f"{path}: no {topic} topic (not a cutlab trial log)")
     return TrialLog(
         series=series,

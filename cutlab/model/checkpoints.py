@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import io
+import pickle
+import re
 from pathlib import Path
 from typing import Any
 
@@ -26,9 +28,23 @@ def load_torch(path: Path, what: str) -> Any:
         return torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise InputError(f"{path}: no such {what}") from None
-    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... on bad bytes
+    except pickle.UnpicklingError as exc:
+        # torch's text explains how to load the file unsafely (weights_only=False): never passed on
+        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(exc))
+        if found:
+            raise InputError(f"{path}: the {what} holds a Python object ({found.group(1)}), not only "
+                             "tensors and plain values; cutlab never unpickles objects (the file was not "
+                             "written by cutlab)") from None
+        raise InputError(f"{path}: corrupt or unreadable {what} (not a torch file of tensors and plain "
+                         "values)") from None
+    except Exception as exc:  # torch raises RuntimeError, EOFError, ... on bad bytes
         raise InputError(f"{path}: corrupt or unreadable {what} ({type(exc).__name__}: "
-                         f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+                         f"{_first_line(exc)})") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    """An error's first line without terminal colour codes."""
+    return re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).splitlines()[0] if str(exc) else ""
 
 
 def load_weights(net: torch.nn.Module, state: Any, path: Path, what: str = "the network") -> None:

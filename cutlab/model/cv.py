@@ -8,6 +8,7 @@ from pathlib import Path
 
 from cutlab.config import ConfigError
 from cutlab.documents import Document
+from cutlab.errors import say_how_to_resume
 from cutlab.model.evaluate import EvaluationDoc, RmseTable, mean_table
 from cutlab.model.runs import (
     DONE,
@@ -21,7 +22,7 @@ from cutlab.model.runs import (
     new_run_doc,
 )
 from cutlab.model.stages import RunConfig
-from cutlab.model.train import train_run
+from cutlab.model.train import run_lock, train_run
 from cutlab.paths import Home, parse_ref
 from cutlab.preprocess.manifest import Manifest
 from cutlab.progress import Progress
@@ -84,7 +85,16 @@ def create_cv(home: Home, folder: Path, config: RunConfig, stages: tuple[str, ..
 
 def train_cv(home: Home, run_dir: Path, progress: Progress | None = None,
              threads: int | None = None) -> RunDoc:
-    """Train (or continue) every fold of a cross-validation run; writes ``cv.json`` at the end."""
+    """Train (or continue) every fold of a cross-validation run; writes ``cv.json`` at the end.
+
+    Raises:
+        InputError: another process is training the run now.
+    """
+    with run_lock(run_dir):
+        return _train_cv(home, run_dir, progress, threads)
+
+
+def _train_cv(home: Home, run_dir: Path, progress: Progress | None, threads: int | None) -> RunDoc:
     doc = RunDoc.load(run_dir).with_status(RUNNING)
     doc.save(run_dir)
     per_fold = []
@@ -95,7 +105,7 @@ def train_cv(home: Home, run_dir: Path, progress: Progress | None = None,
             def tick(stage: str, epoch: int, total: int, _i: int = i) -> None:
                 if progress:
                     progress(f"fold {_i} {stage}", epoch, total)
-            fdoc = train_run(home, fdir, progress=tick, threads=threads)
+            fdoc = train_run(home, fdir, progress=tick, threads=threads, locked=False)
             last = fdoc.stages[list(fdoc.stages)[-1]]
             doc = doc.with_stage(f"fold{i}", StageRecord(
                 fdoc.status, best_val=last.best_val, best_epoch=last.best_epoch, epochs=last.epochs,
@@ -104,7 +114,9 @@ def train_cv(home: Home, run_dir: Path, progress: Progress | None = None,
                 e = EvaluationDoc.load(fdir)
                 per_fold.append(FoldResult(fold=i, windows=e.windows, horizon_rmse_mm=e.horizon_rmse_mm))
             doc.save(run_dir)
-    except BaseException:
+    except BaseException as exc:
+        say_how_to_resume(exc, f"run {doc.run_id} is saved as interrupted after its last finished epoch: "
+                               f"cutlab train --resume {doc.run_id} continues it")
         doc.with_status(INTERRUPTED).save(run_dir)
         raise
     if per_fold:

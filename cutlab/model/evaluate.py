@@ -27,6 +27,7 @@ from cutlab.model.package import ModelPackage, load_model, package_path
 from cutlab.model.runs import EvaluationRef, RunDoc
 from cutlab.paths import parse_ref
 from cutlab.preprocess.manifest import Manifest
+from cutlab.progress import Progress, tell
 
 PLOT = "error_vs_horizon.png"
 #: method -> RMSE (mm) at horizon blocks 1..H
@@ -94,8 +95,8 @@ def _check_blocks(package: ModelPackage, folder: Path) -> None:
 
 
 def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | None = None,
-             fold: int | None = None, train_folder: Path | None = None, train_fold: int | None = None
-             ) -> Evaluation:
+             fold: int | None = None, train_folder: Path | None = None, train_fold: int | None = None,
+             progress: Progress | None = None) -> Evaluation:
     """RMSE tables on ``split`` of ``folder`` (``all``: every block). The blocks are read in
     physical units and normalised with the model package's statistics, so a model meets another
     dataset's blocks as it would meet them deployed; the linear ARX is fitted on the single-step
@@ -110,17 +111,30 @@ def evaluate(model_dir: Path, folder: Path, split: str = "test", horizon: int | 
     if train_folder is None:
         train_folder = folder
         train_fold = fold if train_fold is None else train_fold
+    tell(progress, "evaluating", 0, EVALUATION_STEPS + 1)
     states, inputs = raw_windows(folder, split, h, fold)
-    return evaluate_windows(net, package, states, inputs, train_folder, train_fold, split, fold)
+    return evaluate_windows(net, package, states, inputs, train_folder, train_fold, split, fold,
+                            progress=progress, first_step=1)
+
+
+#: The stages :func:`evaluate_windows` reports as progress ("evaluating", done, total): the model's
+#: rollout, the ARX's fit, its rollout (coarse, but each can take seconds on a large split; the
+#: rollout is one batched call, so that its numbers do not depend on how it is reported).
+EVALUATION_STEPS = 3
 
 
 def evaluate_windows(net: DynamicsNet, package: ModelPackage, states: np.ndarray, inputs: np.ndarray,
                      train_folder: Path, train_fold: int | None = None, split: str = "all",
-                     fold: int | None = None) -> Evaluation:
+                     fold: int | None = None, progress: Progress | None = None,
+                     first_step: int = 0) -> Evaluation:
     """RMSE tables on given windows (physical units: states (N, H+1, M, 6) in m and N, inputs
     (N, H+1, M, 3) in N; H is the horizon), the linear ARX fitted on ``train_folder``'s train split.
-    What :func:`evaluate` computes on a folder's windows, and ``cutlab replay`` on one log's."""
+    What :func:`evaluate` computes on a folder's windows, and ``cutlab replay`` on one log's.
+    ``progress("evaluating", done, total)`` after each stage (:data:`EVALUATION_STEPS`; ``first_step``
+    stages already reported by the caller)."""
     from cutlab.model.arx import fit_arx
+
+    total = first_step + EVALUATION_STEPS
 
     _check_blocks(package, train_folder)
     h = states.shape[1] - 1
@@ -133,14 +147,17 @@ def evaluate_windows(net: DynamicsNet, package: ModelPackage, states: np.ndarray
     s, v = torch.from_numpy(sn.astype(np.float32)), torch.from_numpy(vn.astype(np.float32))
     with torch.no_grad():
         pred = net.rollout(s[:, 0], v[:, 1:], s[:, 1:, :, 3:])[0].numpy().astype(np.float64)
+    tell(progress, "evaluating", first_step + 1, total)
     # ARX: x_b (flattened) and v_{b+1} -> p_{b+1}, fitted on single-step pairs of the training data
     arx = fit_arx(train_folder, train_fold, mean, std)
+    tell(progress, "evaluating", first_step + 2, total)
     x = sn[:, 0]
     arx_pred = []
     for k in range(h):
         p = arx.predict(x, vn[:, k + 1])
         arx_pred.append(p)
         x = np.concatenate([p, sn[:, k + 1, :, 3:]], axis=2)
+    tell(progress, "evaluating", total, total)
     fixed = package.stats.constant()[:3]
 
     def to_m(a: np.ndarray) -> np.ndarray:

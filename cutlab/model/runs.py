@@ -130,13 +130,14 @@ def _rel(home: Home, path: Path) -> str:
 
 
 def run_dir_of(home: Home, run: str) -> Path:
-    """The folder of run ``run``; an unknown id is an InputError listing the latest runs."""
+    """The folder of run ``run``: its id or a prefix of exactly one (resolve_prefix); an unknown or
+    ambiguous one is an InputError listing the candidates."""
+    from cutlab.paths import resolve_prefix
+
     d = home.runs / check_name(run, "run id")
-    if not RunDoc.exists_in(d):
-        known = [p.name for p in run_dirs(home)]
-        raise InputError(f"run {run!r}: no such run under {home.runs} "
-                         f"({'runs: ' + ', '.join(known[-5:]) if known else 'no runs yet'})")
-    return d
+    if RunDoc.exists_in(d):
+        return d
+    return home.runs / resolve_prefix("run", run, [p.name for p in run_dirs(home)], f"under {home.runs}")
 
 
 def run_dirs(home: Home) -> list[Path]:

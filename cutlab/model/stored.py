@@ -20,6 +20,7 @@ from cutlab.model.train import CURVES
 from cutlab.paths import Home
 from cutlab.preprocess.manifest import Manifest
 from cutlab.preprocess.stored import find_blocks
+from cutlab.progress import Progress
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,8 @@ class RunEvaluation:
 
 
 def evaluate_run(home: Home, run: str, dataset: str, pre: str | None = None, split: str = "test",
-                 horizon: int | None = None, save: bool = False) -> RunEvaluation:
+                 horizon: int | None = None, save: bool = False, progress: Progress | None = None
+                 ) -> RunEvaluation:
     """Multi-step position RMSE of ``run``'s model on a dataset version's blocks against the
     zero-motion, constant-velocity and linear ARX baselines (the ARX fitted on the run's own training
     split); with ``save``, written to ``runs/<id>/evaluation-<name>-v<k>-<split>.json``."""
@@ -104,7 +106,7 @@ def evaluate_run(home: Home, run: str, dataset: str, pre: str | None = None, spl
     ref = Manifest.load(folder).dataset
     own = RunDoc.load(run_dir)
     out = evaluate(package_path(run_dir), folder, split, horizon, train_folder=own.blocks_folder(home),
-                   train_fold=own.dataset.fold)
+                   train_fold=own.dataset.fold, progress=progress)
     doc = EvaluationDoc.of(own.run_id, ref, folder.name, out)
     if not save:
         return RunEvaluation(doc, None)

@@ -12,8 +12,8 @@ from typing import Any
 
 import torch
 
-from cutlab.atomic import write_bytes_atomic
-from cutlab.errors import InputError
+from cutlab.atomic import one_writer, write_bytes_atomic
+from cutlab.errors import InputError, say_how_to_resume
 from cutlab.model.evaluate import write_run_evaluation
 from cutlab.model.package import ModelPackage, TrainedOn, package_path, write_model
 from cutlab.model.runs import DONE, INTERRUPTED, RUNNING, RunDoc, StageRecord, run_dir_of
@@ -82,14 +82,26 @@ def training_curves_png(rows: list[dict[str, Any]]) -> bytes:
     return buf.getvalue()
 
 
+def run_lock(run_dir: Path) -> contextlib.AbstractContextManager[None]:
+    """The lock of one run's training, in a file beside its folder (a run folder holds only the
+    run): a second process training the same run is refused, naming the first."""
+    busy = f"run {run_dir.name} is being trained by pid {{holder}} now; wait for it to finish"
+    return one_writer(run_dir.parent, "the run", lock_name=f".{run_dir.name}.lock", busy=busy)
+
+
 def train_run(home: Home, run_dir: Path, hook: EpochHook | None = None,
-              progress: Progress | None = None, threads: int | None = None) -> RunDoc:
+              progress: Progress | None = None, threads: int | None = None,
+              locked: bool = True) -> RunDoc:
     """Train (or continue) every requested stage of a run; writes ``model/`` at the end.
 
     ``threads``: torch threads while training (None: :data:`cutlab.model.threads.TRAIN_THREADS`,
-    0: torch's default); an execution setting, not part of the run's configuration.
+    0: torch's default); an execution setting, not part of the run's configuration. ``locked``:
+    hold :func:`run_lock` (False for a fold, whose cross-validation run holds its own).
+
+    Raises:
+        InputError: another process is training the run now.
     """
-    with torch_threads(threads):
+    with run_lock(run_dir) if locked else contextlib.nullcontext(), torch_threads(threads):
         return _train_run(home, run_dir, hook, progress)
 
 
@@ -126,7 +138,9 @@ def _train_run(home: Home, run_dir: Path, hook: EpochHook | None, progress: Prog
                 val_windows=int(data[h]["val"][0].shape[0])))
             _write_metrics(run_dir, stage_metrics(run_dir, stages, config))
             doc.save(run_dir)
-    except BaseException:
+    except BaseException as exc:
+        say_how_to_resume(exc, f"run {doc.run_id} is saved as interrupted after its last finished epoch: "
+                               f"cutlab train --resume {doc.run_id} continues it")
         if current is not None and doc.stages[current].status == RUNNING:
             doc = doc.with_stage(current, StageRecord(INTERRUPTED))
         doc = doc.with_status(INTERRUPTED)

@@ -234,6 +234,31 @@ class MpcController:
         self.escape_until = -math.inf  # s: sawing out of a stall until then
         self.escape_start = -math.inf  # s: when the current escape began
 
+    def warm_up(self, context: TaskContext, plans: int = 2) -> list[float]:
+        """Run ``plans`` throwaway plans on a still, unloaded knife (zeros), so that the first real
+        plan does not pay for torch's first-call allocations and kernel choices; returns their
+        latencies (s). Nothing of it stays: the predictor is reset, and :meth:`reset` builds the
+        optimizer afresh (its generator from the seed), so the plans that follow are the same
+        with or without it."""
+        c = self.config
+        zeros = np.zeros((self.m, 3))
+        out = []
+        with torch.inference_mode():
+            optimizer = c.optimizer.build(c.samples, self.horizon, c.force_bound,
+                                          torch.Generator().manual_seed(c.seed))
+            for _ in range(plans):
+                t0 = time.perf_counter()
+                self.predictor.reset()
+                self.predictor.start(self.predictor.measured_block(zeros, zeros), np.zeros(3), np.zeros(3))
+
+                def cost(pos: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+                    return trajectory_cost(pos, u, context.table_height, context.saw_centre_y, c.weights)
+
+                optimizer.solve(lambda u: self.predictor.evaluate(u, self.horizon, cost))
+                out.append(time.perf_counter() - t0)
+            self.predictor.reset()
+        return out
+
     def act(self, obs: Observation) -> Action:
         c = self.config
         k = len(self.pos)

@@ -20,7 +20,10 @@ inputs; the first command needs one sample of each. Until contact the paper's st
 (the fixed trajectory of data collection) commands; then the MPC plans ``F_r`` every ``M`` commands
 and applies it through the admittance law ``u = K_a (F_s − F_r)`` (:mod:`cutlab.mpc.controller`).
 Each command carries its compute time; the per-plan diagnostics (cost, latency, fallback, stall)
-are :attr:`Deployment.steps`.
+are :attr:`Deployment.steps`. A deployment is real-time safe by default (:mod:`cutlab.mpc.realtime`):
+it pins torch to one thread (``threads``), plans twice on zeros before the first command
+(``warm_up``), and once 20 plans are in, warns (:class:`~cutlab.mpc.realtime.RealtimeWarning`) if
+their p99 latency exceeds the time between plans (``M`` control periods).
 
 :func:`drive` replays a recorded log through a deployment at the log's own pace (or faster, or
 as fast as it computes), which is how the API is tested: on a rig trial's logged observations it
@@ -38,7 +41,9 @@ import numpy as np
 
 from cutlab.errors import InputError
 from cutlab.mpc.controller import MpcConfig, MpcController, MpcStep
+from cutlab.mpc.realtime import DEFAULT_THREADS, MIN_PLANS, latency_ms, pin_torch_threads, warn_if_over_budget
 from cutlab.paths import Home
+from cutlab.progress import Progress, tell
 from cutlab.rig.controllers import FixedTrajectoryConfig
 from cutlab.rig.interface import Observation, TaskContext
 from cutlab.trial import TrialLog
@@ -71,11 +76,17 @@ class Deployment:
     Args:
         controller: the MPC (:func:`cutlab.mpc.controller.load_mpc` makes one from a model folder).
         context: what the controller may know of the task; ``control_dt`` must be the model's period.
+        threads: torch intra-op threads, set for the process (0: leave torch's default).
+        warm_up: plan twice on zeros first, so that the first real plan is not the slowest.
     """
 
-    def __init__(self, controller: MpcController, context: TaskContext):
+    def __init__(self, controller: MpcController, context: TaskContext, threads: int = DEFAULT_THREADS,
+                 warm_up: bool = True):
         self.controller = controller
         self.context = context
+        self.threads = pin_torch_threads(threads)
+        self.warm_up_s = controller.warm_up(context) if warm_up else []
+        self.warning: str | None = None  # the latency watch's, once it spoke
         self._force: np.ndarray | None = None
         self._torque = np.zeros(3)
         self._position: np.ndarray | None = None
@@ -84,7 +95,8 @@ class Deployment:
 
     @classmethod
     def from_run(cls, home: Home | Path | str, run: str, context: TaskContext,
-                 config: MpcConfig | None = None, startup: FixedTrajectoryConfig | None = None) -> Deployment:
+                 config: MpcConfig | None = None, startup: FixedTrajectoryConfig | None = None,
+                 threads: int = DEFAULT_THREADS, warm_up: bool = True) -> Deployment:
         """The MPC of a finished training run (``runs/<run>/model``) of ``home``.
 
         Raises:
@@ -95,12 +107,21 @@ class Deployment:
         from cutlab.mpc.controller import load_mpc
 
         home = home if isinstance(home, Home) else Home(Path(home))
-        return cls(load_mpc(package_path(run_dir_of(home, run)), config, startup), context)
+        return cls(load_mpc(package_path(run_dir_of(home, run)), config, startup), context, threads, warm_up)
 
     @property
     def rate_hz(self) -> float:
         """How often :meth:`command` must be called (the model's rate)."""
         return self.controller.predictor.rate_hz
+
+    @property
+    def plan_period_s(self) -> float:
+        """Time between plans (s): ``M`` control periods, the budget of one plan."""
+        return self.controller.m / self.rate_hz
+
+    def latency_ms(self) -> tuple[float | None, float | None]:
+        """(p50, p99) plan latency so far (ms); None before the first plan."""
+        return latency_ms([s.latency_s for s in self.steps])
 
     @property
     def steps(self) -> list[MpcStep]:
@@ -144,6 +165,8 @@ class Deployment:
         plans = len(ctrl.steps)
         action = ctrl.act(obs)
         self._last_t = t_ns
+        if self.warning is None and len(ctrl.steps) > plans and len(ctrl.steps) >= MIN_PLANS:
+            self.warning = warn_if_over_budget([s.latency_s for s in ctrl.steps], self.plan_period_s)
         return Command(t_ns=t_ns, cmd_vel=np.asarray(action.cmd_vel, dtype=float),
                        reference_force=np.asarray(action.reference_force, dtype=float),
                        latency_s=time.perf_counter() - start, planned=len(ctrl.steps) > plans,
@@ -153,7 +176,7 @@ class Deployment:
 def _samples(log: TrialLog) -> Iterator[tuple[int, str, np.ndarray]]:
     """The log's pose and wrench samples in time order (ties: pose first, as the rig reads both at
     once)."""
-    pose, wrench = log.series["ee_pose"], log.series["wrench"]
+    pose, wrench = log.require_pose("the recorded stream", "deployment"), log.series["wrench"]
     t = np.concatenate([pose.t_ns, wrench.t_ns])
     kind = np.concatenate([np.zeros(len(pose), np.int8), np.ones(len(wrench), np.int8)])
     index = np.concatenate([np.arange(len(pose)), np.arange(len(wrench))])
@@ -162,13 +185,16 @@ def _samples(log: TrialLog) -> Iterator[tuple[int, str, np.ndarray]]:
         yield int(t[i]), ("pose", "wrench")[kind[i]], np.asarray(series.values[index[i]], dtype=float)
 
 
-def drive(deployment: Deployment, log: TrialLog, pace: float = 0.0) -> list[Command]:
+def drive(deployment: Deployment, log: TrialLog, pace: float = 0.0,
+          progress: Progress | None = None) -> list[Command]:
     """Replay ``log``'s pose and wrench samples through ``deployment`` and ask for a command every
     control period from the first moment both have a sample; returns the commands.
 
     Args:
         pace: 1.0 plays the log in real time (the loop sleeps until each sample's time comes),
             2.0 twice as fast; 0 as fast as the commands compute.
+        progress: ``progress("planning", seconds of the log done, seconds in all)``, about once a
+            second of the log.
     """
     if pace < 0:
         raise InputError(f"pace {pace!r}: must be >= 0")
@@ -194,5 +220,8 @@ def drive(deployment: Deployment, log: TrialLog, pace: float = 0.0) -> list[Comm
             if ahead > 0:
                 time.sleep(ahead)
         commands.append(deployment.command(tick))
+        if len(commands) % round(deployment.rate_hz) == 0:  # about once a second of the log
+            tell(progress, "planning", round((tick - t_start) * 1e-9), round((t_end - t_start) * 1e-9))
         tick += period
+    tell(progress, "planning", round((t_end - t_start) * 1e-9), round((t_end - t_start) * 1e-9))
     return commands

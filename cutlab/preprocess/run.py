@@ -13,6 +13,7 @@ shared by the M steps of a block) fitted on the train split's stored float32 raw
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import os
@@ -29,6 +30,7 @@ from cutlab.logs.trial_mcap import read_log
 from cutlab.paths import Home
 from cutlab.preprocess import splits as splits_mod
 from cutlab.preprocess.blocking import TrialBlocks, cut_blocks
+from cutlab.preprocess.defaults import resolve as resolve_defaults
 from cutlab.preprocess.manifest import (
     BlocksConfig,
     Manifest,
@@ -58,14 +60,15 @@ class PreprocessConfig:
     """How to cut a dataset version into blocks (``cutlab preprocess``'s options)."""
 
     block_size: int = 10  # M, samples per block
-    rate_hz: float = 100.0  # Hz
+    rate_hz: float | None = None  # Hz; None: chosen from the data (cutlab.preprocess.defaults)
     split: dict[str, float] | None = None  # fractions by trial (None: DEFAULT_SPLIT, or split_file, folds)
     split_file: Path | None = None
     folds: int | None = None
     seed: int = 0
     # The model's input: the logged reference force (the MPC's action). The paper's measured force
     # makes the MPC push without cutting on the rig (docs/mpc.md, "Which input").
-    input_kind: str = "reference_force"
+    # None: the reference force when every trial logged one, else the measured force (defaults.py).
+    input_kind: str | None = None
     shard_rows: int = 50_000
 
     @classmethod
@@ -93,6 +96,7 @@ class PreprocessResult:
     splits: dict[str, dict[str, int]] = field(default_factory=dict)  # split -> trials, blocks
     stale: Path | None = None
     warning: str | None = None  # the trials could not follow the split's fractions
+    chosen: dict[str, str] = field(default_factory=dict)  # option -> what was chosen from the data, why
 
 
 def _set_aside_if_stale(final: Path, ids: list[str]) -> tuple[bool, Path | None]:
@@ -129,11 +133,11 @@ def clean_stale(version_dir: Path) -> None:
 def _check_config(cfg: PreprocessConfig) -> None:
     if not 1 <= cfg.block_size <= 10_000:
         raise ConfigError("preprocess.block_size", f" = {cfg.block_size}: must be from 1 to 10000")
-    if not (np.isfinite(cfg.rate_hz) and 0 < cfg.rate_hz <= 100_000):
+    if cfg.rate_hz is not None and not (np.isfinite(cfg.rate_hz) and 0 < cfg.rate_hz <= 100_000):
         raise ConfigError("preprocess.rate_hz", f" = {cfg.rate_hz}: must be a number of Hz in (0, 100000]")
     if not 0 <= cfg.seed < 2**32:  # numpy's seeds
         raise ConfigError("preprocess.seed", f" = {cfg.seed}: must be from 0 to 2**32 - 1")
-    if cfg.input_kind not in INPUT_KINDS:
+    if cfg.input_kind is not None and cfg.input_kind not in INPUT_KINDS:
         raise ConfigError("preprocess.input_kind", f" = {cfg.input_kind!r}: expected one of "
                           f"{', '.join(INPUT_KINDS)}")
     if cfg.shard_rows < 1:
@@ -181,6 +185,8 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
     dataset = f"{name}@v{version}"
     ids = sorted(store.catalog.version_trials(name, version))
     rows = {t: store.catalog.trial(t) for t in ids}
+    rate_hz, input_kind, chosen = resolve_defaults(cfg.rate_hz, cfg.input_kind, rows)
+    cfg = dataclasses.replace(cfg, rate_hz=rate_hz, input_kind=input_kind)
     objects = store.catalog.version_objects(name, version)  # labels as the version was made
     config, split_of, fold_of = _assignment(cfg, dataset, objects)
     warning = (splits_mod.split_warning(split_of, config.split)
@@ -191,12 +197,14 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
     reusable, stale = _set_aside_if_stale(final, ids)
     if reusable:
         return PreprocessResult(dataset, final, digest[:12], "exists", Manifest.load(final).counts(),
-                                warning=warning)
+                                warning=warning, chosen=chosen)
 
     m, rate = cfg.block_size, cfg.rate_hz
     logs, resampled = {}, {}
     for i, t in enumerate(ids):
         logs[t] = read_log(store.path_of(t))
+        logs[t].require_pose(f"trial {t}", f"preprocessing (blocks are positions and forces; leave it out "
+                             f"of the dataset: `cutlab dataset create ... --exclude {t[:12]}`)")
         tell(progress, "reading trials", i + 1, len(ids))
     # Validate everything before computing anything else.
     slow_id = min(ids, key=lambda t: min(logs[t].series[r].rate_hz for r in ("ee_pose", "wrench")))
@@ -263,6 +271,8 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
                 "blocks": "floor(samples / block_size) per trial; trailing samples dropped",
                 "relative_position": "block b: p - p[last step of block b-1]; block 0: p - p[sample 0]",
                 "input": "row b holds v_b (the input during block b); the model pairs x_b with v_{b+1}",
+                # What the command chose from the data where it was not told (cutlab.preprocess.defaults).
+                **{f"chosen_{k}": v for k, v in chosen.items()},
             },
             versions=library_versions("numpy", "pyarrow", "scikit-learn"),
             folds=(tuple(tuple(t for t in ids if fold_of[t] == k) for k in range(cfg.folds))
@@ -273,11 +283,12 @@ def preprocess(store: TrialStore, ref: str, cfg: PreprocessConfig,
         except OSError:
             if not Manifest.exists_in(final):
                 raise
-            return PreprocessResult(dataset, final, digest[:12], "exists", manifest.counts(), stale, warning)
+            return PreprocessResult(dataset, final, digest[:12], "exists", manifest.counts(), stale, warning,
+                                    chosen)
     finally:
         with contextlib.suppress(OSError):
             shutil.rmtree(tmp, ignore_errors=True)
-    return PreprocessResult(dataset, final, digest[:12], "created", manifest.counts(), stale, warning)
+    return PreprocessResult(dataset, final, digest[:12], "created", manifest.counts(), stale, warning, chosen)
 
 
 def _columns(sids: list[str], blocks: dict[str, TrialBlocks], objects: dict[str, str], split: str,

@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from cutlab.errors import InputError
 from cutlab.paths import Home
-from cutlab.preprocess.manifest import Manifest, Stats, find_preprocessing, split_order
+from cutlab.preprocess.manifest import Manifest, Stats, find_preprocessing, split_order, verify_preprocessing
 from cutlab.store.datasets import resolve_version
 from cutlab.store.trials import TrialStore, require_store
 
@@ -28,6 +29,9 @@ class BlocksView:
     manifest: Manifest
     stats: Stats
     blocks: dict[str, dict[str, int]]
+    #: what does not match the manifest's hashes (an edited stats.json, a damaged shard): shown,
+    #: not refused, since looking is how a user finds it; training refuses such a folder
+    problems: tuple[str, ...] = ()
 
 
 def describe_blocks(home: Home, ref: str, pre: str | None = None) -> BlocksView:
@@ -39,4 +43,9 @@ def describe_blocks(home: Home, ref: str, pre: str | None = None) -> BlocksView:
         row = table.setdefault(info.split, {})
         row[info.object] = row.get(info.object, 0) + info.blocks
     table = {s: dict(sorted(table[s].items())) for s in sorted(table, key=split_order)}
-    return BlocksView(folder, manifest, Stats.load(folder), table)
+    try:
+        verify_preprocessing(folder, cached=False)
+        problems: tuple[str, ...] = ()
+    except InputError as exc:
+        problems = (str(exc),)
+    return BlocksView(folder, manifest, Stats.load(folder), table, problems)

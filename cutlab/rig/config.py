@@ -8,12 +8,13 @@ name, e.g. ``robot.force_limit=25``), and they travel typed from there (campaign
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from cutlab.config import LATER
 from cutlab.errors import InputError
+
+if TYPE_CHECKING:  # numpy only where arrays are made: the CLI imports this module to parse
+    import numpy as np
 
 #: The longest dead time the arm's command buffer holds, in control periods.
 ARM_MAX_DELAY_TICKS = 64
@@ -76,6 +77,8 @@ class RobotConfig:
         """The response as the control loop applies it, (3, 4) per axis X, Y, Z: gain ``G``, the
         lag's factor per control period ``exp(-T / (tau - servo lag))``, the dead time in whole
         periods and its fraction of one more (the command is read between two stored ones)."""
+        import numpy as np
+
         T = 1.0 / control_rate
         servo_lag = self.servo_kv / self.servo_kp
         out = np.zeros((3, 4))

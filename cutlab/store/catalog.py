@@ -110,6 +110,28 @@ def _row(values: tuple) -> TrialRow:
     return TrialRow(**d)
 
 
+#: How long opening a new catalog retries switching it to WAL while another process does the same.
+WAL_RETRY_S = 60.0
+
+
+def _set_wal(db: sqlite3.Connection) -> None:
+    """``PRAGMA journal_mode = WAL``. Switching the journal mode takes an exclusive lock for which
+    SQLite does not always wait (its busy handler is skipped to avoid a deadlock): processes
+    opening a new catalog at once (three ingests into an empty home) then get "database is locked"
+    at once. Retried with a short back-off instead."""
+    import time
+
+    deadline = time.monotonic() + WAL_RETRY_S
+    while True:
+        try:
+            db.execute("PRAGMA journal_mode = WAL")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
 class Catalog:
     """Connection to the catalog; use as a context manager or call :meth:`close`."""
 
@@ -129,7 +151,7 @@ class Catalog:
             path.parent.mkdir(parents=True, exist_ok=True)
             self.db = sqlite3.connect(str(path), timeout=60.0, isolation_level=None)
             self.db.execute("PRAGMA busy_timeout = 60000")
-            self.db.execute("PRAGMA journal_mode = WAL")
+            _set_wal(self.db)
             self.db.execute("PRAGMA synchronous = FULL")  # a committed row survives a power cut
             self.db.execute("PRAGMA foreign_keys = ON")
             with self.transaction():
@@ -215,6 +237,15 @@ class Catalog:
         """The trial converted from this exact input (same source hash and format), if any."""
         cur = self.db.execute(f"SELECT {', '.join(_COLUMNS)} FROM trials WHERE source_sha256 = ? "
                               "AND format = ? ORDER BY id LIMIT 1", (source_sha256, fmt))
+        r = cur.fetchone()
+        return _row(r) if r else None
+
+    def by_messages(self, messages_sha256: str) -> TrialRow | None:
+        """A trial whose recording held these messages (``provenance.messages_sha256``), if any:
+        the same recording from another container (cutlab.ingest.identity)."""
+        cur = self.db.execute(f"SELECT {', '.join(_COLUMNS)} FROM trials WHERE "
+                              "json_extract(provenance, '$.messages_sha256') = ? ORDER BY id LIMIT 1",
+                              (messages_sha256,))
         r = cur.fetchone()
         return _row(r) if r else None
 

@@ -8,6 +8,7 @@ stored trial.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from typing import Any
@@ -54,9 +55,16 @@ def resolve_version(store: TrialStore, ref: DatasetRef | str) -> tuple[str, int]
     if isinstance(ref, str):
         ref = parse_ref(ref)
     latest = store.catalog.latest_version(ref.name)
-    if latest == 0:
-        raise InputError(f"dataset {ref.name!r} does not exist (create it with "
-                         f"`cutlab dataset create {ref.name}`)")
+    if latest == 0:  # a prefix of exactly one dataset's name names it too (cutlab.paths.resolve_prefix)
+        names = sorted({v.name for v in store.catalog.versions()})
+        matches = [n for n in names if n.startswith(ref.name)]
+        if not matches:
+            raise InputError(f"dataset {ref.name!r} does not exist (create it with "
+                             f"`cutlab dataset create {ref.name}`)")
+        from cutlab.paths import resolve_prefix
+
+        ref = dataclasses.replace(ref, name=resolve_prefix("dataset", ref.name, names, "in the store"))
+        latest = store.catalog.latest_version(ref.name)
     version = ref.version or latest
     if version > latest or not store.catalog.version_trials(ref.name, version):
         raise InputError(f"dataset {ref.name}@v{version} does not exist (latest: {ref.name}@v{latest})")
@@ -98,18 +106,26 @@ class VersionInfo:
     samples: int
     duration_s: float
     folder: str
+    created: bool = True  # False: the latest version already held this selection (create_version)
 
 
-def create_version(store: TrialStore, name: str, selection: Selection) -> VersionInfo:
-    """Make ``NAME@v(K+1)`` from the trials the selection matches; returns its description."""
+def create_version(store: TrialStore, name: str, selection: Selection, force: bool = False) -> VersionInfo:
+    """Make ``NAME@v(K+1)`` from the trials the selection matches; returns its description. Where
+    the latest version already holds exactly these trials with these labels, it is returned
+    (``created`` False) and nothing is made, unless ``force``: a version is a choice of data, and
+    the same choice twice is one version."""
     check_name(name)
     trial_ids = _select(store, selection)
     if not trial_ids:
         raise InputError(f"dataset {name}: no trials match {json.dumps(selection.to_dict())}")
+    objects = {t: store.catalog.trial(t).object for t in trial_ids}
+    latest = store.catalog.latest_version(name)
+    if (not force and latest and sorted(store.catalog.version_trials(name, latest)) == sorted(trial_ids)
+            and store.catalog.version_objects(name, latest) == objects):
+        return dataclasses.replace(describe_version(store, f"{name}@v{latest}"), created=False)
     with store.catalog.transaction() as db:
         version = store.catalog.latest_version(name) + 1
         created = utc_now()
-        objects = {t: store.catalog.trial(t).object for t in trial_ids}
         doc = {"format": FORMAT_VERSION, "name": name, "version": version, "ref": f"{name}@v{version}",
                "created_at": created, "cutlab_version": __version__, "filters": selection.to_dict(),
                "trial_ids": trial_ids, "objects": objects}

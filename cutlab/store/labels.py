@@ -47,10 +47,45 @@ class Relabel:
         return dict(self.__dict__)
 
 
+def torn_tail(path: Path) -> bytes:
+    """The bytes after the last newline of ``path``: a line whose write was cut short (a kill, a
+    full disk, a file-size limit), empty when the file ends whole or does not exist."""
+    if not path.is_file():
+        return b""
+    with open(path, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        size = f.tell()
+        tail = b""
+        while size > 0 and b"\n" not in tail:  # read back from the end until a newline
+            step = min(4096, size)
+            size -= step
+            f.seek(size)
+            tail = f.read(step) + tail
+    return tail.rsplit(b"\n", 1)[-1] if b"\n" in tail else tail
+
+
+def _set_aside_torn_tail(path: Path) -> None:
+    """Cut a torn last line off before appending (its relabel never reached the catalog, which is
+    changed only after the line is fsynced), keeping its bytes in ``labels.jsonl.torn``: appended
+    to, the torn line would swallow the next record (issue 32)."""
+    tail = torn_tail(path)
+    if not tail:
+        return
+    with open(path.with_name(path.name + ".torn"), "ab") as kept:
+        kept.write(tail + b"\n")
+        kept.flush()
+        os.fsync(kept.fileno())
+    with open(path, "r+b") as f:
+        f.truncate(path.stat().st_size - len(tail))
+        f.flush()
+        os.fsync(f.fileno())
+
+
 def _append_line(path: Path, doc: dict[str, Any]) -> None:
-    """Append one JSON line, flushed and fsynced (an append-only log: a line is whole or absent,
-    and a torn last line is skipped by :func:`read_labels`)."""
+    """Append one JSON line, flushed and fsynced (an append-only log: a line is whole or absent; a
+    torn last line is set aside first, and skipped by :func:`read_labels`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    _set_aside_torn_tail(path)
     with open(path, "a", encoding="utf-8") as f:
         f.write(json.dumps(doc, sort_keys=True) + "\n")
         f.flush()

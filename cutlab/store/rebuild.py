@@ -14,6 +14,7 @@ can still be read; from a destroyed one, a copied cutlab log's row names the tri
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sqlite3
@@ -28,7 +29,7 @@ from cutlab.paths import Home, check_name, is_trial_id
 from cutlab.progress import Progress, tell
 from cutlab.store.catalog import Catalog, TrialRow
 from cutlab.store.labels import LabelRecord, label_at, read_labels
-from cutlab.store.trials import TrialStore, row_for, sha256_file
+from cutlab.store.trials import TrialStore, catalog_lock, row_for, sha256_file
 from cutlab.timestamps import utc_now
 
 
@@ -48,8 +49,19 @@ class RebuildResult:
         return dict(self.__dict__)
 
 
+def _checkpoint(home: Home) -> None:
+    """Fold the catalog's write-ahead log into the file itself, so the copy set aside is whole on
+    its own (issue 32: the aside catalog lacked rows that sat in its renamed WAL). A catalog too
+    damaged to open is set aside as it is."""
+    if not home.catalog.is_file():
+        return
+    with contextlib.suppress(sqlite3.Error), contextlib.closing(sqlite3.connect(home.catalog)) as db:
+        db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+
+
 def _move_aside(home: Home) -> list[str]:
     """The catalog and its WAL files renamed to ``*.aside-<time>`` (kept for the user)."""
+    _checkpoint(home)
     stamp = utc_now().replace(":", "").replace("-", "")
     moved = []
     for suffix in ("", "-wal", "-shm"):
@@ -104,13 +116,22 @@ def rebuild_catalog(home: Home, progress: Progress | None = None) -> RebuildResu
     """
     if not home.trials.is_dir():
         raise ConfigError("home", f" = {home.root}: no trial store here (no {home.trials})")
-    labels = read_labels(home.labels)
-    docs = _version_docs(home)
-    files = sorted(p for p in home.trials.glob("*/*.mcap")
-                   if is_trial_id(p.stem) and p.parent.name == p.stem[:2])
-    salvaged = _salvage(home)
-    result = RebuildResult(str(home.catalog), moved_aside=_move_aside(home))
-    with TrialStore(home) as store:
+    with catalog_lock(home, exclusive=True):  # no ingest adds a file or a row from here on
+        labels = read_labels(home.labels)
+        docs = _version_docs(home)
+        files = sorted(p for p in home.trials.glob("*/*.mcap")
+                       if is_trial_id(p.stem) and p.parent.name == p.stem[:2])
+        salvaged = _salvage(home)
+        result = RebuildResult(str(home.catalog), moved_aside=_move_aside(home))
+        _rebuild(home, files, labels, docs, salvaged, result, progress)
+    return result
+
+
+def _rebuild(home: Home, files: list[Path], labels: list[LabelRecord],
+             docs: list[tuple[Path, dict[str, Any]]], salvaged: dict[str, TrialRow],
+             result: RebuildResult, progress: Progress | None) -> None:
+    """The new catalog from the stored files, the labels and the version documents."""
+    with TrialStore(home, locked=False) as store:
         for i, path in enumerate(files):
             trial_id = path.stem
             if sha256_file(path) != trial_id:
@@ -138,7 +159,6 @@ def rebuild_catalog(home: Home, progress: Progress | None = None) -> RebuildResu
                 result.relabelled += 1
         for path, doc in docs:
             _restore_version(store, path, doc, labels, result)
-    return result
 
 
 def _restore_version(store: TrialStore, path: Path, doc: dict[str, Any], labels: list[LabelRecord],

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cutlab.atomic import pid_alive, rename_into_place, sha256_file
+from cutlab.atomic import one_writer, pid_alive, rename_into_place, sha256_file
 from cutlab.config import ConfigError
 from cutlab.errors import InputError
 from cutlab.paths import Home, is_trial_id
@@ -36,13 +36,13 @@ def require_store(home: Home) -> Home:
 
 
 def trial_log(home: Home, ref: Path) -> Path:
-    """``ref`` itself when it is a file, else the stored log of the trial whose id (or prefix of at
-    least 6 hex digits) it is, in ``home``'s store.
+    """``ref`` itself when it is a file, else the stored log of the trial whose id (or a prefix of
+    exactly one id, resolve_prefix) it is, in ``home``'s store.
 
     Raises:
         InputError: no such file, and not a stored trial's id (or no store there).
     """
-    if ref.is_file() or not re.fullmatch(r"[0-9a-f]{6,64}", str(ref)):
+    if ref.is_file() or not re.fullmatch(r"[0-9a-f]{1,64}", str(ref)):
         if not ref.is_file():
             raise InputError(f"{ref}: no such file (nor a stored trial's id)")
         return ref
@@ -57,6 +57,7 @@ class StoredTrial:
     trial_id: str
     added: bool  # False: the same content was already stored (idempotent)
     row: TrialRow
+    same_messages: bool = False  # not added: the same recording was stored from another container
 
 
 def row_for(log: TrialLog, trial_id: str, nbytes: int, fmt: str, source_sha256: str,
@@ -82,23 +83,57 @@ def row_for(log: TrialLog, trial_id: str, nbytes: int, fmt: str, source_sha256: 
     )
 
 
+#: The catalog's lock file, beside it in ``datasets/``.
+CATALOG_LOCK = ".catalog.lock"
+
+
+def catalog_lock(home: Home, *, exclusive: bool) -> contextlib.AbstractContextManager[None]:
+    """The catalog's advisory lock: shared by every process that writes trials, labels or versions
+    (SQLite serialises their transactions), exclusive for ``trials rebuild-catalog``, which moves
+    the catalog aside (issue 32: a rebuild during an ingest lost the ingest's rows)."""
+    home.datasets.mkdir(parents=True, exist_ok=True)
+    if exclusive:
+        return one_writer(home.datasets, "the trial catalog", lock_name=CATALOG_LOCK,
+                          busy="the trial catalog is in use by another cutlab process (an ingest, a "
+                               "relabel, a dataset create): rebuild it when that has finished")
+    return one_writer(home.datasets, "the trial catalog", shared=True, lock_name=CATALOG_LOCK,
+                      busy="the trial catalog is being rebuilt by pid {holder} now; run this command "
+                           "again when the rebuild has finished")
+
+
 class TrialStore:
     """The store under a home folder: files plus catalog."""
 
-    def __init__(self, home: Home, *, read_only: bool = False):
+    def __init__(self, home: Home, *, read_only: bool = False, locked: bool = True):
         """Open the store under ``home``: make its scratch folder, open the catalog and delete the
         temporaries of killed processes. ``read_only=True`` does neither folder nor cleaning and
         opens the catalog read-only (for commands that only look, which then work on a home the
-        user cannot write; ``cutlab doctor`` reports leftover temporaries instead)."""
+        user cannot write; ``cutlab doctor`` reports leftover temporaries instead).
+
+        A writable store holds the catalog's lock shared (:func:`catalog_lock`), so that a
+        rebuild of the catalog never moves it from under an ingest; ``locked=False`` for the
+        rebuild itself, which holds it exclusively.
+
+        Raises:
+            InputError: the catalog is being rebuilt by another process.
+        """
         self.home = home
+        self._lock = contextlib.ExitStack()
         if not read_only:
             home.tmp.mkdir(parents=True, exist_ok=True)
-        self.catalog = Catalog(home.catalog, read_only=read_only)
+            if locked:
+                self._lock.enter_context(catalog_lock(home, exclusive=False))
+        try:
+            self.catalog = Catalog(home.catalog, read_only=read_only)
+        except BaseException:
+            self._lock.close()
+            raise
         if not read_only:
             self._clean_scratch()
 
     def close(self) -> None:
         self.catalog.close()
+        self._lock.close()
 
     def __enter__(self) -> TrialStore:
         return self
@@ -158,7 +193,8 @@ class TrialStore:
 
         An input converted before (same source hash and format) is a duplicate even if the
         conversion's bytes would differ today (say, another zstd version compressing the
-        attached originals): one input, one trial.
+        attached originals): one input, one trial. So is a recording whose messages were stored
+        before from another container (``provenance.messages_sha256``, cutlab.ingest.identity).
         """
         from cutlab.logs.trial_mcap import write_log
 
@@ -166,6 +202,11 @@ class TrialStore:
             known = self.catalog.by_source(source_sha256, fmt)
             if known is not None and self.home.trial_path(known.id).exists():
                 return StoredTrial(known.id, False, known)
+        messages = log.info.provenance.get("messages_sha256")
+        if isinstance(messages, str):  # the same recording in another container is one trial
+            known = self.catalog.by_messages(messages)
+            if known is not None and self.home.trial_path(known.id).exists():
+                return StoredTrial(known.id, False, known, same_messages=True)
 
         with self.scratch("log") as tmp:
             trial_id = write_log(tmp, log)
@@ -176,16 +217,16 @@ class TrialStore:
     # -- queries -------------------------------------------------------------------------------
 
     def resolve(self, ref: str) -> TrialRow:
-        """A trial by id or unique id prefix (at least 6 hex digits)."""
+        """A trial by id or by a prefix of exactly one id (resolve_prefix: hex digits, any number)."""
+        from cutlab.paths import resolve_prefix
+
         ref = ref.strip().lower()
-        if len(ref) < 6 or any(c not in "0123456789abcdef" for c in ref):
-            raise InputError(f"trial {ref!r}: give an id or an id prefix of at least 6 hex digits")
-        rows = self.catalog.find_trials(ref)
+        if not ref or any(c not in "0123456789abcdef" for c in ref):
+            raise InputError(f"trial {ref!r}: give a trial's id or a prefix of it (hex digits)")
+        rows = {r.id: r for r in self.catalog.find_trials(ref)}
         if not rows:
             raise InputError(f"trial {ref!r}: no such trial in {self.home.catalog}")
-        if len(rows) > 1:
-            raise InputError(f"trial {ref!r}: ambiguous prefix ({len(rows)} trials match)")
-        return rows[0]
+        return rows[resolve_prefix("trial", ref, list(rows), f"in {self.home.catalog}")]
 
     def path_of(self, trial_id: str) -> Path:
         return self.home.trial_path(trial_id)

@@ -144,8 +144,10 @@ class _Trial:
             s = log.series.get(role)
             return None if s is None else Series(np.asarray(s.t_ns, np.int64), np.asarray(s.values)[:, :3])
 
-        pose, force = xyz("ee_pose"), xyz("wrench")
-        firsts = [int(s.t_ns[0]) for s in (pose, force) if len(s)]
+        # A force-only trial has no pose: an empty one, so that only what needs it is left out.
+        pose = xyz("ee_pose") or Series(np.empty(0, np.int64), np.empty((0, 3)))
+        force = xyz("wrench")
+        firsts = [int(s.t_ns[0]) for s in (pose, force) if s is not None and len(s)]
         return cls(log.info, pose, force, xyz("reference_force"), log.sim.get("cut_depth"),
                    dict(log.aux), min(firsts) if firsts else 0, log.samples, log.duration_s)
 
@@ -251,9 +253,10 @@ def _log_scene(rec: rr.RecordingStream, root: str, trial: _Trial, sidecar: _Side
         half_sizes=[[0.5 * knife.blade_thickness, 0.5 * knife.blade_length, 0.5 * knife.blade_height]],
         centers=[[0.0, 0.0, 0.5 * knife.blade_height]], colors=[_COLOURS["knife"]], fill_mode="solid"),
         static=True)
-    rec.send_columns(f"{scene}/knife", indexes=[_time(trial.pose.t_ns, t0)],
-                     columns=rr.Transform3D.columns(translation=np.asarray(trial.pose.values, np.float64)))
     if len(trial.pose):
+        path = np.asarray(trial.pose.values, np.float64)
+        rec.send_columns(f"{scene}/knife", indexes=[_time(trial.pose.t_ns, t0)],
+                         columns=rr.Transform3D.columns(translation=path))
         rec.log(f"{scene}/edge_path", rr.LineStrips3D([np.asarray(trial.pose.values, np.float32)],
                                                       colors=[_COLOURS["edge_path"]], radii=[2e-4]),
                 static=True)
@@ -274,8 +277,9 @@ def _log_signals(rec: rr.RecordingStream, root: str, label: str, trial: _Trial,
     if trial.reference_force is not None:
         _scalars(rec, f"{root}/forces/F_r", _time(trial.reference_force.t_ns, t0),
                  np.asarray(trial.reference_force.values)[:, 1:3], [f"{label} F_r {a}" for a in "yz"])
-    _scalars(rec, f"{root}/motion/position", _time(trial.pose.t_ns, t0),
-             1e3 * np.asarray(trial.pose.values)[:, 1:3], [f"{label} p {a} (mm)" for a in "yz"])
+    if len(trial.pose):
+        _scalars(rec, f"{root}/motion/position", _time(trial.pose.t_ns, t0),
+                 1e3 * np.asarray(trial.pose.values)[:, 1:3], [f"{label} p {a} (mm)" for a in "yz"])
     if trial.depth is not None and len(trial.depth):
         _scalars(rec, f"{root}/motion/cut_depth", _time(trial.depth.t_ns, t0),
                  1e3 * np.asarray(trial.depth.values).reshape(-1, 1), [f"{label} cut depth (mm)"])

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from cutlab.atomic import remove_dead_temporaries, write_bytes_atomic, write_text_atomic
+from cutlab.atomic import one_writer, remove_dead_temporaries, write_bytes_atomic, write_text_atomic
 from cutlab.config import ConfigError
 from cutlab.eval.jobs import JobRow, TrialJob, run_jobs
 from cutlab.eval.protocol import (
@@ -253,6 +253,9 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
 
         cfg = dataclasses.replace(cfg, objects=tuple(builtin_objects()))
     run_dirs = check_campaign(cfg, home)
+    # The runs by their whole ids (a prefix names one, resolve_prefix): the protocol and the campaign's
+    # id must not depend on how the user spelt them.
+    cfg = dataclasses.replace(cfg, runs=tuple(d.name for d in run_dirs))
     runs = [RunDoc.load(d) for d in run_dirs]
     proto = protocol(cfg, runs)
     cid = campaign_id(cfg, proto)
@@ -262,8 +265,8 @@ def run_campaign(cfg: CampaignConfig, home: Home, progress: Progress | None = No
         if seen_objects(home, other) != seen:
             raise ConfigError("campaign.runs", f": {other.run_id} was trained on other classes than "
                               f"{runs[0].run_id}; a campaign's runs share their seen classes")
-    specs, tuning = _tune(cfg, home, run_dirs, runs, seen, progress)
-    with _no_empty_folder_on_failure(out):
+    with _no_empty_folder_on_failure(out), one_writer(out, "this campaign"):  # one eval at a time
+        specs, tuning = _tune(cfg, home, run_dirs, runs, seen, progress)
         return _run_trials_and_report(cfg, out, cid, proto, run_dirs, runs, specs, seen, tuning, progress)
 
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from cutlab import __version__
-from cutlab.atomic import write_bytes_atomic
+from cutlab.atomic import one_writer, remove_dead_temporaries, write_bytes_atomic
 from cutlab.config import ConfigError, parse_value
 from cutlab.documents import Document
 from cutlab.errors import InputError
@@ -217,11 +217,6 @@ def _check_folder(config: CollectConfig) -> None:
     """An out folder belongs to one collection (seed, ranges, rig): refuse to mix another in."""
     mine = CollectDoc(seed=config.seed, ranges=config.ranges, cutlab_version=__version__, rig=config.rig,
                       policy=config.policy)
-    try:
-        config.out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:  # /proc/x, a file in the way, a read-only disk
-        raise ConfigError("collect.out", f" = {config.out}: cannot make the folder ({exc.strerror})") \
-            from None
     if CollectDoc.exists_in(config.out):
         theirs = CollectDoc.load(config.out)
         for key, a, b in (("seed", theirs.seed, mine.seed), ("ranges", theirs.ranges, mine.ranges),
@@ -278,11 +273,25 @@ def collect(config: CollectConfig, progress: Progress | None = None) -> CollectR
         raise ConfigError("collect.policy", f" = {config.policy!r}: not one of {', '.join(POLICIES)}")
     if config.trials_per_object < 1:
         raise ConfigError("collect.trials_per_object", f" = {config.trials_per_object}: must be at least 1")
+    if not 0 <= config.seed < 2**32:  # numpy's seeds
+        raise ConfigError("collect.seed", f" = {config.seed}: must be from 0 to 2**32 - 1")
     if not config.objects:
         raise ConfigError("collect.objects", ": name at least one object class")
     # Unknown names fail before any work.
     classes = {name: get_object(name, config.objects_files) for name in config.objects}
     _ = config.rig.substeps
+    try:
+        config.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # /proc/x, a file in the way, a read-only disk
+        raise ConfigError("collect.out", f" = {config.out}: cannot make the folder ({exc.strerror})") \
+            from None
+    with one_writer(config.out, "this collection"):  # one collect per folder (issue 32)
+        return _collect(config, classes, progress)
+
+
+def _collect(config: CollectConfig, classes: dict[str, Any], progress: Progress | None) -> CollectResult:
+    """:func:`collect` once it holds the folder."""
+    remove_dead_temporaries(config.out)  # what a killed collect left half-written (issue 32)
     _check_folder(config)
     specs = plan(config)
     todo = [s for s in specs if not _done(config.out / s.file_name, s)]

@@ -177,7 +177,18 @@ class FlywheelDoc(Document):
 
 
 def flywheel_id(cfg: FlywheelConfig) -> str:
-    return f"flywheel-{cfg.name}-{digest(cfg.protocol())[:10]}"
+    """``flywheel-<name>-<digest>``, or ``flywheel-<digest>`` under the default name (never
+    ``flywheel-flywheel-...``)."""
+    key = digest(cfg.protocol())[:10]
+    return f"flywheel-{key}" if cfg.name == "flywheel" else f"flywheel-{cfg.name}-{key}"
+
+
+def _folder(home: Home, fid: str, cfg: FlywheelConfig) -> Path:
+    """The flywheel's folder: where its id says, or where a flywheel of the same protocol made
+    before the id lost its doubled word already is (it resumes there)."""
+    legacy = home.reports / f"flywheel-{cfg.name}-{digest(cfg.protocol())[:10]}"
+    return legacy if FlywheelDoc.exists_in(legacy) and not FlywheelDoc.exists_in(home.reports / fid) \
+        else home.reports / fid
 
 
 def _campaign(cfg: FlywheelConfig, home: Home, run: str, r: int, progress: Progress | None
@@ -262,8 +273,9 @@ def improve(cfg: FlywheelConfig, home: Home, progress: Progress | None = None) -
     if not cfg.eval_objects:
         cfg = dataclasses.replace(cfg, eval_objects=tuple(builtin_objects()))
     cfg.check()
+    cfg = dataclasses.replace(cfg, run=run_dir_of(home, cfg.run).name)  # the whole id
     fid = flywheel_id(cfg)
-    out = home.reports / fid
+    out = _folder(home, fid, cfg)
     start = RunDoc.load(run_dir_of(home, cfg.run))
     training = tuple(sorted(seen_objects(home, start)))
     start_blocks = Manifest.load(start.blocks_folder(home)).config

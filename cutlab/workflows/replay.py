@@ -30,7 +30,9 @@ from cutlab.atomic import sha256_file, write_bytes_atomic, write_json_atomic, wr
 from cutlab.errors import InputError
 from cutlab.model.evaluate import Evaluation, evaluate_windows, format_table
 from cutlab.mpc.controller import MpcConfig
+from cutlab.mpc.realtime import DEFAULT_THREADS
 from cutlab.paths import Home
+from cutlab.progress import Progress
 from cutlab.rig.interface import TaskContext
 from cutlab.trial import TrialLog
 
@@ -48,6 +50,7 @@ class ReplayConfig:
         context: the task as the MPC should know it; None: estimated from the log (table at the
             lowest edge height, sawing centre at the median Y, object top at the edge height of
             first contact).
+        threads: torch threads of the MPC (0: torch's default; :mod:`cutlab.mpc.realtime`).
     """
 
     run: str
@@ -56,6 +59,7 @@ class ReplayConfig:
     plans: bool = True
     mpc: MpcConfig = field(default_factory=MpcConfig)
     context: TaskContext | None = None
+    threads: int = DEFAULT_THREADS
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,8 @@ class ReplayResult:
     plan_latency_ms_p99: float | None
     context: dict[str, float] | None
     recording: str | None
+    threads: int | None = None  # torch threads the MPC planned with
+    latency_warning: str | None = None  # the plans' p99 exceeded the time between plans
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -100,7 +106,7 @@ def log_windows(log: TrialLog, block_size: int, rate_hz: float, input_kind: str,
 
 def estimated_context(log: TrialLog, control_dt: float, contact_force: float) -> TaskContext:
     """A task context from the log itself (see :class:`ReplayConfig`)."""
-    pose, wrench = log.series["ee_pose"], log.series["wrench"]
+    pose, wrench = log.require_pose("the log", "estimating the task context"), log.series["wrench"]
     z, y = pose.values[:, 2], pose.values[:, 1]
     pressed = np.flatnonzero(np.linalg.norm(wrench.values[:, :3], axis=1) > contact_force)
     if pressed.size:
@@ -112,7 +118,7 @@ def estimated_context(log: TrialLog, control_dt: float, contact_force: float) ->
                        control_dt=control_dt)
 
 
-def replay(home: Home, cfg: ReplayConfig) -> ReplayResult:
+def replay(home: Home, cfg: ReplayConfig, progress: Progress | None = None) -> ReplayResult:
     """Replay ``cfg.log`` against ``cfg.run``'s model; writes the report folder (see the module doc).
 
     Raises:
@@ -129,39 +135,48 @@ def replay(home: Home, cfg: ReplayConfig) -> ReplayResult:
     path = trial_log(home, Path(cfg.log))
     cfg = dataclasses.replace(cfg, log=path)
     run_dir = run_dir_of(home, cfg.run)
+    cfg = dataclasses.replace(cfg, run=run_dir.name)  # the whole id, whatever prefix named it
     doc = RunDoc.load(run_dir)
     net, package = load_model(package_path(run_dir))
     log = read_log(path)
+    log.require_pose(str(path), "replay (the model predicts positions)")
     h = int(cfg.horizon or package.horizon)
     states, inputs = log_windows(log, package.block_size, package.rate_hz, package.input, h)
     ev: Evaluation = evaluate_windows(net, package, states, inputs, doc.blocks_folder(home),
-                                      doc.dataset.fold)
+                                      doc.dataset.fold, progress=progress)
     trial = sha256_file(cfg.log)[:12]
     out = home.reports / f"replay-{cfg.run}-{trial}"
     out.mkdir(parents=True, exist_ok=True)
-    plans, p50, p99, context, recording = 0, None, None, None, None
+    planned: dict[str, Any] = {"plans": 0}
     if cfg.plans:
-        plans, p50, p99, context, recording = _plans(home, cfg, log, package.rate_hz, out)
+        planned = _plans(home, cfg, log, package.rate_hz, out, progress)
     result = ReplayResult(run=cfg.run, log=str(cfg.log), folder=str(out), windows=ev.windows, horizon=h,
                           horizon_rmse_mm={k: tuple(v) for k, v in ev.horizon_rmse_mm.items()},
-                          plans=plans, plan_latency_ms_p50=p50, plan_latency_ms_p99=p99,
-                          context=context, recording=recording)
+                          plans=planned["plans"], plan_latency_ms_p50=planned.get("p50"),
+                          plan_latency_ms_p99=planned.get("p99"), context=planned.get("context"),
+                          recording=planned.get("recording"), threads=planned.get("threads"),
+                          latency_warning=planned.get("warning"))
     write_json_atomic(out / "replay.json", result.to_dict())
     write_text_atomic(out / "replay.md", _markdown(result))
     return result
 
 
-def _plans(home: Home, cfg: ReplayConfig, log: TrialLog, rate_hz: float, out: Path
-           ) -> tuple[int, float | None, float | None, dict[str, float], str]:
-    """Stream the log through the run's MPC; the plans as a sidecar and a recording."""
+def _plans(home: Home, cfg: ReplayConfig, log: TrialLog, rate_hz: float, out: Path,
+           progress: Progress | None = None) -> dict[str, Any]:
+    """Stream the log through the run's MPC; the plans as a sidecar and a recording; their count,
+    latency (p50, p99 ms), the context, the recording, the threads and any latency warning."""
     import io
+    import warnings
 
     from cutlab.mpc.deploy import Deployment, drive
+    from cutlab.mpc.realtime import RealtimeWarning
     from cutlab.viz.recording import TrialEntry, trial_root, write_recording
 
     context = cfg.context or estimated_context(log, 1.0 / rate_hz, cfg.mpc.contact_force)
-    mpc = Deployment.from_run(home, cfg.run, context, cfg.mpc)
-    drive(mpc, log)
+    mpc = Deployment.from_run(home, cfg.run, context, cfg.mpc, threads=cfg.threads)
+    with warnings.catch_warnings():  # the result carries it (mpc.warning): said once, by the command
+        warnings.simplefilter("ignore", RealtimeWarning)
+        drive(mpc, log, progress=progress)
     steps = mpc.steps
     t_start = max(int(log.series["ee_pose"].t_ns[0]), int(log.series["wrench"].t_ns[0]))
     side = mpc.controller.sidecar()
@@ -174,11 +189,11 @@ def _plans(home: Home, cfg: ReplayConfig, log: TrialLog, rate_hz: float, out: Pa
     label = trial_root(log.info).removeprefix("/trials/")
     write_recording(rrd, [TrialEntry(label=label, mcap=Path(cfg.log), sidecar=sidecar)],
                     recording_name=f"replay {cfg.run} on {label}")
-    lat = np.array([s.latency_s for s in steps]) * 1e3
-    p50 = float(np.percentile(lat, 50)) if len(lat) else None
-    p99 = float(np.percentile(lat, 99)) if len(lat) else None
-    return len(steps), p50, p99, {k: float(getattr(context, k)) for k in
-                                  ("table_height", "saw_centre_y", "object_top", "control_dt")}, str(rrd)
+    p50, p99 = mpc.latency_ms()
+    return {"plans": len(steps), "p50": p50, "p99": p99, "recording": str(rrd), "threads": mpc.threads,
+            "warning": mpc.warning,
+            "context": {k: float(getattr(context, k)) for k in ("table_height", "saw_centre_y", "object_top",
+                                                                "control_dt")}}
 
 
 def _markdown(r: ReplayResult) -> str:
@@ -187,6 +202,8 @@ def _markdown(r: ReplayResult) -> str:
     lines += format_table(r.horizon_rmse_mm, indent="    ")
     if r.plans:
         lines += ["", f"The MPC, streamed the log open loop, planned {r.plans} times; plan latency "
-                      f"p50 {r.plan_latency_ms_p50:.2f} ms, p99 {r.plan_latency_ms_p99:.2f} ms.",
+                      f"p50 {r.plan_latency_ms_p50:.2f} ms, p99 {r.plan_latency_ms_p99:.2f} ms "
+                      f"({r.threads} torch thread{'s' if r.threads != 1 else ''})."
+                  + (f" **{r.latency_warning}**" if r.latency_warning else ""),
                   f"Task context: {r.context}."]
     return "\n".join(lines) + "\n"

@@ -142,9 +142,26 @@ def test_calibrate_errors_exit_2(real_home):
                       (["--dataset", "yumi@v1", "--object", "potato", "--object", "potato"], "named twice"),
                       (["--dataset", "yumi@v1", "--object", "potato", "--transfer"], "two classes"),
                       (["--dataset", "yumi@v1", "--object", "potato", "--gain", "guess"], "or described"),
-                      (["--dataset", "yumi@v1", "--object", "potato", "--rig-factors", "hue"], "factors")):
+                      (["--dataset", "yumi@v1", "--object", "potato", "--rig-factors", "hue"], "factors"),
+                      (["--dataset", "yumi@v1", "--object", "potato", "--rig-bound", "1"], "above 1")):
         res = runner.invoke(app, ["--home", str(real_home), "calibrate", *args])
         assert res.exit_code == 2 and msg in res.stderr, res.output
+
+
+def test_rig_bound_sets_the_rig_factors_search_box():
+    """`--rig-bound B` bounds each rig-wide log-multiplier by log B and nothing else."""
+    from cutlab.calibrate.fit import RIG_BOUND, ClassRuns, Problem
+    from cutlab.calibrate.report import _at_bound
+
+    potato = builtin_objects()["potato"]
+    classes = {"potato": ClassRuns(potato, ())}
+    narrow = Problem(classes, ("toughness_scale", "friction_scale"), RigConfig(), 0)
+    wide = dataclasses.replace(narrow, rig_bound=36.0)
+    assert narrow.bounds()[:2] == pytest.approx([np.log(RIG_BOUND)] * 2)
+    assert wide.bounds()[:2] == pytest.approx([np.log(36.0)] * 2)
+    assert np.array_equal(narrow.bounds()[2:], wide.bounds()[2:])  # the per-class boxes stay
+    assert _at_bound(1 / 6, 6.0) and _at_bound(6.0, 6.0) and not _at_bound(1 / 6, 36.0)
+    assert not _at_bound(1.0, 6.0) and not _at_bound(0.2, None)
 
 
 def test_scaled_class_keeps_static_above_kinetic():

@@ -84,3 +84,51 @@ def test_bad_use_is_an_input_error(rig_trial):
     mpc.command(10)
     with pytest.raises(InputError, match="not after the previous"):
         mpc.command(10)
+
+
+def test_a_deployment_pins_one_torch_thread_and_warms_up(rig_trial):
+    """Real-time safe by default (issue 29 item 8): one thread for the process, two throwaway plans
+    before the first command; ``threads=0`` leaves torch's default alone."""
+    import torch
+
+    _, rig_ctrl = rig_trial
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        mpc = Deployment(MpcController(tiny_net(), tiny_meta(), CFG), rig_ctrl.seen_context)
+        assert mpc.threads == 1 and torch.get_num_threads() == 1
+        assert len(mpc.warm_up_s) == 2 and all(s > 0 for s in mpc.warm_up_s) and mpc.steps == []
+        torch.set_num_threads(2)
+        loose = Deployment(MpcController(tiny_net(), tiny_meta(), CFG), rig_ctrl.seen_context, threads=0,
+                           warm_up=False)
+        assert loose.threads == 2 and loose.warm_up_s == []
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_the_warm_up_changes_no_command(rig_trial):
+    log, rig_ctrl = rig_trial
+    runs = []
+    for warm in (False, True):
+        mpc = Deployment(MpcController(tiny_net(), tiny_meta(), CFG), rig_ctrl.seen_context, warm_up=warm)
+        runs.append(np.array([c.reference_force for c in drive(mpc, log)]))
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_the_latency_watch_warns_once_past_the_budget(rig_trial, monkeypatch):
+    from cutlab.mpc.realtime import MIN_PLANS, RealtimeWarning, over_budget
+
+    log, rig_ctrl = rig_trial
+    quiet = Deployment(MpcController(tiny_net(), tiny_meta(), CFG), rig_ctrl.seen_context)
+    drive(quiet, log)  # a tiny network plans in ~1 ms of its 100 ms
+    assert len(quiet.steps) >= MIN_PLANS and quiet.warning is None
+    assert quiet.plan_period_s == pytest.approx(0.1)
+    monkeypatch.setattr(Deployment, "plan_period_s", property(lambda self: 1e-9))
+    tight = Deployment(MpcController(tiny_net(), tiny_meta(), CFG), rig_ctrl.seen_context)
+    with pytest.warns(RealtimeWarning, match=r"p99 .* exceeds the 0 ms between plans") as caught:
+        drive(tight, log)
+    assert len(caught) == 1 and tight.warning is not None
+    # The rule itself, in closed form: p99 of 20 plans against the period.
+    assert over_budget([0.01] * 19, 0.1) is None  # too few plans to judge
+    assert over_budget([0.01] * 20, 0.1) is None
+    assert "p99 200.0 ms" in over_budget([0.2] * 20, 0.1)

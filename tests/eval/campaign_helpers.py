@@ -48,3 +48,21 @@ def kill_after_trials(n: int):
                 raise Killed
 
     return tick
+
+
+def twin_homes(tmp_path: Path) -> tuple[Path, Path, str]:
+    """Two homes holding the same :func:`tiny_run` (one to interrupt, one to run clean) and its id."""
+    import shutil
+
+    home = tmp_path / "home"
+    run = tiny_run(home)
+    clean = tmp_path / "clean"
+    shutil.copytree(home, clean)
+    return home, clean, run
+
+
+def small_eval(run: str, objects: str) -> list[str]:
+    """``cutlab eval`` of ``run`` small enough for a kill or interrupt test (two workers)."""
+    return ["eval", "--run", run, "--objects", objects, "--trials", "3", "--controllers", "mpc,baseline",
+            "--tuning-candidates", "2", "--tuning-seeds", "1", "--mpc", "samples=32", "--param",
+            "time_limit=12", "--workers", "2"]

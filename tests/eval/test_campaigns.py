@@ -107,7 +107,7 @@ def test_ambiguous_prefix_and_old_results(two, tmp_path):
         (home.reports / cid).mkdir(parents=True)
         (home.reports / cid / "campaign.json").write_bytes(
             (root / "reports" / small / "campaign.json").read_bytes())
-    with pytest.raises(InputError, match="ambiguous"):
+    with pytest.raises(InputError, match="give at least"):
         campaign_dir_of(home, "eval")
     assert campaign_dir_of(home, "eval-a").name == "eval-aaa"
     # results.parquet of cutlab 0.1: a "run" column, no campaign id.

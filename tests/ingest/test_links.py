@@ -48,3 +48,32 @@ def test_a_bag_storage_file_that_links_out_of_the_bag_is_refused(tmp_path):
 def _signals():
     return [signal(WRENCH_TOPIC, "geometry_msgs/msg/WrenchStamped", 250.0, 6, seed=1),
             signal(POSE_TOPIC, "geometry_msgs/msg/PoseStamped", 125.0, 7, seed=2)]
+
+
+def test_a_link_met_in_a_searched_folder_is_refused_and_a_fifo_never_opened(tmp_path):
+    """issue 32 items 6 and 9: a FIFO named x.mcap made ingest block forever; an MCAP reached through
+    a link inside an ingested tree was stored (links inside bags and run folders are refused)."""
+    import json
+    import os
+
+    from typer.testing import CliRunner
+
+    from cutlab.cli import app
+    from tests.ingest.test_ros1 import write_bag as write_ros1_bag
+
+    runner = CliRunner()
+    real = write_ros1_bag(tmp_path / "real.bag")
+    tree = tmp_path / "tree"
+    tree.mkdir()
+    (tree / "linked.bag").symlink_to(real)
+    os.mkfifo(tree / "x.mcap")
+    res = runner.invoke(app, ["--json", "--home", str(tmp_path / "home"), "ingest", str(tree)])
+    assert res.exit_code == 2, res.output
+    rows = {Path(r["path"]).name: r for r in json.loads(res.stdout)["files"]}
+    assert rows["linked.bag"]["status"] == "rejected" and "symbolic link" in rows["linked.bag"]["reason"]
+    assert rows["x.mcap"]["status"] == "rejected" and "not a regular file" in rows["x.mcap"]["reason"]
+    res = runner.invoke(app, ["--home", str(tmp_path / "home"), "ingest", str(tree / "x.mcap")])
+    assert res.exit_code == 2 and "not a regular file" in res.stderr
+    res = runner.invoke(app, ["--home", str(tmp_path / "home"), "ingest", str(tree / "linked.bag"),
+                              "--object", "potato"])
+    assert res.exit_code == 0, res.output  # named on the command line, a link is the user's choice

@@ -48,15 +48,31 @@ def _signals(i: int) -> tuple[np.ndarray, np.ndarray]:
             np.array([0.0, 0.02 * np.sin(i / 17), 0.1 - 1e-4 * i]))
 
 
+#: Pose topics of ``write_bag``: kind -> (topic, message type).
+POSE_TOPICS = {"pose": ("/pose", "geometry_msgs/msg/PoseStamped"), "tf": ("/tf", "tf2_msgs/msg/TFMessage"),
+               "transform": ("/tool_pose", "geometry_msgs/msg/TransformStamped"),
+               "covariance": ("/pose_estimate", "geometry_msgs/msg/PoseWithCovarianceStamped"),
+               "odometry": ("/odom", "nav_msgs/msg/Odometry")}
+
+
+def quaternion(i: int) -> np.ndarray:
+    """Sample i's orientation (x, y, z, w) for the pose kinds that carry one of their own: a turn
+    about Z, so that a reader mixing up the fields is caught."""
+    a = 0.003 * i
+    return np.array([0.0, 0.0, np.sin(a / 2), np.cos(a / 2)])
+
+
 def write_bag(path: Path, pose: str = "pose", aux: bool = False, pose_frame: str = "base") -> Path:
-    """A ROS 1 bag: /wrench (WrenchStamped) and the pose as a PoseStamped topic or on /tf
-    (``pose="tf"``: base -> tool), optionally /gripper (std_msgs/Float64) for an aux series."""
-    W, P = _t("geometry_msgs/msg/WrenchStamped"), _t("geometry_msgs/msg/PoseStamped")
+    """A ROS 1 bag: /wrench (WrenchStamped) and the pose as one of :data:`POSE_TOPICS` (``"tf"``:
+    base -> tool on /tf; ``"none"``: no pose, a force-only log), optionally /gripper (a lab's own
+    message) for an aux series. PoseStamped and /tf carry the identity orientation, the other
+    kinds :func:`quaternion`."""
+    W = _t("geometry_msgs/msg/WrenchStamped")
     TF, TFS = _t("tf2_msgs/msg/TFMessage"), _t("geometry_msgs/msg/TransformStamped")
     with Writer(path) as w:
         cw = w.add_connection("/wrench", W.__msgtype__, typestore=TS)
-        kind = P if pose == "pose" else TF
-        cp = w.add_connection("/pose" if pose == "pose" else "/tf", kind.__msgtype__, typestore=TS)
+        topic, msgtype = POSE_TOPICS.get(pose, (None, None))
+        cp = w.add_connection(topic, msgtype, typestore=TS) if topic else None
         ca = w.add_connection("/gripper", GRIPPER, typestore=TS) if aux else None
         for i in range(N):
             t = T0 + i * 10_000_000
@@ -64,14 +80,33 @@ def write_bag(path: Path, pose: str = "pose", aux: bool = False, pose_frame: str
             wrench = _t("geometry_msgs/msg/Wrench")(force=_vec(*f[:3]), torque=_vec(*f[3:]))
             w.write(cw, t, TS.serialize_ros1(W(header=_header(i, "ft"), wrench=wrench), W.__msgtype__))
             q = _t("geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0)
+            if pose not in ("pose", "tf"):
+                q = _t("geometry_msgs/msg/Quaternion")(*quaternion(i))
+            point = _t("geometry_msgs/msg/Point")(x=p[0], y=p[1], z=p[2])
             if pose == "pose":
-                msg = P(header=_header(i, pose_frame), pose=_t("geometry_msgs/msg/Pose")(
-                    position=_t("geometry_msgs/msg/Point")(x=p[0], y=p[1], z=p[2]), orientation=q))
-                w.write(cp, t, TS.serialize_ros1(msg, P.__msgtype__))
-            else:
+                msg = _t(msgtype)(header=_header(i, pose_frame), pose=_t("geometry_msgs/msg/Pose")(
+                    position=point, orientation=q))
+            elif pose == "tf":
                 tr = TFS(header=_header(i, "base"), child_frame_id="tool",
                          transform=_t("geometry_msgs/msg/Transform")(translation=_vec(*p), rotation=q))
-                w.write(cp, t, TS.serialize_ros1(TF(transforms=[tr]), TF.__msgtype__))
+                msg = TF(transforms=[tr])
+            elif pose == "transform":
+                msg = TFS(header=_header(i, pose_frame), child_frame_id="tool",
+                          transform=_t("geometry_msgs/msg/Transform")(translation=_vec(*p), rotation=q))
+            elif pose in ("covariance", "odometry"):
+                cov = _t("geometry_msgs/msg/PoseWithCovariance")(
+                    pose=_t("geometry_msgs/msg/Pose")(position=point, orientation=q),
+                    covariance=np.full(36, 1e-6))
+                if pose == "covariance":
+                    msg = _t(msgtype)(header=_header(i, pose_frame), pose=cov)
+                else:
+                    twist = _t("geometry_msgs/msg/TwistWithCovariance")(
+                        twist=_t("geometry_msgs/msg/Twist")(linear=_vec(1, 2, 3), angular=_vec(4, 5, 6)),
+                        covariance=np.zeros(36))
+                    msg = _t(msgtype)(header=_header(i, pose_frame), child_frame_id="tool", pose=cov,
+                                      twist=twist)
+            if cp is not None:
+                w.write(cp, t, TS.serialize_ros1(msg, msgtype))
             if ca is not None:
                 w.write(ca, t, TS.serialize_ros1(_t(GRIPPER)(width=0.5 * i, force=2.0), GRIPPER))
     return path
@@ -104,6 +139,37 @@ def test_a_ros1_pose_on_tf_and_an_aux_topic(tmp_path):
     width = [k for k in log.aux if k.startswith("gripper") and "width" in k]
     assert len(width) == 1, sorted(log.aux)
     np.testing.assert_array_equal(log.aux[width[0]].values[:, 0], 0.5 * np.arange(N))
+
+
+@pytest.mark.parametrize("kind", ["transform", "covariance", "odometry"])
+def test_a_pose_of_any_common_type_reads_with_the_written_values(tmp_path, kind):
+    """TransformStamped, PoseWithCovarianceStamped and Odometry topics are tool poses too: position
+    and orientation as written, the header's frame kept."""
+    bag = write_bag(tmp_path / f"{kind}.bag", pose=kind, pose_frame="iiwa_link_0")
+    topic = POSE_TOPICS[kind][0]
+    log = read_ros1(bag, topic_map={"ee_pose": topic}, object_name="potato")
+    f, p = _expected()
+    np.testing.assert_array_equal(log.series["ee_pose"].values[:, :3], p)
+    np.testing.assert_allclose(log.series["ee_pose"].values[:, 3:], [quaternion(i) for i in range(N)],
+                               rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(log.series["ee_pose"].t_ns, T0 + np.arange(N) * 10_000_000)
+    np.testing.assert_array_equal(log.series["wrench"].values, f)
+    prov = log.metadata["provenance"]
+    assert prov["topics"]["ee_pose"] == topic and prov["frame_ids"]["ee_pose"] == ["iiwa_link_0"]
+    # Found without being named, except Odometry, which is more often a mobile base's.
+    if kind == "odometry":
+        with pytest.raises(InputError, match=r"ee_pose.*--pose-topic"):
+            read_ros1(bag)
+    else:
+        assert read_ros1(bag).series["ee_pose"].values.tobytes() == log.series["ee_pose"].values.tobytes()
+
+
+def test_pose_topic_on_the_cli_takes_a_transform_topic(tmp_path):
+    bag = write_bag(tmp_path / "iiwa.bag", pose="odometry")
+    res = runner.invoke(app, ["--json", "--home", str(tmp_path / "home"), "ingest", str(bag), "--object",
+                              "potato", "--pose-topic", "/odom"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["added"] == 1
 
 
 def test_a_folder_of_bags_ingests_each_and_names_a_broken_one(tmp_path):

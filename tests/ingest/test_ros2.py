@@ -4,6 +4,7 @@ written with ``mcap`` / ``mcap_ros2``) read back with the values that were writt
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 import shutil
 from dataclasses import dataclass
@@ -18,6 +19,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.typesys import Stores, get_typestore
 
 from cutlab.errors import InputError
+from cutlab.ingest import identity
 from cutlab.ingest.ros2 import read_ros2
 from cutlab.ingest.validate import validate_log
 from cutlab.logs import msgdefs
@@ -57,6 +59,10 @@ def make_msg(msgtype: str, t_ns: int, v: np.ndarray, frame_id: str = "tool0") ->
     if msgtype == "geometry_msgs/msg/TwistStamped":
         twist = t["geometry_msgs/msg/Twist"](linear=_vector3(v[:3]), angular=_vector3(v[3:]))
         return t[msgtype](header=h, twist=twist)
+    if msgtype == "geometry_msgs/msg/TransformStamped":
+        q = t["geometry_msgs/msg/Quaternion"](x=float(v[3]), y=float(v[4]), z=float(v[5]), w=float(v[6]))
+        return t[msgtype](header=h, child_frame_id="tool_tip_of_varying_length" * (1 + int(t_ns) % 3),
+                          transform=t["geometry_msgs/msg/Transform"](translation=_vector3(v), rotation=q))
     raise AssertionError(msgtype)
 
 
@@ -159,10 +165,24 @@ def test_rosbags_bag_reads_with_and_without_a_topic_map(bag, robot_signals, topi
             "topics": {"ee_pose": POSE_TOPIC, "wrench": WRENCH_TOPIC},
             "time": {"ee_pose": "header", "wrench": "header"},
             "frame_ids": {"ee_pose": ["tool0"], "wrench": ["tool0"]},
+            # over the decoded messages: the same for the bare MCAP (test_same_recording_...)
+            "messages_sha256": identity.messages_sha256(log),
         },
     }
     assert log.attachments == {"rosbag2/metadata.yaml": ("application/yaml", meta_yaml)}
     validate_log(log, str(bag))
+
+
+def test_a_transform_stamped_topic_is_a_pose_in_a_bag_and_a_bare_mcap(tmp_path, robot_signals):
+    """A tool pose published as TransformStamped (its child frame's length varying from message to
+    message) reads with the written values, found by type, from the bag and from its bare MCAP."""
+    wrench, pose = robot_signals[:2]
+    tool = Signal("/iiwa/tool_pose", "geometry_msgs/msg/TransformStamped", pose.stamps, pose.values)
+    bag = write_bag(tmp_path / "iiwa", [wrench, tool])
+    for source in (bag, the_mcap(bag)):
+        log = read_ros2(source)
+        assert_series(log.series["ee_pose"], tool)
+        assert log.metadata["provenance"]["topics"]["ee_pose"] == "/iiwa/tool_pose"
 
 
 def test_bare_mcap_of_the_bag_reads(bag, robot_signals):
@@ -658,3 +678,34 @@ def test_frames_are_kept_as_recorded(tmp_path, robot_signals):
     assert back.frames == log.frames
     assert_series(back.series["wrench"], w)
     assert_series(back.series["ee_pose"], p)
+
+
+def test_one_recording_in_three_containers_is_one_trial(tmp_path, robot_signals):
+    """sqlite3 rosbag2, MCAP rosbag2 and the bare .mcap of one recording: one trial, and ingest says
+    which (issue 29 item 5). A recording with one value changed is another trial."""
+    from typer.testing import CliRunner
+
+    from cutlab.cli import app
+
+    runner = CliRunner()
+    sqlite = write_bag(tmp_path / "sqlite", robot_signals, storage=StoragePlugin.SQLITE3)
+    mcap_bag = write_bag(tmp_path / "mcap", robot_signals)
+    bare = the_mcap(mcap_bag)
+    home = tmp_path / "home"
+    ids, outs = [], []
+    for source in (sqlite, mcap_bag, bare):
+        res = runner.invoke(app, ["--json", "--home", str(home), "ingest", str(source), "--object", "potato"])
+        assert res.exit_code == 0, res.output
+        (row,) = json.loads(res.stdout)["files"]
+        ids.append(row["trial_id"])
+        outs.append(row)
+    assert len(set(ids)) == 1 and outs[0]["status"] == "added"
+    for row in outs[1:]:
+        assert row["status"] == "duplicate"
+        assert f"the same recording as trial {ids[0][:12]}, stored from sqlite (rosbag2)" in row["warning"]
+    wrench = robot_signals[0]
+    changed = Signal(wrench.topic, wrench.msgtype, wrench.stamps, wrench.values.copy())
+    changed.values[5, 2] += 1e-9
+    other = write_bag(tmp_path / "other", [changed, *robot_signals[1:]])
+    res = runner.invoke(app, ["--json", "--home", str(home), "ingest", str(other), "--object", "potato"])
+    assert res.exit_code == 0 and json.loads(res.stdout)["added"] == 1, res.output

@@ -41,8 +41,8 @@ def test_a_good_log_passes_and_can_be_written(tmp_path):
 
 def test_rates_at_the_limits_pass():
     log = good_log()
-    log.series["wrench"] = series(3, 1.0, 6)  # exactly 1 Hz
-    log.series["ee_pose"] = series(100, 20_000.0, 7)  # exactly 20 kHz
+    log.series["wrench"] = series(20, 1.0, 6)  # exactly 1 Hz
+    log.series["ee_pose"] = series(4000, 20_000.0, 7)  # exactly 20 kHz, overlapping 0.2 s
     validate_log(log, "x")
 
 

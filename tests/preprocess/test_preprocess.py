@@ -267,9 +267,9 @@ def test_errors_exit_2_and_write_nothing(sim_logs, tmp_path):
     _assert_error(home, ["nope@v1"], "nope", "does not exist")
     _assert_error(home, ["d@v7"], "d@v7", "does not exist")
     # Errors name the config key and the option that sets it.
-    _assert_error(home, ["d@v1", "--block-size", "0"], "preprocess.block_size = 0", "--block-size")
-    _assert_error(home, ["d@v1", "--rate", "500"], "preprocess.rate_hz = 500", "--rate", "supports")
-    _assert_error(home, ["d@v1", "--block-size", "5000"], "block_size = 5000", "--block-size",
+    _assert_error(home, ["d@v1", "--block-size", "0"], "--block-size = 0", "(preprocess.block_size)")
+    _assert_error(home, ["d@v1", "--rate", "500"], "--rate = 500", "(preprocess.rate_hz)", "supports")
+    _assert_error(home, ["d@v1", "--block-size", "5000"], "--block-size = 5000", "block_size",
                   "larger than every trial")
     _assert_error(home, ["d@v1", "--block-size", "150"], "shorter than 2 blocks", "201 samples")
     _assert_error(home, ["d@v1", "--split", "train=0.5,val=0.1"], "--split", "sum")
@@ -283,11 +283,18 @@ def test_errors_exit_2_and_write_nothing(sim_logs, tmp_path):
 
 
 def test_short_trial_is_named(sim_logs, tmp_path):
-    short = make_sim_logs(tmp_path / "s", time_limit=0.1)[:1]  # 11 samples: 1 block of 10
+    short = make_sim_logs(tmp_path / "s", time_limit=0.25)[:1]  # 26 samples: 1 block of 15
     home = home_with(tmp_path / "h", [*sim_logs[:3], *short])
     res = cli(home, "trials", "list")
     tid = next(r["id"] for r in json.loads(res.stdout)["trials"] if r["samples"] < 50)
-    _assert_error(home, ["d@v1"], f"trial {tid}", "11 samples", "shorter than 2 blocks")
+    _assert_error(home, ["d@v1", "--block-size", "15"], f"trial {tid}", "26 samples", "shorter than 2 blocks")
+
+
+def test_a_trial_too_short_for_the_default_blocks_is_refused_at_ingest(tmp_path):
+    """Ingest applies the default preprocessing's minimum (issue 32), so 11 samples never get in."""
+    short = make_sim_logs(tmp_path / "s", time_limit=0.1)[:1]  # 11 samples: 1 block of 10
+    res = cli(tmp_path / "h", "ingest", str(short[0]))
+    assert res.exit_code == 2 and "has 11 samples; a trial needs at least 20" in res.stderr
 
 
 def test_stale_temporaries_are_cleaned(done, tmp_path):

@@ -63,3 +63,18 @@ def test_replay_refuses_what_it_cannot_do(trained, tmp_path):
     assert res.exit_code == 2 and "nope" in res.output
     res = runner.invoke(app, ["--home", str(home), "replay", str(tmp_path / "x.mcap"), "--run", run])
     assert res.exit_code == 2 and "no such file" in res.output
+
+
+def test_long_steps_show_progress_on_stderr_and_none_under_json(trained):
+    """issue 31 item 3: `runs evaluate` and `replay` say how far they are (stderr), not under --json."""
+    home, run, trial = trained
+    cli(home, "dataset", "create", "two", "--trials", trial)
+    cli(home, "preprocess", "two@v1")
+    res = runner.invoke(app, ["--home", str(home), "runs", "evaluate", run, "--dataset", "two@v1",
+                              "--split", "all"])
+    assert res.exit_code == 0 and "evaluating" in res.stderr, res.output
+    res = runner.invoke(app, ["--home", str(home), "replay", trial[:12], "--run", run, "--mpc", "samples=16"])
+    assert res.exit_code == 0 and "evaluating" in res.stderr and "planning" in res.stderr, res.output
+    res = runner.invoke(app, ["--home", str(home), "--json", "runs", "evaluate", run, "--dataset", "two@v1",
+                              "--split", "all"])
+    assert res.exit_code == 0 and "evaluating" not in res.stderr and "━" not in res.stderr

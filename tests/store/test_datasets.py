@@ -55,6 +55,26 @@ def test_bad_dataset_requests_exit_2(tmp_path):
                       (["dataset", "create", "Bad Name"], "lowercase"),
                       (["dataset", "create", "x", "--object", "durian"], "no trials match"),
                       (["dataset", "create", "x", "--source", "cloud"], "sim or real"),
-                      (["dataset", "create", "x", "--trials", "abc"], "at least 6 hex")):
+                      (["dataset", "create", "x", "--trials", "xyz"], "prefix of it (hex digits)")):
         res = _cli(home, *args)
         assert res.exit_code == 2 and msg in res.stderr, (args, res.output)
+
+
+def test_the_same_selection_twice_is_one_version_unless_forced(tmp_path):
+    """issue 31 item 7: `dataset create` with the latest version's trials and labels makes none."""
+    home = tmp_path / "home"
+    logs = [sim_trial(tmp_path / "a.mcap", "cake", 0), sim_trial(tmp_path / "b.mcap", "carrot", 1)]
+    assert _cli(home, "ingest", *map(str, logs)).exit_code == 0
+    v1 = json.loads(_cli(home, "dataset", "create", "sim", "--source", "sim").stdout)
+    again = _cli(home, "dataset", "create", "sim", "--source", "sim")
+    assert again.exit_code == 0 and json.loads(again.stdout)["ref"] == "sim@v1"
+    assert json.loads(again.stdout)["created"] is False
+    human = runner.invoke(app, ["--home", str(home), "dataset", "create", "sim"])
+    assert "sim@v1 already holds these 2 trials" in human.stdout and "--force" in human.stdout
+    forced = json.loads(_cli(home, "dataset", "create", "sim", "--force").stdout)
+    assert forced["ref"] == "sim@v2" and forced["created"] is True
+    # A relabelled trial is another choice of data: a new version, without --force.
+    carrot = next(t for t in v1["trial_ids"] if _cli(home, "trials", "show", t[:12]).stdout.count("carrot"))
+    assert _cli(home, "trials", "relabel", carrot[:12], "--object", "potato").exit_code == 0
+    relabelled = json.loads(_cli(home, "dataset", "create", "sim").stdout)
+    assert relabelled["ref"] == "sim@v3" and relabelled["objects"] == {"cake": 1, "potato": 1}

@@ -160,7 +160,7 @@ def read_only_view(src: Path, mnt: Path):
 
 
 def test_read_commands_work_on_a_read_only_store_and_doctor_says_so(home, tmp_path):
-    cli(home, "dataset", "create", "all")
+    cli(home, "dataset", "create", "all", "--force")  # a second version of the same trials
     with read_only_view(home, tmp_path / "ro") as ro:
         assert len(cli(ro, "trials", "list")["trials"]) == 2
         assert cli(ro, "dataset", "show", "all@v1")["n_trials"] == 2

@@ -333,8 +333,8 @@ def test_every_real_run_views_as_a_verified_recording(tmp_path):
     res = runner.invoke(_app(), ["--home", str(home), "--json", "ingest", str(REAL), "--descriptions",
                                  str(REAL / "descriptions.csv")])
     assert res.exit_code == 0, res.output
-    files = json.loads(res.stdout)["files"]
-    assert len(files) == 34
+    files = [f for f in json.loads(res.stdout)["files"] if f["status"] != "ignored"]
+    assert len(files) == 34  # and README.md and descriptions.csv listed as ignored
     labels = set()
     for f in files:
         out = tmp_path / f"{f['trial_id'][:12]}.rrd"

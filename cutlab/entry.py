@@ -1,0 +1,36 @@
+"""The ``cutlab`` console script: SIGTERM and Ctrl-C end it with one line from the first moment.
+
+The CLI itself (:mod:`cutlab.cli`) turns both into a message once a command runs; this module
+covers the ~0.3 s before, while the CLI's imports load and typer builds its commands, where
+Python's default would print a ``KeyboardInterrupt`` traceback (issue 32). It imports nothing but
+the standard library and :mod:`cutlab.errors` first. (A signal during the interpreter's own
+start-up, before any of cutlab runs, is Python's to report.)
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+from cutlab.errors import interrupt_exit_code, interrupted_message, raise_interrupted
+
+
+def _unraisable(info: sys.UnraisableHookArgs) -> None:
+    """Python's report of an exception it cannot raise (in a finaliser), except a MemoryError: the
+    command is then out of memory, which it reports itself in one line; a library's clean-up
+    failing on the way would otherwise print a traceback before it."""
+    if not isinstance(info.exc_value, MemoryError):
+        sys.__unraisablehook__(info)
+
+
+def main() -> None:
+    """Install the SIGTERM handler, load the CLI, run it."""
+    signal.signal(signal.SIGTERM, raise_interrupted)
+    sys.unraisablehook = _unraisable
+    try:
+        from cutlab.cli import main as cli_main
+
+        cli_main()
+    except KeyboardInterrupt as exc:  # a command's own interrupt is answered inside the CLI
+        sys.stderr.write(interrupted_message(exc, None) + "\n")
+        sys.exit(interrupt_exit_code(exc))
