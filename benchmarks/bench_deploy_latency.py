@@ -7,13 +7,14 @@ written once) is driven through :class:`cutlab.mpc.deploy.Deployment` at the log
 (``drive(pace=1.0)``: commands at 100 Hz, a plan every M = 10 commands, so 10 Hz) at K = 1000
 candidates and H_b = 10 blocks, the paper's network (seeded random weights unless ``--model``:
 latency does not depend on the weights), while a ``cutlab collect`` runs on the other core (a
-subprocess collecting trials into a temporary home; ``--no-busy`` leaves the machine quiet). Two
+subprocess collecting trials into a temporary home; ``--no-busy`` leaves the machine quiet). Four
 settings, each in a fresh process-wide thread state: the default (one torch thread, warm-up) and
 torch's default threads without warm-up (``threads=0, warm_up=False``), for the record; and one
 thread driven as fast as it computes (``pace=0``: the plans back to back, caches hot, as
-``bench_mpc.py`` times them). Prints p50, p99 and max plan latency per setting and the ratio of the
-p99s. Goal: p99 <= 15 ms with one
-thread and the other core busy, on the 2-core reference machine.
+``bench_mpc.py`` times them); and one thread at real-time pace busy-waiting between samples
+(``spin=True``: the core never idles). Prints p50, p99 and max plan latency per setting and the
+ratios of the p99s. Goal: p99 <= 15 ms with one thread and the other core busy, on the 2-core
+reference machine.
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ def _busy(folder: Path) -> subprocess.Popen:
     return proc
 
 
-def _measure(model: str | None, stream: Path, threads: int, warm_up: bool, pace: float) -> dict[str, float]:
+def _measure(model: str | None, stream: Path, threads: int, warm_up: bool, pace: float,
+             spin: bool) -> dict[str, float]:
     """One setting in a child process (torch's thread pool is set once per process)."""
     code = f"""
 import json, numpy as np
@@ -70,7 +72,7 @@ log = read_log({str(stream)!r})
 cfg = MpcConfig(samples=1000, horizon_blocks=10, seed=0)
 ctx = estimated_context(log, 1.0 / meta.rate_hz, cfg.contact_force)
 mpc = Deployment(MpcController(net, meta, cfg), ctx, threads={threads}, warm_up={warm_up})
-drive(mpc, log, pace={pace})
+drive(mpc, log, pace={pace}, spin={spin})
 lat = np.array([s.latency_s for s in mpc.steps]) * 1e3
 print(json.dumps({{"plans": len(lat), "p50": float(np.percentile(lat, 50)),
                   "p99": float(np.percentile(lat, 99)), "max": float(lat.max()), "first": float(lat[0]),
@@ -97,10 +99,12 @@ def main() -> None:
         if not args.no_busy:
             busy = _busy(tmp)
         rows = {}
-        for label, threads, warm, pace in (("1 thread, warm-up (default)", 1, True, 1.0),
-                                           ("torch default threads, no warm-up", 0, False, 1.0),
-                                           ("1 thread, back to back (pace 0)", 1, True, 0.0)):
-            rows[label] = _measure(args.model, stream, threads, warm, pace)
+        for label, threads, warm, pace, spin in (
+                ("1 thread, warm-up (default)", 1, True, 1.0, False),
+                ("1 thread, spin-wait (spin=True)", 1, True, 1.0, True),
+                ("torch default threads, no warm-up", 0, False, 1.0, False),
+                ("1 thread, back to back (pace 0)", 1, True, 0.0, False)):
+            rows[label] = _measure(args.model, stream, threads, warm, pace, spin)
         alive = busy is None or busy.poll() is None
         print(f"K = 1000, H_b = 10, plans at 10 Hz over a {args.seconds:g} s stream; other core "
               f"{'quiet' if args.no_busy else 'busy with cutlab collect' if alive else 'busy job DIED'}; "
@@ -111,8 +115,12 @@ def main() -> None:
             print(f"{label:<36}{r['threads']:>8}{r['plans']:>7}{r['p50']:>9.2f}{r['p99']:>9.2f}"
                   f"{r['max']:>9.2f}{r['first']:>10.2f}")
         one, default = rows["1 thread, warm-up (default)"], rows["torch default threads, no warm-up"]
-        print(f"p99 default threads / one thread: {default['p99'] / one['p99']:.1f}x; goal p99 <= "
-              f"{TARGET_P99_MS:g} ms with one thread: {'met' if one['p99'] <= TARGET_P99_MS else 'NOT met'}")
+        spun = rows["1 thread, spin-wait (spin=True)"]
+        print(f"p99 default threads / one thread: {default['p99'] / one['p99']:.1f}x; spin-wait / sleep: "
+              f"{spun['p99'] / one['p99']:.2f}x")
+        for label, r in (("one thread", one), ("one thread, spin-wait", spun)):
+            verdict = "met" if r["p99"] <= TARGET_P99_MS else "NOT met"
+            print(f"goal p99 <= {TARGET_P99_MS:g} ms, {label}: {verdict}")
     finally:
         if busy is not None:
             busy.terminate()

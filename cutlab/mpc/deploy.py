@@ -41,7 +41,14 @@ import numpy as np
 
 from cutlab.errors import InputError
 from cutlab.mpc.controller import MpcConfig, MpcController, MpcStep
-from cutlab.mpc.realtime import DEFAULT_THREADS, MIN_PLANS, latency_ms, pin_torch_threads, warn_if_over_budget
+from cutlab.mpc.realtime import (
+    DEFAULT_THREADS,
+    MIN_PLANS,
+    latency_ms,
+    pin_torch_threads,
+    wait_until,
+    warn_if_over_budget,
+)
 from cutlab.paths import Home
 from cutlab.progress import Progress, tell
 from cutlab.rig.controllers import FixedTrajectoryConfig
@@ -186,13 +193,16 @@ def _samples(log: TrialLog) -> Iterator[tuple[int, str, np.ndarray]]:
 
 
 def drive(deployment: Deployment, log: TrialLog, pace: float = 0.0,
-          progress: Progress | None = None) -> list[Command]:
+          progress: Progress | None = None, spin: bool = False) -> list[Command]:
     """Replay ``log``'s pose and wrench samples through ``deployment`` and ask for a command every
     control period from the first moment both have a sample; returns the commands.
 
     Args:
         pace: 1.0 plays the log in real time (the loop sleeps until each sample's time comes),
             2.0 twice as fast; 0 as fast as the commands compute.
+        spin: with ``pace > 0``, busy-wait for each sample's time instead of sleeping: the core
+            stays out of idle and the plans come back about a quarter sooner
+            (:func:`cutlab.mpc.realtime.wait_until`), at the cost of that core in full.
         progress: ``progress("planning", seconds of the log done, seconds in all)``, about once a
             second of the log.
     """
@@ -216,9 +226,7 @@ def drive(deployment: Deployment, log: TrialLog, pace: float = 0.0,
                 deployment.wrench(t, v[:3], v[3:6])
             i += 1
         if pace > 0:  # wait until the log's clock reaches this tick
-            ahead = (tick - log0) * 1e-9 / pace - (time.perf_counter() - wall0)
-            if ahead > 0:
-                time.sleep(ahead)
+            wait_until(wall0 + (tick - log0) * 1e-9 / pace, spin)
         commands.append(deployment.command(tick))
         if len(commands) % round(deployment.rate_hz) == 0:  # about once a second of the log
             tell(progress, "planning", round((tick - t_start) * 1e-9), round((t_end - t_start) * 1e-9))

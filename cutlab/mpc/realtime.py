@@ -12,6 +12,7 @@ and picks kernels), and says so when the plans' p99 latency exceeds their period
 
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -36,6 +37,25 @@ def pin_torch_threads(threads: int) -> int:
     if threads:
         torch.set_num_threads(threads)
     return torch.get_num_threads()
+
+
+def wait_until(deadline_s: float, spin: bool = False) -> None:
+    """Return at ``deadline_s`` (``time.perf_counter`` seconds), at once if it has passed.
+
+    ``spin=False`` sleeps; ``spin=True`` busy-waits, keeping the core out of idle between plans. On
+    the 2-core reference machine with the other core busy, a plan at K = 1000, H_b = 10 driven at
+    10 Hz took p50 11.3 ms, p99 13.7-14.0 ms after sleeps and p50 7.7-8.2 ms, p99 10.1-11.0 ms after
+    a spin (back to back, 6.3-6.8 / 7.5-7.9 ms): a core woken from idle plans slower (its caches and
+    clock cold, on a VM its vCPU descheduled). A spin costs that core in full; sleeping until 2 ms
+    before the deadline and spinning the rest kept p99 at 13.2-13.4 ms, so it is all or nothing.
+    """
+    if not spin:
+        ahead = deadline_s - time.perf_counter()
+        if ahead > 0:
+            time.sleep(ahead)
+        return
+    while time.perf_counter() < deadline_s:
+        pass
 
 
 def latency_ms(latencies_s: list[float]) -> tuple[float | None, float | None]:

@@ -59,13 +59,14 @@ def test_commands_from_a_recorded_stream_equal_the_rigs_own(rig_trial):
     assert first_mpc == rig_ctrl.takeover_index + rig_ctrl.m - 1
 
 
-def test_a_stream_at_real_time_pace_keeps_the_logs_clock(rig_trial):
+@pytest.mark.parametrize("spin", [False, True], ids=["sleep", "spin"])
+def test_a_stream_at_real_time_pace_keeps_the_logs_clock(rig_trial, spin):
     log, rig_ctrl = rig_trial
     short = type(log)(series={r: type(s)(s.t_ns[:150], s.values[:150]) for r, s in log.series.items()
                               if r in ("ee_pose", "wrench")}, metadata=log.metadata)
     mpc = Deployment(MpcController(tiny_net(), tiny_meta(), CFG), rig_ctrl.seen_context)
     t0 = time.perf_counter()
-    commands = drive(mpc, short, pace=1.0)
+    commands = drive(mpc, short, pace=1.0, spin=spin)
     wall = time.perf_counter() - t0
     span = (short.series["wrench"].t_ns[-1] - short.series["wrench"].t_ns[0]) * 1e-9
     assert len(commands) == 150 and wall >= 0.95 * span  # never ahead of the log's clock
