@@ -23,6 +23,8 @@ def _toml_value(v: Any) -> str:
         return repr(float(v)) if isinstance(v, float) else str(v)
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table of bare keys (a layer's origins)
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
     return json.dumps(str(v))
 
 

@@ -64,7 +64,7 @@ def show_object(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Ob
     """Show one class: shape, variation, every layer's parameters with units, where each value
     came from, what the rig-wide factors make of it and the calibration's spread."""
     from cutlab.rig.config import RigConfig
-    from cutlab.rig.objects import MATERIAL_FIELDS, get_object
+    from cutlab.rig.objects import MATERIAL_FIELDS, ORIGINS, get_object
 
     try:
         obj = get_object(name, objects_file or [])
@@ -82,7 +82,8 @@ def show_object(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Ob
              f"{1e3 * obj.variation.position_std:.1f} mm, material {obj.variation.material_rel_std:.0%}",
              "rig-wide factors (RigConfig): "
              + ", ".join(f"{k} = {v:.4g}" for k, v in data["rig_factors"].items()),
-             "columns: value in the file, on the rig (x rig-wide factor), origin, calibration 5-95 % range"]
+             "columns: value in the file, on the rig (x rig-wide factor), origin, calibration 5-95 % range",
+             "origins: " + "; ".join(f"{k} = {v}" for k, v in ORIGINS.items())]
     if obj.calibration is not None:
         lines.append(f"calibration: {len(obj.calibration.samples)} ensemble members "
                      f"({obj.calibration.source}); trials draw instances from them with "
@@ -91,20 +92,21 @@ def show_object(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Ob
     for i, layer in enumerate(obj.layers):
         lines.append(f"layer {layer.name} (rho {layer.rho_inner:.2f}-{upper:.2f})"
                      + (": hollow" if layer.hollow else ""))
-        origin = "calibrated" if "calibrated" in layer.source else "literature"
         effective = {}
         if not layer.hollow:
             for key, (unit, _lo, _hi) in MATERIAL_FIELDS.items():
                 value = getattr(layer, key)
                 factor = getattr(rig, RIG_FACTOR_OF[key]) if key in RIG_FACTOR_OF else 1.0
                 effective[key] = value * factor
-                fitted = key in ("toughness", "face_pressure", "static_friction", "kinetic_friction",
-                                 "viscosity", "dwell_stiction")
+                origin = obj.origin_of(layer.name, key)
                 span = _ensemble_range(obj, layer.name, key)
                 spread = f"  [{value * factor * span[0]:.4g}-{value * factor * span[1]:.4g}]" if span else ""
                 lines.append(f"  {key:<22}{value:>12.6g} {unit:<7}{value * factor:>12.6g}  "
-                             f"{origin if fitted else 'literature':<11}{spread}")
+                             f"{origin:<11}{spread}")
         data["layers"][i]["on_rig"] = effective
+        if not layer.hollow:
+            # "origin" is what the file states; "provenance" adds what a calibration fitted
+            data["layers"][i]["provenance"] = {key: obj.origin_of(layer.name, key) for key in MATERIAL_FIELDS}
         if layer.source:
             lines.append(f"  source: {layer.source}")
         upper = layer.rho_inner

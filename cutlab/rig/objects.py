@@ -32,10 +32,16 @@ Schema of an objects file (one object per file, or several under ``[[object]]`` 
     dwell_stiction = 0.0             # 1, extra static coefficient gained when the blade dwells
     dwell_time = 1.0                 # s, time constant of that gain
     source = "..."                   # where the values come from
+    origin = { toughness = "analogue", face_pressure = "derived", ... }   # optional: per value,
+                                     # one of ORIGINS (what kind of source the value has)
     [calibration]                    # optional: what a fit to real runs left uncertain
     source = "..."                   # the fit (dataset, seed, method)
     parameters = ["toughness.skin", "face_pressure", ...]   # names of material_parameters()
     samples = [[0.1, -0.2, ...], ...]  # ensemble members: log-multipliers of the values above
+
+``origin`` says, per material value, what kind of source ``source`` gives it (:data:`ORIGINS`);
+every built-in class states all of them, and ``cutlab objects show`` prints them (a value a
+calibration fitted is shown as calibrated, with its prior's origin).
 
 An instance draws its material either by jittering every value log-normally by
 ``material_rel_std`` (``draw="jitter"``, the default) or, for a calibrated class, by taking one
@@ -70,6 +76,16 @@ MATERIAL_FIELDS: dict[str, tuple[str, float, float]] = {
     "viscosity": ("Pa s/m", 0.0, 1.0e6),
     "dwell_stiction": ("1", 0.0, 3.0),
     "dwell_time": ("s", 1.0e-3, 1.0e3),
+}
+
+
+#: What kind of source a material value has, strongest first (``origin`` in a layer table).
+ORIGINS: dict[str, str] = {
+    "measured": "measured on this food in a cited reference",
+    "analogue": "a cited measurement of another food or tissue, or a range over foods",
+    "derived": "computed from other values or the real robot data by a stated formula",
+    "estimate": "no source: a judgement",
+    "task-design": "chosen to reproduce a behaviour the paper reports",
 }
 
 
@@ -159,6 +175,18 @@ class ObjectClass:
     description: str = ""
     source_file: str = ""
     calibration: Calibration | None = None
+    #: Per layer name, per material field: its :data:`ORIGINS` tag, as the file states them.
+    origins: dict[str, dict[str, str]] = field(default_factory=dict, hash=False)  # a class stays hashable
+
+    def origin_of(self, layer: str, key: str) -> str:
+        """Where ``layer``'s value ``key`` comes from: ``"calibrated"`` when the class's
+        calibration fitted it (``"calibrated (prior: TAG)"`` where the file states the prior's
+        origin), else the file's :data:`ORIGINS` tag, ``"unstated"`` where it gives none."""
+        stated = self.origins.get(layer, {}).get(key)
+        params = self.calibration.parameters if self.calibration is not None else ()
+        if f"{key}.{layer}" in params or key in params:
+            return f"calibrated (prior: {stated})" if stated else "calibrated"
+        return stated or "unstated"
 
     def material_parameters(self) -> tuple[str, ...]:
         """Names of the fitted material quantities: the toughness of each material layer, then
@@ -177,16 +205,25 @@ class ObjectClass:
             upper = layer.rho_inner
         return idx
 
-    def to_dict(self) -> dict[str, Any]:
-        """A TOML/JSON-shaped dict that :func:`parse_object` reads back to an equal object."""
+    def to_dict(self, origins: bool = True) -> dict[str, Any]:
+        """A TOML/JSON-shaped dict that :func:`parse_object` reads back to an equal object.
+
+        ``origins=False`` leaves the values' origins out: an instance's metadata in a trial log
+        describes the material the trial ran with, not the class file's provenance (and the logs
+        made before origins existed keep their bytes)."""
+        def layer_dict(layer: Layer) -> dict[str, Any]:
+            d = {f.name: getattr(layer, f.name) for f in fields(Layer)}
+            if origins and self.origins.get(layer.name):
+                d["origin"] = dict(self.origins[layer.name])
+            return d
+
         return {
             "name": self.name,
             "description": self.description,
             "shape": {"kind": self.shape.kind, "width": self.shape.width,
                       "height": self.shape.height},
             "variation": {f.name: getattr(self.variation, f.name) for f in fields(Variation)},
-            "layers": [{f.name: getattr(layer, f.name) for f in fields(Layer)}
-                       for layer in self.layers],
+            "layers": [layer_dict(layer) for layer in self.layers],
             **({} if self.calibration is None else {"calibration": {
                 "source": self.calibration.source, "parameters": list(self.calibration.parameters),
                 "samples": [list(m) for m in self.calibration.samples]}}),
@@ -257,7 +294,7 @@ class ObjectInstance:
             "seed": self.seed,
             "y_offset_m": self.y_offset,
             "factors": self.factors,
-            "instance": self.object_class.to_dict(),
+            "instance": self.object_class.to_dict(origins=False),
         }
 
 
@@ -388,7 +425,8 @@ def parse_object(data: dict[str, Any], origin: str) -> ObjectClass:
         raise _fail(origin, "layers", "expected a non-empty array of tables ([[layers]])")
     layers: list[Layer] = []
     upper = 1.0
-    layer_keys = [f.name for f in fields(Layer)]
+    layer_keys = [f.name for f in fields(Layer)] + ["origin"]
+    origins: dict[str, dict[str, str]] = {}
     for i, raw in enumerate(raw_layers):
         where = f"layers[{i}]"
         raw = _table(origin, where, raw)
@@ -420,6 +458,10 @@ def parse_object(data: dict[str, Any], origin: str) -> ObjectClass:
             if values["kinetic_friction"] > values["static_friction"]:
                 raise _fail(origin, f"{where}.kinetic_friction",
                             "must not exceed static_friction (static is above kinetic)")
+        if "origin" in raw:
+            if hollow:
+                raise _fail(origin, f"{where}.origin", "a hollow layer has no values to give origins of")
+            origins[lname] = _parse_origins(origin, f"{where}.origin", raw["origin"])
         layers.append(Layer(name=lname, rho_inner=rho_inner, hollow=hollow, source=source, **values))
         upper = rho_inner
     if layers[-1].rho_inner != 0.0:
@@ -428,10 +470,19 @@ def parse_object(data: dict[str, Any], origin: str) -> ObjectClass:
     if layers[0].hollow:
         raise _fail(origin, "layers[0].hollow", "the outermost layer cannot be hollow")
     cls = ObjectClass(name=name, shape=Shape(kind, width, height), layers=tuple(layers),
-                      variation=variation, description=description, source_file=origin)
+                      variation=variation, description=description, source_file=origin, origins=origins)
     if "calibration" in data:
         cls = replace(cls, calibration=_parse_calibration(origin, data["calibration"], cls))
     return cls
+
+
+def _parse_origins(origin: str, where: str, raw: Any) -> dict[str, str]:
+    table = _table(origin, where, raw)
+    _check_keys(origin, f"{where}.", table, MATERIAL_FIELDS)
+    for key, tag in table.items():
+        if tag not in ORIGINS:
+            raise _fail(origin, f"{where}.{key}", f"expected one of {', '.join(ORIGINS)}, got {tag!r}")
+    return {key: table[key] for key in MATERIAL_FIELDS if key in table}
 
 
 #: A member's log-multiplier stays within a factor of 20 of the class's value.
