@@ -66,6 +66,50 @@ def test_carrot_stalls_at_its_core():
     assert carrot["cut_depth_mm"] < 0.8 * carrot["object_height_mm"]
 
 
+def _pushes_on_carrot(core_factor: float) -> list[dict]:
+    """Issue 28 item 5's pushes on carrot, seeds 0-2: at the MPC's force bound (8 N down, +-8 N
+    sawing) and at the arm's force limit (20 N, +-20 N), the core's toughness x ``core_factor``;
+    a stall window ends a stalled trial after 5 s without progress."""
+    import dataclasses
+
+    from cutlab.rig.push import PushConfig, PushController
+
+    carrot = OBJECTS["carrot"]
+    layers = tuple(dataclasses.replace(layer, toughness=layer.toughness * core_factor)
+                   if layer.name == "core" else layer for layer in carrot.layers)
+    obj = dataclasses.replace(carrot, layers=layers)
+    rig = RigConfig(stall_window=5.0)
+    assert rig.robot.force_limit == 20.0
+    return [run_trial(obj, PushController(PushConfig(force_bound=f, saw_amplitude=f)), seed, rig)
+            .outcome.to_dict() for f in (8.0, rig.robot.force_limit) for seed in (0, 1, 2)]
+
+
+def _inside_the_core(out: dict) -> bool:
+    """A stall inside the core: the core (rho < 0.45 of a circle) spans 27.5-72.5 % of the depth at
+    the centre; the lower edge gets 10 % for the instance's size jitter."""
+    depth = out["cut_depth_mm"] / out["object_height_mm"]
+    return not out["completed"] and 0.9 * 0.275 < depth < 0.725
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 28 item 5, measured (docs/materials.md, 'The carrot core'): both pushes cut the built-in "
+    "carrot through on every seed (core 535 J/m^2 on the rig). A push at 8 N stalls in the core on "
+    "all three seeds from 17.1 kJ/m^2 on the rig (x32), one at the arm's 20 N stops there from "
+    "4.3 kJ/m^2 (x8): 7-43x the 400-600 J/m^2 of carrot tissue in the literature and the class file, "
+    "before the rig's toughness_scale (1/18) takes a file value further down"))
+def test_pushes_at_the_mpc_bound_and_the_arm_limit_stall_at_the_carrot_core():
+    assert all(_inside_the_core(out) for out in _pushes_on_carrot(1.0))
+
+
+def test_a_core_tough_enough_stops_both_pushes_inside_it_after_the_flesh():
+    """The layered model puts the stall where the tough layer is: at x64 (34 kJ/m^2 on the rig) both
+    pushes cut the skin and flesh and stop inside the core, none at its top or through it."""
+    outs = _pushes_on_carrot(64.0)
+    assert all(_inside_the_core(out) for out in outs), [
+        (o["outcome"], round(o["cut_depth_mm"] / o["object_height_mm"], 3)) for o in outs]
+    assert all(o["cut_depth_mm"] / o["object_height_mm"] > 0.3 for o in outs)  # past the flesh
+
+
 @pytest.mark.parametrize("name", ["cake", "cucumber"])
 def test_default_controller_cuts_cake_and_cucumber_through(name):
     out = _run(name, seed=3).outcome.to_dict()
