@@ -480,7 +480,7 @@ def _parse_origins(origin: str, where: str, raw: Any) -> dict[str, str]:
     table = _table(origin, where, raw)
     _check_keys(origin, f"{where}.", table, MATERIAL_FIELDS)
     for key, tag in table.items():
-        if tag not in ORIGINS:
+        if not isinstance(tag, str) or tag not in ORIGINS:
             raise _fail(origin, f"{where}.{key}", f"expected one of {', '.join(ORIGINS)}, got {tag!r}")
     return {key: table[key] for key in MATERIAL_FIELDS if key in table}
 

@@ -85,6 +85,8 @@ def _drop_last_fields(text: str) -> str:
     (("name = \"flesh\"", "name = \"flesh\"\norigin = { sharpness = \"measured\" }"),
      "layers[1].origin.sharpness"),
     (("name = \"flesh\"", "name = \"flesh\"\norigin = \"measured\""), "layers[1].origin"),
+    (("name = \"flesh\"", "name = \"flesh\"\norigin = { viscosity = [\"measured\"] }"),
+     "layers[1].origin.viscosity"),
 ])
 def test_malformed_file_names_the_file_and_the_field(tmp_path, edit, field):
     text = edit(GOOD) if callable(edit) else GOOD.replace(edit[0], edit[1], 1)
