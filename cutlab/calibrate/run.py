@@ -32,7 +32,7 @@ from cutlab.calibrate.fit import (
 from cutlab.calibrate.rig_replay import METRICS, STARTS, RealRun, real_run
 from cutlab.calibrate.spread import bootstrap
 from cutlab.calibrate.toml import object_toml, rig_toml
-from cutlab.config import LATER, ConfigError
+from cutlab.config import LATER, ConfigError, digest
 from cutlab.errors import InputError
 from cutlab.gains import GainSource, gain_conflict
 from cutlab.parallel import Backend
@@ -67,7 +67,7 @@ class CalibrateConfig:
     budget: int = 60
     check_only: bool = False
     out: Path | None = None  # folder of the fitted TOMLs; default the report folder
-    report_dir: Path | None = None  # default <home>/reports/calibrate-<objects>-<name>-v<k>-s<seed>
+    report_dir: Path | None = None  # default <home>/reports/calibrate-<objects>-<name>-v<k>-s<seed>-<hash>
     backend: Backend = field(default_factory=Backend)  # where the fit's replays run
     objects_files: tuple[str, ...] = ()
     runs: tuple[str, ...] = ()
@@ -165,6 +165,19 @@ def _check(cfg: CalibrateConfig) -> None:
         raise InputError("calibrate: leave-one-class-out transfer needs at least two classes")
 
 
+def settings_hash(cfg: CalibrateConfig, ref: str, priors: dict[str, ObjectClass]) -> str:
+    """8 hex digits of what decides a calibration's result: its settings (the dataset version
+    resolved; where it writes and runs left out) and its priors' values (not their files' paths).
+    The default report folder carries it, so that a calibration with other settings (a check-only
+    after a fit, other priors, another bound) gets a folder of its own instead of replacing the
+    last one's report and fitted files; the same settings again land in the same folder."""
+    settings = dataclasses.replace(cfg, dataset=ref, out=None, report_dir=None, backend=Backend(),
+                                   objects_files=())
+    values = {name: {k: v for k, v in prior.to_dict(origins=False).items() if k != "source_file"}
+              for name, prior in priors.items()}
+    return digest({"settings": settings, "priors": values})[:8]
+
+
 def calibrate(store: TrialStore, cfg: CalibrateConfig,
               progress: Callable[[int, int, float], None] | None = None) -> CalibrationDoc:
     """Replay, fit (unless check-only), compare on fit and held-out runs, write TOML and report."""
@@ -191,7 +204,8 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
             splits[name] = split_runs(ids, cfg.fit_fraction, cfg.seed)
     gains = [_gain(r, name) for name in cfg.objects for r in runs[name].values()]
     report_dir = cfg.report_dir or store.home.reports / (
-        f"calibrate-{'-'.join(cfg.objects)}-{ref.replace('@', '-')}-s{cfg.seed}")
+        f"calibrate-{'-'.join(cfg.objects)}-{ref.replace('@', '-')}-s{cfg.seed}"
+        f"-{settings_hash(cfg, ref, priors)}")
     report_dir.mkdir(parents=True, exist_ok=True)
     out_dir = cfg.out or report_dir
 

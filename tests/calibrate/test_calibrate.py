@@ -134,6 +134,24 @@ def test_check_only_json_shape(real_home):
         assert g["k_a_identified"] == pytest.approx(g["k_a_described"], rel=0.02)
 
 
+def test_other_settings_get_their_own_report_folder_and_the_same_settings_the_same(real_home):
+    """A calibration's default report folder carries a hash of its settings and priors: a second
+    calibration with other settings (here the replays' start) no longer replaces the first one's
+    report, and the same settings again land in the same folder."""
+    def check(*extra):
+        res = runner.invoke(app, ["--json", "--home", str(real_home), "calibrate", "--dataset", "yumi@v1",
+                                  "--object", "potato", "--check-only", *extra])
+        assert res.exit_code == 0, res.output
+        return Path(json.loads(res.stdout)["report"]).parent
+
+    contact, preload = check(), check("--start", "preload")
+    assert contact != preload and contact.name.startswith("calibrate-potato-yumi-v1-s0-")
+    assert json.loads((contact / "calibration.json").read_text())["mode"] == "check-only"
+    assert (contact / "report.md").is_file() and (preload / "report.md").is_file()
+    before = (contact / "calibration.json").read_bytes()
+    assert check() == contact and (contact / "calibration.json").read_bytes() == before
+
+
 def test_calibrate_errors_exit_2(real_home):
     for args, msg in ((["--dataset", "nope@v1", "--object", "potato"], "does not exist"),
                       (["--dataset", "yumi@v1", "--object", "cake"], "no real runs"),
