@@ -152,6 +152,15 @@ def test_a_calibrated_value_says_so_and_keeps_its_priors_origin():
     assert cake.origin_of("crumb", "toughness") == cake.origins["crumb"]["toughness"]
 
 
+def test_a_hollow_layer_with_origins_is_refused(tmp_path):
+    f = tmp_path / "hollow.toml"
+    cavity = ('name = "cavity"\nrho_inner = 0.5\nhollow = true\norigin = { toughness = "estimate" }\n'
+              '[[layers]]\nname = "flesh"\nrho_inner = 0.0')
+    f.write_text(GOOD.replace('name = "flesh"\nrho_inner = 0.0', cavity))
+    with pytest.raises(InputError, match=r"'layers\[1\]\.origin'.*hollow"):
+        load_objects_file(f)
+
+
 def test_a_file_without_origins_reads_as_unstated(tmp_path):
     f = tmp_path / "apple.toml"
     f.write_text(GOOD)
