@@ -12,7 +12,12 @@ from __future__ import annotations
 import signal
 import sys
 
-from cutlab.errors import interrupt_exit_code, interrupted_message, raise_interrupted
+from cutlab.errors import (
+    ignore_further_interrupts,
+    interrupt_exit_code,
+    interrupted_message,
+    raise_interrupted,
+)
 
 
 def _unraisable(info: sys.UnraisableHookArgs) -> None:
@@ -32,5 +37,6 @@ def main() -> None:
 
         cli_main()
     except KeyboardInterrupt as exc:  # a command's own interrupt is answered inside the CLI
+        ignore_further_interrupts()
         sys.stderr.write(interrupted_message(exc, None) + "\n")
         sys.exit(interrupt_exit_code(exc))

@@ -63,6 +63,21 @@ def raise_interrupted(signum: int, frame: object) -> None:
     raise Interrupted(signum)
 
 
+def ignore_further_interrupts() -> None:
+    """Once an interrupt has been answered, the process is on its way out: a second SIGINT or
+    SIGTERM (a second Ctrl-C, or a library that passes the signal on and raises its own as well,
+    as pyarrow's cancellation does) would otherwise end it mid-exit by the signal itself, with no
+    exit code 130/143 (seen in tests/test_interrupts.py). Setting the handlers to ignore also
+    drops one already pending: Python skips a pending signal whose handler is SIG_IGN."""
+    import signal
+
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    except ValueError:  # not the main thread: the main thread owns the exit
+        pass
+
+
 def interrupt_exit_code(exc: KeyboardInterrupt) -> int:
     """The shell's code for a process ended by the signal: 128 + its number (130 SIGINT, 143 SIGTERM)."""
     import signal

@@ -306,3 +306,28 @@ def test_an_interrupted_calibrate_stops_its_workers_and_reruns_to_the_same_fit(t
         fits[name] = (tmp_path / name / "potato.toml").read_bytes()
         assert not _scratch(tmp_path / name)
     assert fits["stopped"] == fits["clean"]
+
+
+@pytest.mark.parametrize("answered", [True, False], ids=["ignored-after", "default"])
+def test_a_second_interrupt_while_exiting_does_not_replace_the_exit_code(answered):
+    """A second SIGINT in flight when the first is answered (a second Ctrl-C; pyarrow passes a
+    SIGINT on to Python and raises its own KeyboardInterrupt too) ended a preprocess by the signal
+    itself (exit -2) after its one line. Once answered, further interrupts are ignored: the
+    command's exit code stands. Without that, the same script dies by SIGINT."""
+    script = f"""
+import os, signal, sys
+from cutlab.errors import ignore_further_interrupts
+signal.signal(signal.SIGINT, signal.default_int_handler)
+signal.pthread_sigmask(signal.SIG_BLOCK, {{signal.SIGINT}})
+os.kill(os.getpid(), signal.SIGINT)  # the second interrupt, pending
+try:
+    raise KeyboardInterrupt  # the first, as a command raises it
+except KeyboardInterrupt:
+    if {answered}:
+        ignore_further_interrupts()
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {{signal.SIGINT}})
+sys.exit(130)
+"""
+    p = _popen([sys.executable, "-c", script])
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == (130 if answered else -signal.SIGINT), err

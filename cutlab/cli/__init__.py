@@ -36,6 +36,7 @@ from cutlab.cli import (
 )
 from cutlab.cli._state import CliState
 from cutlab.errors import (
+    ignore_further_interrupts,
     interrupt_exit_code,
     interrupted_message,
     os_failure,
@@ -61,6 +62,7 @@ class _CutlabGroup(TyperGroup):
         except sqlite3.OperationalError as exc:  # "database or disk is full", "disk I/O error"
             message = f"error: the trial catalog: {exc}"
         except KeyboardInterrupt as exc:
+            ignore_further_interrupts()
             message, code = interrupted_message(exc, ctx.invoked_subcommand), interrupt_exit_code(exc)
         except (typer.Exit, typer.Abort):
             raise  # a command's chosen exit code
