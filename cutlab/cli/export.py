@@ -14,12 +14,14 @@ from cutlab.errors import CutlabError
 from cutlab.paths import Home
 
 app = typer.Typer(no_args_is_help=True)
+#: The version both exports read.
+DatasetArgument = Annotated[str, typer.Argument(help="Dataset version NAME@vK (NAME: the latest).")]
 
 
 @app.command("lerobot")
 def export_lerobot_command(
     ctx: typer.Context,
-    dataset: Annotated[str, typer.Argument(help="Dataset version NAME@vK (NAME: the latest).")],
+    dataset: DatasetArgument,
     out: Annotated[Path, typer.Argument(help="The LeRobot dataset folder to write (new, or empty).",
                                         file_okay=False)],
     fps: Annotated[int, typer.Option("--fps", help="Frames per second: every trial resampled onto this "
@@ -48,7 +50,7 @@ def export_lerobot_command(
 @app.command("rosbag2")
 def export_rosbag2_command(
     ctx: typer.Context,
-    dataset: Annotated[str, typer.Argument(help="Dataset version NAME@vK (NAME: the latest).")],
+    dataset: DatasetArgument,
     out: Annotated[Path, typer.Argument(help="The folder of bags to write (new, or empty).",
                                         file_okay=False)],
     storage: Annotated[str, typer.Option("--storage", help="The bags' storage: mcap or sqlite3.")] = "mcap",
