@@ -4,7 +4,8 @@ The CLI itself (:mod:`cutlab.cli`) turns both into a message once a command runs
 covers the ~0.3 s before, while the CLI's imports load and typer builds its commands, where
 Python's default would print a ``KeyboardInterrupt`` traceback (issue 32). It imports nothing but
 the standard library and :mod:`cutlab.errors` first. (A signal during the interpreter's own
-start-up, before any of cutlab runs, is Python's to report.)
+start-up, before any of cutlab runs, is Python's to report.) Once the command has ended, further
+signals are ignored: its exit code stands (:func:`cutlab.errors.ignore_further_interrupts`).
 """
 
 from __future__ import annotations
@@ -40,3 +41,8 @@ def main() -> None:
         ignore_further_interrupts()
         sys.stderr.write(interrupted_message(exc, None) + "\n")
         sys.exit(interrupt_exit_code(exc))
+    finally:
+        # The command has ended, and what it finished is stored: a Ctrl-C while the interpreter
+        # shuts down (~0.1-0.3 s with torch loaded) must not turn its exit code into death by
+        # SIGINT. Here, not in the CLI group: in-process callers (tests, notebooks) keep Ctrl-C.
+        ignore_further_interrupts()

@@ -64,18 +64,44 @@ def raise_interrupted(signum: int, frame: object) -> None:
 
 
 def ignore_further_interrupts() -> None:
-    """Once an interrupt has been answered, the process is on its way out: a second SIGINT or
-    SIGTERM (a second Ctrl-C, or a library that passes the signal on and raises its own as well,
-    as pyarrow's cancellation does) would otherwise end it mid-exit by the signal itself, with no
-    exit code 130/143 (seen in tests/test_interrupts.py). Setting the handlers to ignore also
-    drops one already pending: Python skips a pending signal whose handler is SIG_IGN."""
+    """Once a command has ended (its work done, or its interrupt answered), the process is on its
+    way out and the exit code it chose must stand.
+
+    Two things would replace it with death by SIGINT (exit -2 to Python's subprocess, 130 from
+    "killed by a signal" to a shell, with none of the command's own code), both seen in
+    tests/test_interrupts.py:
+
+    * a further SIGINT or SIGTERM while exiting (a second Ctrl-C, one that lands while the
+      interpreter shuts down after a command that finished, or a library that passes the signal
+      on and raises its own as well, as pyarrow's cancellation does). The handlers are set to
+      ignore: that also drops one already pending (Python skips a pending signal whose handler is
+      SIG_IGN), and unlike a Python handler it survives the interpreter's shutdown, which resets
+      those to the default (killing) action;
+    * CPython's record of an unhandled KeyboardInterrupt, see :func:`_forget_unhandled_interrupt`.
+    """
     import signal
 
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
     except ValueError:  # not the main thread: the main thread owns the exit
-        pass
+        return
+    _forget_unhandled_interrupt()
+
+
+def _forget_unhandled_interrupt() -> None:
+    """Clear CPython's "a KeyboardInterrupt went unhandled" flag, so the exit code stands.
+
+    When that flag is set at exit, CPython kills its own process by SIGINT whatever exit code was
+    asked for (``Py_RunMain``'s ``exit_sigint``, bpo-1054041), so that a shell sees a Ctrl-C. But
+    the flag is set whenever a KeyboardInterrupt passes out of code that ``exec`` ran from a
+    *string*, even when it is caught further up, as every command's is: dataclasses, namedtuple,
+    scipy and numpy's lazy imports run such code, so a Ctrl-C during a lazy import (the first
+    second of ``cutlab preprocess``) ended the command by SIGINT after its one line. Every
+    ``exec`` of a string clears the flag before it runs (``run_eval_code_obj``), and an empty one
+    raises nothing to set it again: a documented call with no effect but this one.
+    """
+    exec("")
 
 
 def interrupt_exit_code(exc: KeyboardInterrupt) -> int:

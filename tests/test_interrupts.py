@@ -331,3 +331,46 @@ sys.exit(130)
     p = _popen([sys.executable, "-c", script])
     _, err = p.communicate(timeout=60)
     assert p.returncode == (130 if answered else -signal.SIGINT), err
+
+
+@pytest.mark.parametrize("answered", [True, False], ids=["answered", "not-answered"])
+def test_an_interrupt_caught_after_it_left_exec_d_code_keeps_the_exit_code(tmp_path, answered):
+    """CPython kills a ``python -m`` process by SIGINT at exit, whatever code it exits with, when
+    a KeyboardInterrupt once left code that ``exec`` ran from a string, caught or not (dataclasses,
+    namedtuple, scipy and numpy's lazy imports run such code: a Ctrl-C in the first second of
+    ``cutlab preprocess`` ended it by SIGINT after its one line). An answered interrupt clears
+    that record; without it, the same module dies by SIGINT."""
+    (tmp_path / "stale.py").write_text(f"""
+import sys
+from cutlab.errors import ignore_further_interrupts
+try:
+    exec("raise KeyboardInterrupt")  # as a dataclass's generated code passes one on
+except KeyboardInterrupt:
+    if {answered}:
+        ignore_further_interrupts()
+sys.exit(130)
+""")
+    p = subprocess.run([sys.executable, "-m", "stale"], cwd=tmp_path, capture_output=True, text=True,
+                       env={**ENV, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp_path}"}, timeout=60,
+                       preexec_fn=_as_from_a_terminal)
+    assert p.returncode == (130 if answered else -signal.SIGINT), p.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_a_finished_command_exits_changes_nothing(tmp_path, sig):
+    """A command that finished has stored its work: a Ctrl-C or SIGTERM landing while the
+    interpreter shuts down (here from an exit handler, deterministically) leaves exit code 0 and
+    says nothing. Before, it was raised in the shutdown ("Exception ignored ... KeyboardInterrupt")
+    or, once Python had reset its handlers, killed the process (exit -2)."""
+    script = f"""
+import atexit, os, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
+atexit.register(os.kill, os.getpid(), {int(sig)})
+sys.argv = ["cutlab", "--version"]
+from cutlab.entry import main
+main()
+"""
+    p = _popen([sys.executable, "-c", script])
+    out, err = p.communicate(timeout=60)
+    assert (p.returncode, err) == (0, ""), err
+    assert out.startswith("cutlab ")
