@@ -10,6 +10,7 @@ signals are ignored: its exit code stands (:func:`cutlab.errors.ignore_further_i
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
@@ -32,6 +33,11 @@ def _unraisable(info: sys.UnraisableHookArgs) -> None:
 def main() -> None:
     """Install the SIGTERM handler, load the CLI, run it."""
     signal.signal(signal.SIGTERM, raise_interrupted)
+    # The CLI never renders through MuJoCo (recordings go to Rerun). Left unset, `import mujoco`
+    # loads GLFW, which starts a Python child process to probe the library's version: a Ctrl-C in
+    # that moment reaches the child too, which dies with a "Fatal Python error" traceback. A user's
+    # own MUJOCO_GL is kept.
+    os.environ.setdefault("MUJOCO_GL", "disable")
     sys.unraisablehook = _unraisable
     try:
         from cutlab.cli import main as cli_main

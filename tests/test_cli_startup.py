@@ -46,3 +46,22 @@ def test_the_probe_sees_a_heavy_import():
     """The probe itself works: a command that needs numpy shows it as loaded."""
     got = _loaded(["objects", "show", "carrot"])
     assert got["code"] == 0 and "numpy" in got["after"], got
+
+
+def test_the_cli_loads_mujoco_without_a_windowing_library(tmp_path):
+    """MuJoCo left to choose its GL loads GLFW, which starts a Python child process to probe the
+    library (a Ctrl-C at that moment killed the child with a "Fatal Python error" traceback). The
+    console entry sets MUJOCO_GL=disable unless the user chose one; the CLI never renders."""
+    import os
+
+    probe = ("import atexit, sys; sys.argv = ['cutlab', 'doctor', '--no-store']; "
+             "atexit.register(lambda: print('glfw' in sys.modules, 'mujoco' in sys.modules, "
+             "file=sys.stderr)); "
+             "from cutlab.entry import main; main()")
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    got = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert "MUJOCO_GL=disable" in got.stdout, got.stdout
+    assert got.stderr.strip().splitlines()[-1] == "False True", got.stderr
+    own = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         env={**env, "MUJOCO_GL": "glfw"}, cwd=tmp_path)
+    assert own.stderr.strip().splitlines()[-1] == "True True", own.stderr

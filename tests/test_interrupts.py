@@ -60,6 +60,15 @@ def _interrupt(p: subprocess.Popen, sig: signal.Signals, when) -> tuple[int, str
     return p.returncode, err
 
 
+def _children(pid: int) -> list[int]:
+    """The processes ``pid`` started and that still run (Linux's /proc; none where it is absent)."""
+    try:
+        return [int(c) for t in Path(f"/proc/{pid}/task").iterdir()
+                for c in (t / "children").read_text().split()]
+    except OSError:
+        return []
+
+
 def _nothing_left(p: subprocess.Popen) -> None:
     """No process of the command's session outlives it (pool workers included)."""
     deadline = time.monotonic() + 10
@@ -291,11 +300,19 @@ def test_an_interrupted_calibrate_stops_its_workers_and_reruns_to_the_same_fit(t
         p = _start(["--home", str(home), *args])
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
-    args = ["--home", str(home), "calibrate", "--dataset", "yumi@v1", "--object", "potato", "--budget", "3",
+    args = ["--home", str(home), "calibrate", "--dataset", "yumi@v1", "--object", "potato", "--budget", "9",
             "--seed", "7", "--workers", "2"]
     p = _start([*args, "--out", str(tmp_path / "stopped")])
-    t0 = time.monotonic()
-    code, err = _interrupt(p, sig, lambda: time.monotonic() - t0 > 4.0)  # replaying in its workers
+    # 0.2 s into the first generation's workers (four generations of two): a fixed delay raced
+    # the fit, which with the rig compiled on a quiet machine finished a budget of 3 in under 4 s
+    workers_since: list[float] = []
+
+    def replaying() -> bool:
+        if not workers_since and _children(p.pid):
+            workers_since.append(time.monotonic())
+        return bool(workers_since) and time.monotonic() - workers_since[0] > 0.2
+
+    code, err = _interrupt(p, sig, replaying)
     _said_so(code, err, sig, "calibrate")
     _nothing_left(p)
     fits = {}
