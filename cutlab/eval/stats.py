@@ -283,3 +283,24 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
     if "seen" in df.columns:
         out["seen"] = grouped["seen"].agg(lambda s: bool(s.astype(bool).any())).to_numpy()
     return out
+
+
+#: :func:`faster_among_completed`'s answer when neither controller cut through a trial of a class.
+NEITHER_COMPLETED = "neither completed"
+
+
+def faster_among_completed(results: pd.DataFrame, obj: str, primary: str, baseline: str,
+                           comparison: PairedComparison) -> str | None:
+    """Who was faster on ``obj``, among the two controllers that cut through: the one of them that
+    completed a trial if only one did, else ``comparison``'s (the higher paired mean rate; None: a
+    tie); :data:`NEITHER_COMPLETED` when neither cut through any trial (a rate of depth over
+    contact time is then no cutting rate to rank by). The report, ``eval`` and ``campaigns show``
+    all answer through this one rule."""
+    here = results[results["object"] == obj]
+    done = [bool(here.loc[here["controller"] == k, "completed"].astype(bool).any())
+            for k in (primary, baseline)]
+    if not any(done):
+        return NEITHER_COMPLETED
+    if not all(done):
+        return primary if done[0] else baseline
+    return comparison.better

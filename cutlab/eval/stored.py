@@ -25,7 +25,12 @@ from cutlab.eval.claims import CONTROLS, ClaimRow, claim_table
 from cutlab.eval.protocol import RECORDING, RESULTS, TRIALS, CampaignDoc, SummaryRow, summary_table
 from cutlab.eval.report.write import REPORT_HTML, REPORT_MD
 from cutlab.eval.specs import BASELINE, LEARNED, MPC_VARIANTS
-from cutlab.eval.stats import PairedComparison, controller_comparisons, paired_difference
+from cutlab.eval.stats import (
+    PairedComparison,
+    controller_comparisons,
+    faster_among_completed,
+    paired_difference,
+)
 from cutlab.paths import Home, check_name
 
 
@@ -134,7 +139,8 @@ class CampaignView:
         doc: campaign.json.
         summary: per object and controller, trials, completions and the cutting rate (mm/s).
         faster: per class with both, the faster of the primary MPC variant and the baseline
-            (paired by seed, as the report); None for a tie.
+            among those that cut through (:func:`cutlab.eval.stats.faster_among_completed`, as
+            the report); None for a tie.
         primary: the MPC variant compared with the baseline (None: the campaign has none).
         report_md, report_html, recording: the campaign's report and Rerun recording (None if absent).
         claims: the claim table (:func:`cutlab.eval.claims.claim_table`): per class the primary
@@ -169,7 +175,7 @@ def show_campaign(home: Home, campaign: str) -> CampaignView:
     primary = _primary(doc)
     faster: dict[str, str | None] = {}
     if primary is not None and BASELINE in doc.controllers:
-        faster = {o: c.better for o, c in
+        faster = {o: faster_among_completed(results, o, primary, BASELINE, c) for o, c in
                   controller_comparisons(results, doc.objects, primary, BASELINE).items()}
     controls = [c for c in CONTROLS if c in doc.controllers and c != primary]
     claims = tuple(claim_table(results, doc.objects, primary, controls)) if primary and controls else ()

@@ -121,3 +121,24 @@ def test_ambiguous_prefix_and_old_results(two, tmp_path):
     assert infos["eval-aaa"].updated is not None and infos["eval-bbb"].updated is None
     (home.reports / "eval-bbb" / "campaign.json").write_text("{not json")
     assert "corrupt" in {i.id: i for i in list_campaigns(home)}["eval-bbb"].problem
+
+
+def test_show_names_faster_only_among_controllers_that_cut_through(two, tmp_path):
+    """``campaigns show`` answers as the report does (issue 31 item 6): with neither controller
+    through a trial of a class, "neither completed"; with one, that one, whatever the rates say."""
+    import shutil
+
+    from cutlab.eval.protocol import RESULTS
+    from cutlab.eval.stored import show_campaign
+
+    root, _, (small, _), made = two
+    assert set(made[0].faster) == {"zucchini"}
+    for through, expected in (((), "neither completed"), (("baseline",), "baseline"), (("mpc",), "mpc")):
+        home = tmp_path / "-".join(through or ("none",))
+        shutil.copytree(root / "reports" / small, home / "reports" / small)
+        results = load_results(home / "reports" / small)
+        results["completed"] = results["controller"].isin(through)
+        # the rates say the other one was faster
+        results.loc[results["controller"].isin(through), "cutting_rate_mm_s"] = 0.1
+        results.to_parquet(home / "reports" / small / RESULTS, index=False)
+        assert show_campaign(Home(home), small).faster == {"zucchini": expected}

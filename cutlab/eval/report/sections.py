@@ -9,7 +9,14 @@ from cutlab.config import flatten
 from cutlab.eval.report.context import Context, ReportCampaign
 from cutlab.eval.report.document import Block, Figure, compact, num, p_value, short
 from cutlab.eval.report.figures import rate_chart
-from cutlab.eval.stats import PairedComparison, controller_comparisons, model_runs, model_spread
+from cutlab.eval.stats import (
+    NEITHER_COMPLETED,
+    PairedComparison,
+    controller_comparisons,
+    faster_among_completed,
+    model_runs,
+    model_spread,
+)
 
 #: Protocol keys the header's list already shows.
 _LISTED = ("runs", "objects", "seeds", "controllers")
@@ -125,23 +132,9 @@ def model_runs_section(ctx: Context) -> list[Block]:
              rows)]
 
 
-#: Who was faster on a class where neither controller cut through a single trial.
-NEITHER_COMPLETED = "neither completed"
-
-
 def faster_of(ctx: Context, obj: str, c: PairedComparison) -> str | None:
-    """Who was faster on ``obj``, among the two controllers that cut through: the one of them that
-    completed a trial if only one did, else the higher paired mean rate (None: a tie);
-    :data:`NEITHER_COMPLETED` when neither cut through any trial (a rate of depth over contact time
-    is then no cutting rate to rank by)."""
-    here = ctx.results[ctx.results["object"] == obj]
-    done = [bool(here.loc[here["controller"] == k, "completed"].astype(bool).any())
-            for k in (ctx.primary, ctx.baseline)]
-    if not any(done):
-        return NEITHER_COMPLETED
-    if not all(done):
-        return ctx.primary if done[0] else ctx.baseline
-    return c.better
+    """Who was faster on ``obj`` (:func:`cutlab.eval.stats.faster_among_completed`)."""
+    return faster_among_completed(ctx.results, obj, ctx.primary, ctx.baseline, c)
 
 
 def rate_section(ctx: Context, comparisons: dict[str, PairedComparison]) -> tuple[list[Block], Figure]:
