@@ -364,7 +364,9 @@ def dataset_list(ctx: typer.Context) -> None:
             versions = store.catalog.versions()
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"{v.ref:<24} {v.n_trials:5d} trials  {v.created_at}" for v in versions]
+    header = f"{'version':<24} {'trials':>12}  created"
+    rows = [f"{v.ref:<24} {v.n_trials:5d} trials  {v.created_at}" for v in versions]
+    lines = [header, *rows] if rows else []
     emit(ctx, {"versions": versions}, "\n".join(lines) or "no datasets yet")
 
 

@@ -125,9 +125,12 @@ def runs_list(ctx: typer.Context) -> None:
         rows = list_runs(Home(state(ctx).home))
     except CutlabError as exc:
         fail(ctx, exc)
-    lines = [f"{r.run_id:<40} {r.status:<12} {r.dataset:<16} "
-             + ", ".join(f"{s} {v:.4g}" if v is not None else f"{s} -" for s, v in r.best_val.items())
-             for r in rows] or ["no runs"]
+    def line(r: Any) -> str:
+        best = ", ".join(f"{s} {v:.4g}" if v is not None else f"{s} -" for s, v in r.best_val.items())
+        return f"{r.run_id:<40} {r.status:<12} {r.dataset:<16} {best}"
+
+    header = f"{'run':<40} {'status':<12} {'dataset':<16} best validation loss per stage"
+    lines = [header, *map(line, rows)] if rows else ["no runs"]
     emit(ctx, {"runs": rows}, "\n".join(lines))
 
 

@@ -251,6 +251,9 @@ def test_cli_train_runs_and_no_absolute_paths(sim_home: Path, tmp_path: Path):
             assert str(sim_home.resolve()).encode() not in data and str(tmp_path).encode() not in data, p
     res = cli(sim_home, "runs", "list")
     assert res.exit_code == 0 and json.loads(res.stdout)["runs"][0]["status"] == "done"
+    table = runner.invoke(app, ["--home", str(sim_home), "runs", "list"]).stdout.splitlines()
+    assert table[0].split()[:3] == ["run", "status", "dataset"]  # a header over its columns
+    assert table[1].split()[:2] == [run_id, "done"]
     res = cli(sim_home, "runs", "evaluate", run_id, "--dataset", "d@v1")
     assert res.exit_code == 0, res.output
     assert len(json.loads(res.stdout)["horizon_rmse_mm"]["constant_velocity"]) == 2

@@ -46,6 +46,10 @@ def test_versions_increment_filter_and_never_change(tmp_path):
     assert latest["ref"] == "cut@v5"
     listed = json.loads(_cli(home, "dataset", "list").stdout)["versions"]
     assert [v["ref"] for v in listed] == ["cut@v1", "cut@v2", "cut@v3", "cut@v4", "cut@v5"]
+    table = CliRunner().invoke(app, ["--home", str(home), "dataset", "list"]).stdout.splitlines()
+    assert table[0].split() == ["version", "trials", "created"]  # a header over its columns
+    assert [line.split()[0] for line in table[1:]] == [v["ref"] for v in listed]
+    assert table[1].index("trials") == table[0].index("trials")
 
 
 def test_bad_dataset_requests_exit_2(tmp_path):
