@@ -203,3 +203,26 @@ def test_an_empty_frame_id_is_said_to_be_empty_never_world(tmp_path):
     warning = json.loads(res.stdout)["files"][0]["warning"]
     assert "forces are in frame 'ft', positions in no frame (an empty frame_id)" in warning
     assert "'world'" not in warning
+
+
+def test_a_ros1_bag_and_its_converted_rosbag2_twin_are_one_trial(tmp_path):
+    """Issue 29 item 5: the same recording as a ROS 1 bag and as the rosbag2 that `rosbags-convert`
+    makes of it (sqlite3 storage, the header without ROS 1's seq) is one trial, whichever comes
+    in first; the second is answered "the same recording as trial ...", and nothing is added."""
+    from rosbags.convert import convert
+
+    bag = write_bag(tmp_path / "run.bag")
+    twin = tmp_path / "run2"
+    convert([bag], twin, "sqlite3", 8, None, "file", None, get_typestore(Stores.LATEST), [], [], [], [])
+    for first, second in ((bag, twin), (twin, bag)):
+        home = tmp_path / f"home-{first.name}"
+        res = runner.invoke(app, ["--json", "--home", str(home), "ingest", str(first)])
+        assert res.exit_code == 0, res.output
+        (made,) = json.loads(res.stdout)["files"]
+        assert made["status"] == "added"
+        res = runner.invoke(app, ["--json", "--home", str(home), "ingest", str(second)])
+        assert res.exit_code == 0, res.output
+        (again,) = json.loads(res.stdout)["files"]
+        assert (again["status"], again["trial_id"]) == ("duplicate", made["trial_id"])
+        assert again["warning"].startswith(f"the same recording as trial {made['trial_id'][:12]}, "
+                                           f"stored from {first.name}")
