@@ -205,7 +205,8 @@ class TrialLog:
         attachments: name -> (media type, bytes); e.g. the MJCF, or a foreign log's original files.
         plans: the MPC's chosen plans (``/cutlab/plan``), or None.
         frames: role -> the frame its messages were recorded in, where not ``world`` (a ROS 2 bag's
-            ``base`` or ``ft_sensor``); the values are as recorded, no transform applied.
+            ``base`` or ``ft_sensor``; ``""`` where its messages named none: unknown, kept so);
+            the values are as recorded, no transform applied.
     """
 
     series: dict[str, Series]

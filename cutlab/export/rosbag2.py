@@ -85,8 +85,10 @@ def _streams(log: TrialLog) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
     pose = log.series.get("ee_pose")
     if pose is not None and len(pose):
         t = np.asarray(pose.t_ns, np.int64)
+        # tf2 refuses a transform with an empty parent: a pose recorded in no named frame is
+        # placed under 'world' there (its PoseStamped keeps the empty frame_id it was recorded with)
         rows = layouts.encode_tf(t, np.asarray(pose.values, np.float64),
-                                 log.frames.get("ee_pose", topics.WORLD_FRAME), topics.KNIFE_FRAME)
+                                 log.frames.get("ee_pose") or topics.WORLD_FRAME, topics.KNIFE_FRAME)
         out.append((topics.TF, topics.TF_MESSAGE, t, rows))
     return out
 

@@ -583,10 +583,11 @@ def read_ros2(
         if source.metadata_yaml is not None:
             attachments[METADATA_ATTACHMENT] = ("application/yaml", source.metadata_yaml)
         # Each role keeps the one frame its messages were recorded in (values as recorded: no
-        # transform is applied); a role recorded in several frames is written in 'world' and its
+        # transform is applied), an empty one included: it stays empty (unknown) in the stored
+        # headers, never 'world'. A role recorded in several frames is written in 'world' and its
         # frames stay listed in the provenance.
         frames = {role: d.frame_ids[0] for role, d in decoded.items()
-                  if len(d.frame_ids) == 1 and d.frame_ids[0] not in ("", topics.FRAME_ID)}
+                  if len(d.frame_ids) == 1 and d.frame_ids[0] != topics.FRAME_ID}
         log = TrialLog(
             series={role: d.series for role, d in decoded.items()},
             aux=aux,

@@ -86,9 +86,10 @@ class _Payloads:
 
 
 def _frame(log: TrialLog, role: str) -> str:
-    """A role's header.frame_id: the recorded one (TrialLog.frames), else ``world``."""
+    """A role's header.frame_id: the recorded one (TrialLog.frames; ``""`` where the recording
+    named none), else ``world``."""
     frame = log.frames.get(role, topics.FRAME_ID)
-    if not isinstance(frame, str) or not frame or "\x00" in frame or len(frame.encode()) > 255:
+    if not isinstance(frame, str) or "\x00" in frame or len(frame.encode()) > 255:
         raise ValueError(f"TrialLog.frames[{role!r}] = {frame!r}: not a frame name")
     return frame
 

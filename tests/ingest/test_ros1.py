@@ -200,9 +200,14 @@ def test_an_empty_frame_id_is_said_to_be_empty_never_world(tmp_path):
     home = tmp_path / "home"
     res = runner.invoke(app, ["--json", "--home", str(home), "ingest", str(bag), "--object", "potato"])
     assert res.exit_code == 0, res.output
-    warning = json.loads(res.stdout)["files"][0]["warning"]
-    assert "forces are in frame 'ft', positions in no frame (an empty frame_id)" in warning
-    assert "'world'" not in warning
+    (made,) = json.loads(res.stdout)["files"]
+    assert "forces are in frame 'ft', positions in no frame (an empty frame_id)" in made["warning"]
+    assert "'world'" not in made["warning"]
+    # and the stored log's pose headers keep it empty (unknown), read back as such
+    from cutlab.logs.trial_mcap import read_log
+
+    (stored,) = [p for p in (home / "datasets").rglob("*.mcap") if made["trial_id"] in p.name]
+    assert read_log(stored).frames == {"ee_pose": "", "wrench": "ft"}
 
 
 def test_a_ros1_bag_and_its_converted_rosbag2_twin_are_one_trial(tmp_path):
