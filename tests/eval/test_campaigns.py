@@ -142,3 +142,24 @@ def test_show_names_faster_only_among_controllers_that_cut_through(two, tmp_path
         results.loc[results["controller"].isin(through), "cutting_rate_mm_s"] = 0.1
         results.to_parquet(home / "reports" / small / RESULTS, index=False)
         assert show_campaign(Home(home), small).faster == {"zucchini": expected}
+
+
+def test_a_campaign_being_evaluated_is_not_evaluated_twice_at_once(two):
+    """Issue 32: two evals of one campaign both ran every trial. The second is refused at once,
+    naming the holder's pid (here this process holds the campaign's lock, as a running eval does),
+    and the campaign is untouched."""
+    import os
+
+    from cutlab.atomic import one_writer
+
+    root, run, (small, _), _ = two
+    folder = root / "reports" / small
+    before = load_results(folder)
+    cfg = CampaignConfig(runs=(run,), objects=("zucchini",), trials=2, controllers=("mpc", "baseline"),
+                         name="small", backend=Backend(workers=1), tune_mpc=False, tune_baseline=False,
+                         mpc=MpcConfig(samples=16), rig=RigConfig(time_limit=10.0))
+    with one_writer(folder, "this campaign"), pytest.raises(
+            InputError, match=rf"{small}: this campaign is being written by pid {os.getpid()} now"):
+        run_campaign(cfg, Home(root))
+    pd.testing.assert_frame_equal(load_results(folder), before)
+    assert run_campaign(cfg, Home(root)).campaign == small  # once free, it resumes: nothing to run
