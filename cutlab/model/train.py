@@ -138,6 +138,17 @@ def _train_run(home: Home, run_dir: Path, hook: EpochHook | None, progress: Prog
                 val_windows=int(data[h]["val"][0].shape[0])))
             _write_metrics(run_dir, stage_metrics(run_dir, stages, config))
             doc.save(run_dir)
+        # inside the try: an interrupt, or memory running out, while the package and the run's
+        # evaluation are written (seconds: the ARX fit, the plots) leaves the run 'interrupted'
+        # for --resume (its stages are done: a resume only writes these), never 'running'
+        write_model(package_path(run_dir), net, ModelPackage(
+            run_id=doc.run_id, stage=stages[-1], architecture=config.model,
+            block_size=doc.dataset.block_size, rate_hz=doc.dataset.rate_hz, input=doc.dataset.input,
+            horizon=config.train.horizon,
+            dataset=TrainedOn(doc.dataset.ref, doc.dataset.pre, doc.dataset.manifest_sha256),
+            stats=Stats.load(folder), code_version=library_versions()["cutlab"]))
+        if "full" in stages:
+            doc = doc.replace(evaluation=write_run_evaluation(run_dir, doc, folder))
     except BaseException as exc:
         say_how_to_resume(exc, f"run {doc.run_id} is saved as interrupted after its last finished epoch: "
                                f"cutlab train --resume {doc.run_id} continues it")
@@ -149,13 +160,6 @@ def _train_run(home: Home, run_dir: Path, hook: EpochHook | None, progress: Prog
             with contextlib.suppress(InputError):
                 _write_metrics(run_dir, stage_metrics(run_dir, stages, config))
         raise
-    write_model(package_path(run_dir), net, ModelPackage(
-        run_id=doc.run_id, stage=stages[-1], architecture=config.model, block_size=doc.dataset.block_size,
-        rate_hz=doc.dataset.rate_hz, input=doc.dataset.input, horizon=config.train.horizon,
-        dataset=TrainedOn(doc.dataset.ref, doc.dataset.pre, doc.dataset.manifest_sha256),
-        stats=Stats.load(folder), code_version=library_versions()["cutlab"]))
-    if "full" in stages:
-        doc = doc.replace(evaluation=write_run_evaluation(run_dir, doc, folder))
     doc = doc.with_status(DONE)
     doc.save(run_dir)
     return doc

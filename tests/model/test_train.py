@@ -15,7 +15,7 @@ import torch
 from cutlab.cli import app
 from cutlab.config import to_table
 from cutlab.data.windows import BlockDataset
-from cutlab.errors import InputError
+from cutlab.errors import RESUME, InputError
 from cutlab.model import cv as cv_mod
 from cutlab.model import evaluate as evaluate_mod
 from cutlab.model import runs as runs_mod
@@ -158,6 +158,32 @@ def test_resume_after_kill_gives_same_weights(home: Home, stop_at):
     ma = pq.read_table(ref / "metrics.parquet").to_pandas()
     mb = pq.read_table(run / "metrics.parquet").to_pandas()
     assert ma.equals(mb)
+
+
+def test_an_interrupt_while_the_run_is_packaged_leaves_it_interrupted_and_resumable(home: Home, monkeypatch):
+    """Issue 32: the package and the run's evaluation (seconds: the ARX fit, the plots) were
+    written after the stages' clean-up, so an interrupt or memory running out there left the run
+    'running' with no word on resuming. Now it is 'interrupted', and --resume finishes it to the
+    weights of an uninterrupted run."""
+    ref = _new(home, name="ref")
+    train_run(home, ref)
+    run = _new(home, name="packaging")
+
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_mod, "write_run_evaluation", stop)
+    with pytest.raises(KeyboardInterrupt) as caught:
+        train_run(home, run)
+    assert f"cutlab train --resume {run.name}" in getattr(caught.value, RESUME)
+    doc = json.loads((run / "run.json").read_text())
+    assert doc["status"] == "interrupted" and {s["status"] for s in doc["stages"].values()} == {"done"}
+    monkeypatch.undo()
+    train_run(home, run)
+    assert json.loads((run / "run.json").read_text())["status"] == "done"
+    a = torch.load(ref / "model" / "weights.pt", weights_only=True)
+    b = torch.load(run / "model" / "weights.pt", weights_only=True)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_package_loads_in_fresh_process(home: Home, tmp_path: Path):
