@@ -207,6 +207,17 @@ def test_readme_has_a_walk_through():
         assert text in TEXT.split("\n## ")[0], f"README's top no longer shows {text}"
 
 
+def test_every_walk_through_command_pastes():
+    """Issue 31 item 5: no command carries a run's or a campaign's id, which change with every run
+    (a timestamp, a hash of the settings): each names its run or campaign by the name it was given
+    (a unique prefix) or a shell pattern. Trial ids and preprocessing hashes are the content's and
+    the same for the same data. The outputs' ids are learnt and swapped in below, so this is what
+    keeps a command that only works with this README's ids out."""
+    carrying = [f"L{s.lineno}: {s.command}" for s in STEPS
+                if RUN_ID.search(s.command) or CAMPAIGN_ID.search(s.command)]
+    assert not carrying, f"commands with a run's or campaign's id, which will differ when pasted: {carrying}"
+
+
 @pytest.mark.parametrize("step", STEPS, ids=[f"L{s.lineno}-{s.command[7:40]}" for s in STEPS])
 def test_readme_command(step: Step, tour: Tour, monkeypatch):
     from typer.testing import CliRunner
