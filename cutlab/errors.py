@@ -67,8 +67,8 @@ def ignore_further_interrupts() -> None:
     """Once a command has ended (its work done, or its interrupt answered), the process is on its
     way out and the exit code it chose must stand.
 
-    Two things would replace it with death by SIGINT (exit -2 to Python's subprocess, 130 from
-    "killed by a signal" to a shell, with none of the command's own code), both seen in
+    Two things would replace it with death by SIGINT (exit -2 to Python's subprocess; a
+    supervisor sees "killed by a signal", never the command's 0, 130 or 143), both seen in
     tests/test_interrupts.py:
 
     * a further SIGINT or SIGTERM while exiting (a second Ctrl-C, one that lands while the
@@ -92,14 +92,16 @@ def ignore_further_interrupts() -> None:
 def _forget_unhandled_interrupt() -> None:
     """Clear CPython's "a KeyboardInterrupt went unhandled" flag, so the exit code stands.
 
-    When that flag is set at exit, CPython kills its own process by SIGINT whatever exit code was
-    asked for (``Py_RunMain``'s ``exit_sigint``, bpo-1054041), so that a shell sees a Ctrl-C. But
+    When that flag is set at the end of ``Py_RunMain`` (``python -m cutlab``, as the tests and
+    supervisors run it; the console script exits by another path), CPython kills its own process
+    by SIGINT whatever exit code was asked for (``exit_sigint``, bpo-1054041), so that a shell
+    sees a Ctrl-C. But
     the flag is set whenever a KeyboardInterrupt passes out of code that ``exec`` ran from a
     *string*, even when it is caught further up, as every command's is: dataclasses, namedtuple,
     scipy and numpy's lazy imports run such code, so a Ctrl-C during a lazy import (the first
     second of ``cutlab preprocess``) ended the command by SIGINT after its one line. Every
     ``exec`` of a string clears the flag before it runs (``run_eval_code_obj``), and an empty one
-    raises nothing to set it again: a documented call with no effect but this one.
+    raises nothing to set it again and does nothing else.
     """
     exec("")
 
