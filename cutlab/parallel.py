@@ -14,7 +14,7 @@ import contextlib
 import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -82,8 +82,7 @@ def run_unordered(fn: Callable[..., R], items: Sequence[T], backend: Backend, sh
                              initargs=(os.getpid(), one_thread)) as pool:
         futures = {pool.submit(fn, item, *args): i for i, item in enumerate(items)}
         try:
-            for fut in as_completed(futures):
-                yield futures[fut], fut.result()
+            yield from _as_they_finish(futures)
         except Exception:
             for f in futures:
                 f.cancel()
@@ -91,6 +90,25 @@ def run_unordered(fn: Callable[..., R], items: Sequence[T], backend: Backend, sh
         except BaseException:  # Ctrl-C, SIGTERM: stop the jobs now, not after them
             _stop_workers(pool)
             raise
+
+
+#: Seconds the driver waits for a job before it looks at its signals again (see _as_they_finish).
+SIGNAL_POLL_S = 0.2
+
+
+def _as_they_finish(futures: dict[Any, int]) -> Iterator[tuple[int, Any]]:
+    """``(index, result)`` of each future as it finishes (those finishing together in index order).
+
+    Waits in slices of :data:`SIGNAL_POLL_S`, not in one blocking wait: the kernel may deliver a
+    Ctrl-C or SIGTERM to any thread of the driver (the pool's manager, a progress bar's), and
+    Python runs the handler in the main thread only once that thread runs again, which a blocking
+    wait does not do until a job finishes (a collect's trial: seconds to minutes).
+    """
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, timeout=SIGNAL_POLL_S, return_when=FIRST_COMPLETED)
+        for fut in sorted(done, key=futures.__getitem__):
+            yield futures[fut], fut.result()
 
 
 def _stop_workers(pool: ProcessPoolExecutor) -> None:

@@ -391,3 +391,40 @@ main()
     out, err = p.communicate(timeout=60)
     assert (p.returncode, err) == (0, ""), err
     assert out.startswith("cutlab ")
+
+
+def test_an_interrupt_another_thread_received_stops_the_pool_wait_at_once(tmp_path):
+    """The kernel may hand a process's Ctrl-C to any of its threads (the pool's manager, a
+    progress bar's); Python then answers it in the main thread only when that thread runs again.
+    The driver waiting on its jobs must see it within a poll, not when the next job ends (a
+    collect's trial: seconds to minutes; an interrupted collect in CI ran on for over 60 s)."""
+    script = tmp_path / "drive.py"
+    script.write_text('''
+import json, signal, sys, threading, time
+from cutlab.parallel import Backend, run_unordered
+
+def _nap(seconds):
+    time.sleep(seconds)
+    return seconds
+
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as from a terminal
+sent = []
+
+def deliver():
+    time.sleep(1.0)
+    sent.append(time.monotonic())
+    signal.pthread_kill(threading.get_ident(), signal.SIGINT)  # to this thread, not the main one
+
+threading.Thread(target=deliver, daemon=True).start()
+got = []
+try:
+    for i, _ in run_unordered(_nap, [8.0, 8.0], Backend(workers=2)):
+        got.append(i)
+except KeyboardInterrupt:
+    print(json.dumps({"after_s": time.monotonic() - sent[0], "got": got}))
+''')
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
+                         cwd=ROOT, env=ENV)
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["got"] == [] and res["after_s"] < 3.0, (res, out.stderr)  # jobs take 8 s
+

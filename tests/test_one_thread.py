@@ -51,3 +51,4 @@ def test_a_campaigns_trials_are_one_thread_jobs(monkeypatch, tmp_path):
                          rig=RigConfig(time_limit=2.0))
     run_campaign(cfg, Home(tmp_path))
     assert calls == [(2, True)]
+
