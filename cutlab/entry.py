@@ -18,6 +18,7 @@ from cutlab.errors import (
     ignore_further_interrupts,
     interrupt_exit_code,
     interrupted_message,
+    keep_lost_interrupt,
     raise_interrupted,
 )
 
@@ -25,9 +26,11 @@ from cutlab.errors import (
 def _unraisable(info: sys.UnraisableHookArgs) -> None:
     """Python's report of an exception it cannot raise (in a finaliser), except a MemoryError: the
     command is then out of memory, which it reports itself in one line; a library's clean-up
-    failing on the way would otherwise print a traceback before it."""
-    if not isinstance(info.exc_value, MemoryError):
-        sys.__unraisablehook__(info)
+    failing on the way would otherwise print a traceback before it. A Ctrl-C or SIGTERM that
+    landed there is kept and raised at the next long wait (:func:`cutlab.errors.keep_lost_interrupt`)."""
+    if isinstance(info.exc_value, MemoryError) or keep_lost_interrupt(info.exc_value):
+        return
+    sys.__unraisablehook__(info)
 
 
 def main() -> None:

@@ -63,6 +63,34 @@ def raise_interrupted(signum: int, frame: object) -> None:
     raise Interrupted(signum)
 
 
+#: Interrupts raised where Python could only report them (see :func:`keep_lost_interrupt`).
+_LOST: list[KeyboardInterrupt] = []
+
+
+def keep_lost_interrupt(exc: BaseException) -> bool:
+    """Keep a Ctrl-C or SIGTERM that Python could not raise, for :func:`raise_lost_interrupt`.
+
+    A signal's handler runs wherever the main thread is; when that is a finaliser, a weak
+    reference's callback or an at-fork hook, Python prints "Exception ignored" and drops the
+    exception, and the command runs on as if never interrupted (seen: an interrupted collect ran
+    on past a test's 60 s; a SIGTERM dropped in the pool's fork). The console entry's unraisable
+    hook hands such an interrupt here (True) instead of printing it; anything else is False.
+    """
+    if isinstance(exc, KeyboardInterrupt):
+        _LOST.append(exc)
+        return True
+    return False
+
+
+def raise_lost_interrupt() -> None:
+    """Raise the interrupt :func:`keep_lost_interrupt` kept, if any: long waits (the pool's
+    driver, between in-process jobs) call it, so a dropped Ctrl-C still ends the command."""
+    if _LOST:
+        exc = _LOST.pop(0)
+        _LOST.clear()
+        raise exc
+
+
 def ignore_further_interrupts() -> None:
     """Once a command has ended (its work done, or its interrupt answered), the process is on its
     way out and the exit code it chose must stand.

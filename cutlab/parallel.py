@@ -104,9 +104,12 @@ def _as_they_finish(futures: dict[Any, int]) -> Iterator[tuple[int, Any]]:
     Python runs the handler in the main thread only once that thread runs again, which a blocking
     wait does not do until a job finishes (a collect's trial: seconds to minutes).
     """
+    from cutlab.errors import raise_lost_interrupt
+
     pending = set(futures)
     while pending:
         done, pending = wait(pending, timeout=SIGNAL_POLL_S, return_when=FIRST_COMPLETED)
+        raise_lost_interrupt()  # one that Python dropped in a finaliser or a fork hook
         for fut in sorted(done, key=futures.__getitem__):
             yield futures[fut], fut.result()
 
@@ -117,10 +120,22 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
     the running jobs to finish. The pool then fails its pending jobs as broken; they are not
     cancelled first (CPython 3.11's pool raises InvalidStateError on a cancelled one)."""
     # the executor keeps no public handle on its processes; _processes is what shutdown() joins
-    procs = getattr(pool, "_processes", None) or {}
-    for proc in list(procs.values()):
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
         with contextlib.suppress(Exception):
             proc.terminate()
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.join(5.0)
+    # A worker ended in the middle of sending its result (a collect's trial log: megabytes) leaves
+    # the pool's manager thread reading a message that never completes: leaving the pool then
+    # waits for that thread forever (seen: an interrupted collect hung with its workers reaped).
+    # With the workers gone, this process holds the last copy of the results pipe's writing end:
+    # closing it ends that read (end of file), the pool sees itself broken, and shutdown returns.
+    if all(not proc.is_alive() for proc in procs):
+        writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+        with contextlib.suppress(Exception):
+            writer.close()
 
 
 def _one_thread() -> None:
@@ -167,14 +182,12 @@ def _worker_init(parent: int, one_thread: bool) -> None:
 
 def _in_process(fn: Callable[..., R], items: Sequence[T], args: tuple[Any, ...],
                 one_thread: bool) -> Iterator[tuple[int, R]]:
-    if not one_thread:
-        for i, item in enumerate(items):
-            yield i, fn(item, *args)
-        return
-    from cutlab.model.threads import torch_threads
+    from cutlab.errors import raise_lost_interrupt
+    from cutlab.model.threads import torch_threads  # imports torch only inside torch_threads
 
-    with torch_threads(1):
+    with torch_threads(1) if one_thread else contextlib.nullcontext():
         for i, item in enumerate(items):
+            raise_lost_interrupt()  # one that Python dropped in a finaliser between jobs
             yield i, fn(item, *args)
 
 

@@ -428,3 +428,101 @@ except KeyboardInterrupt:
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["got"] == [] and res["after_s"] < 3.0, (res, out.stderr)  # jobs take 8 s
 
+
+
+def test_an_interrupt_python_dropped_in_a_finaliser_still_ends_the_pool_wait(tmp_path):
+    """A signal's handler runs wherever the main thread is; in a finaliser (or an at-fork hook)
+    Python prints "Exception ignored" and drops the KeyboardInterrupt, and the command ran on as
+    if never interrupted. The console entry's unraisable hook keeps it, and the pool's driver
+    raises it at its next poll. Here a finaliser raises it, as the handler would there; the
+    control (the default hook) shows the jobs running to their end."""
+    script = tmp_path / "drop.py"
+    script.write_text('''
+import gc, json, sys, threading, time
+from cutlab import entry
+from cutlab.parallel import Backend, run_unordered
+
+def _nap(seconds):
+    time.sleep(seconds)
+    return seconds
+
+class Finaliser:
+    def __del__(self):
+        raise KeyboardInterrupt  # what the SIGINT handler does when it runs here
+
+if sys.argv[1] == "entry":
+    sys.unraisablehook = entry._unraisable
+
+dropped_at = []
+
+def drop():
+    time.sleep(1.0)
+    dropped_at.append(time.monotonic())
+    Finaliser()  # dropped at once: its __del__ runs and Python can only report what it raises
+
+threading.Thread(target=drop, daemon=True).start()
+got = []
+try:
+    for i, _ in run_unordered(_nap, [6.0, 6.0], Backend(workers=2)):
+        got.append(i)
+    print(json.dumps({"interrupted": False, "got": got}))
+except KeyboardInterrupt:
+    print(json.dumps({"interrupted": True, "after_s": time.monotonic() - dropped_at[0], "got": got}))
+''')
+    runs = {}
+    for hook in ("entry", "default"):
+        out = subprocess.run([sys.executable, str(script), hook], capture_output=True, text=True,
+                             timeout=120, cwd=ROOT, env=ENV)
+        runs[hook] = (json.loads(out.stdout.strip().splitlines()[-1]), out.stderr)
+    (kept, err), (dropped, dropped_err) = runs["entry"], runs["default"]
+    assert kept["interrupted"] and kept["got"] == [] and kept["after_s"] < 3.0, (kept, err)
+    assert "Exception ignored" not in err, err
+    assert dropped == {"interrupted": False, "got": [0, 1]}, dropped
+    assert "KeyboardInterrupt" in dropped_err  # Python's own report of what it dropped
+
+
+def test_an_interrupt_while_a_worker_sends_its_result_does_not_hang_the_driver(tmp_path):
+    """A worker stopped in the middle of sending its result (a collect's trial log is megabytes)
+    left the pool's manager thread reading a message that never completed, and leaving the pool
+    waited on that thread forever: an interrupted collect hung with its workers reaped (CI). Here
+    a job writes half a message into the results pipe and waits, as a worker caught mid-send
+    would; the interrupt must still end the driver, with nothing yielded."""
+    script = tmp_path / "half.py"
+    script.write_text('''
+import json, os, signal, struct, sys, threading, time
+from concurrent.futures import ProcessPoolExecutor
+from cutlab import parallel
+from cutlab.parallel import Backend, run_unordered
+
+POOLS = []
+
+class Recorded(ProcessPoolExecutor):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        POOLS.append(self)
+
+parallel.ProcessPoolExecutor = Recorded
+
+def half_sent(_):
+    fd = POOLS[0]._result_queue._writer.fileno()  # the forked worker's copy of the pool
+    os.write(fd, struct.pack("!i", 1000) + b"x" * 10)  # a 1000-byte message, 10 bytes of it sent
+    time.sleep(60)
+
+signal.signal(signal.SIGINT, signal.default_int_handler)
+main = threading.get_ident()
+threading.Timer(1.5, lambda: signal.pthread_kill(main, signal.SIGINT)).start()
+t0, got = time.monotonic(), []
+try:
+    for i, _ in run_unordered(half_sent, [0, 1], Backend(workers=2)):
+        got.append(i)
+except KeyboardInterrupt:
+    print(json.dumps({"after_s": time.monotonic() - t0, "got": got}))
+''')
+    p = _popen([sys.executable, str(script)])
+    try:
+        out, err = p.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        pytest.fail("the driver hung leaving the pool after its workers were stopped")
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["got"] == [] and res["after_s"] < 10.0, (res, err)
