@@ -526,3 +526,18 @@ except KeyboardInterrupt:
         pytest.fail("the driver hung leaving the pool after its workers were stopped")
     res = json.loads(out.strip().splitlines()[-1])
     assert res["got"] == [] and res["after_s"] < 10.0, (res, err)
+
+
+def test_a_dropped_interrupt_is_raised_at_the_next_progress_report():
+    """Every long job reports its progress through ``cutlab.progress.tell``: an interrupt that
+    Python dropped (kept by the console entry's hook) ends it there, with its own signal."""
+    from cutlab.errors import Interrupted, keep_lost_interrupt
+    from cutlab.progress import tell
+
+    seen = []
+    tell(lambda *a: seen.append(a), "train ae", 1, 3)  # nothing kept: reported
+    assert keep_lost_interrupt(Interrupted(signal.SIGTERM)) and not keep_lost_interrupt(ValueError())
+    with pytest.raises(Interrupted) as caught:
+        tell(lambda *a: seen.append(a), "train ae", 2, 3)
+    assert caught.value.signum == signal.SIGTERM and seen == [("train ae", 1, 3)]
+    tell(None, "train ae", 3, 3)  # raised once, not again
