@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cutlab import __version__
+from cutlab.atomic import remove_dead_temporaries
 from cutlab.calibrate.document import CalibrationDoc, ClassResult, Medians, RunGain, RunRatios, Transfer
 from cutlab.calibrate.fit import (
     RIG_BOUND,
@@ -208,6 +209,8 @@ def calibrate(store: TrialStore, cfg: CalibrateConfig,
         f"-{settings_hash(cfg, ref, priors)}")
     report_dir.mkdir(parents=True, exist_ok=True)
     out_dir = cfg.out or report_dir
+    for folder in {report_dir, Path(out_dir)}:  # what a killed calibration left half-written
+        remove_dead_temporaries(folder, recursive=True)
 
     fitted, fitted_config = dict(priors), config
     result: FitResult | None = None

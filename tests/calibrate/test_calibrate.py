@@ -193,3 +193,29 @@ def test_scaled_class_keeps_static_above_kinetic():
     out = scaled_class(cls, x)
     assert all(layer.static_friction >= layer.kinetic_friction for layer in out.layers)
     assert dataclasses.replace(out, layers=cls.layers) == cls
+
+
+def test_a_killed_calibrations_temporaries_are_removed_by_the_next_run(real_home, tmp_path):
+    """A calibration killed while writing its report leaves a `.report.md.<pid>.part` (seen in
+    tests/test_kill_workers.py); the next run in that folder removes what dead writers left, and
+    keeps what a live writer is writing."""
+    import os
+    import subprocess
+    import sys
+
+    args = ["--json", "--home", str(real_home), "calibrate", "--dataset", "yumi@v1", "--object", "potato",
+            "--check-only", "--out", str(tmp_path / "out")]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    report_dir = Path(json.loads(res.stdout)["report"]).parent
+    dead = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                              text=True, check=True).stdout)
+    left = [report_dir / f".report.md.{dead}.part", report_dir / "figures" / f".overlay.png.{dead}.part",
+            tmp_path / "out" / f".potato.toml.{dead}.part"]
+    live = report_dir / f".notes.md.{os.getpid()}.part"
+    for p in (*left, live):
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(b"half")
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert not [p for p in left if p.exists()] and live.exists()
