@@ -104,8 +104,17 @@ def _digests(folder: Path) -> dict[str, str]:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupt_while_the_cli_loads_is_one_line(sig):
     """The first moments: the console entry has started, the CLI's imports are loading."""
-    code = ("import sys; sys.argv = ['cutlab', 'objects', 'list']; from cutlab.entry import main; "
-            "sys.stderr.write('loading\\n'); sys.stderr.flush(); main()")
+    # 'loading' once the entry imports the CLI (inside its handling): a line written before main()
+    # raced the signal into the script's own code under load
+    code = ("import sys\n"
+            "class Tell:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'cutlab.cli':\n"
+            "            sys.stderr.write('loading\\n'); sys.stderr.flush()\n"
+            "sys.meta_path.insert(0, Tell())\n"
+            "sys.argv = ['cutlab', 'objects', 'list']\n"
+            "from cutlab.entry import main\n"
+            "main()\n")
     p = _popen([sys.executable, "-c", code])
     assert p.stderr.readline() == "loading\n"
     code, err = _interrupt(p, sig, lambda: True)  # ~0.4 s of imports and typer's set-up remain
