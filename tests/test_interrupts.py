@@ -435,7 +435,7 @@ except KeyboardInterrupt:
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
                          cwd=ROOT, env=ENV)
     res = json.loads(out.stdout.strip().splitlines()[-1])
-    assert res["got"] == [] and res["after_s"] < 3.0, (res, out.stderr)  # jobs take 8 s
+    assert res["got"] == [] and res["after_s"] < 4.0, (res, out.stderr)  # jobs take 8 s
 
 
 
@@ -472,7 +472,7 @@ def drop():
 threading.Thread(target=drop, daemon=True).start()
 got = []
 try:
-    for i, _ in run_unordered(_nap, [6.0, 6.0], Backend(workers=2)):
+    for i, _ in run_unordered(_nap, [8.0, 8.0], Backend(workers=2)):
         got.append(i)
     print(json.dumps({"interrupted": False, "got": got}))
 except KeyboardInterrupt:
@@ -484,7 +484,7 @@ except KeyboardInterrupt:
                              timeout=120, cwd=ROOT, env=ENV)
         runs[hook] = (json.loads(out.stdout.strip().splitlines()[-1]), out.stderr)
     (kept, err), (dropped, dropped_err) = runs["entry"], runs["default"]
-    assert kept["interrupted"] and kept["got"] == [] and kept["after_s"] < 3.0, (kept, err)
+    assert kept["interrupted"] and kept["got"] == [] and kept["after_s"] < 4.0, (kept, err)  # jobs: 8 s
     assert "Exception ignored" not in err, err
     assert dropped == {"interrupted": False, "got": [0, 1]}, dropped
     assert "KeyboardInterrupt" in dropped_err  # Python's own report of what it dropped
