@@ -72,9 +72,9 @@ def keep_lost_interrupt(exc: BaseException) -> bool:
 
     A signal's handler runs wherever the main thread is; when that is a finaliser, a weak
     reference's callback or an at-fork hook, Python prints "Exception ignored" and drops the
-    exception, and the command runs on as if never interrupted (seen: an interrupted collect ran
-    on past a test's 60 s; a SIGTERM dropped in the pool's fork). The console entry's unraisable
-    hook hands such an interrupt here (True) instead of printing it; anything else is False.
+    exception, and the command runs on as if never interrupted (seen: a SIGTERM dropped in an
+    at-fork hook as the calibrate pool started). The console entry's unraisable hook hands such an
+    interrupt here (True) instead of printing it; anything else is False.
     """
     if isinstance(exc, KeyboardInterrupt):
         _LOST.append(exc)
@@ -86,8 +86,8 @@ def raise_lost_interrupt() -> None:
     """Raise the interrupt :func:`keep_lost_interrupt` kept, if any: long waits (the pool's
     driver, between in-process jobs) call it, so a dropped Ctrl-C still ends the command."""
     if _LOST:
-        exc = _LOST.pop(0)
-        _LOST.clear()
+        exc = _LOST[0]
+        _LOST.clear()  # one interrupt ends the command, however many were dropped
         raise exc
 
 
@@ -123,11 +123,11 @@ def _forget_unhandled_interrupt() -> None:
     When that flag is set at the end of ``Py_RunMain`` (``python -m cutlab``, as the tests and
     supervisors run it; the console script exits by another path), CPython kills its own process
     by SIGINT whatever exit code was asked for (``exit_sigint``, bpo-1054041), so that a shell
-    sees a Ctrl-C. But
-    the flag is set whenever a KeyboardInterrupt passes out of code that ``exec`` ran from a
-    *string*, even when it is caught further up, as every command's is: dataclasses, namedtuple,
-    scipy and numpy's lazy imports run such code, so a Ctrl-C during a lazy import (the first
-    second of ``cutlab preprocess``) ended the command by SIGINT after its one line. Every
+    sees a Ctrl-C. But the flag is set whenever a KeyboardInterrupt passes out of code that
+    ``exec`` ran from a *string*, even when it is caught further up, as every command's is:
+    dataclasses, namedtuple, scipy and numpy's lazy imports run such code, so a Ctrl-C during a
+    lazy import (the first second of ``cutlab preprocess``) ended the command by SIGINT after its
+    one line. Every
     ``exec`` of a string clears the flag before it runs (``run_eval_code_obj``), and an empty one
     raises nothing to set it again and does nothing else.
     """

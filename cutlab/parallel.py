@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from cutlab.config import ConfigError
+from cutlab.errors import raise_lost_interrupt
 
 BACKENDS = ("process", "ray")
 #: Times Ray reruns a task whose worker process or node died (not one that raised).
@@ -104,8 +105,6 @@ def _as_they_finish(futures: dict[Any, int]) -> Iterator[tuple[int, Any]]:
     Python runs the handler in the main thread only once that thread runs again, which a blocking
     wait does not do until a job finishes (a collect's trial: seconds to minutes).
     """
-    from cutlab.errors import raise_lost_interrupt
-
     pending = set(futures)
     while pending:
         done, pending = wait(pending, timeout=SIGNAL_POLL_S, return_when=FIRST_COMPLETED)
@@ -182,7 +181,6 @@ def _worker_init(parent: int, one_thread: bool) -> None:
 
 def _in_process(fn: Callable[..., R], items: Sequence[T], args: tuple[Any, ...],
                 one_thread: bool) -> Iterator[tuple[int, R]]:
-    from cutlab.errors import raise_lost_interrupt
     from cutlab.model.threads import torch_threads  # imports torch only inside torch_threads
 
     with torch_threads(1) if one_thread else contextlib.nullcontext():

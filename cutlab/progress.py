@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from cutlab.errors import raise_lost_interrupt
+
 Progress = Callable[[str, int, int], None]
 
 
@@ -16,8 +18,6 @@ def tell(progress: Progress | None, phase: str, done: int, total: int) -> None:
     """Call ``progress`` if there is one; first raise an interrupt that Python dropped in a
     finaliser since (:func:`cutlab.errors.keep_lost_interrupt`): every long job reports here, so a
     dropped Ctrl-C still ends it at its next unit of work."""
-    from cutlab.errors import raise_lost_interrupt
-
     raise_lost_interrupt()
     if progress is not None:
         progress(phase, done, total)

@@ -406,7 +406,7 @@ def test_an_interrupt_another_thread_received_stops_the_pool_wait_at_once(tmp_pa
     """The kernel may hand a process's Ctrl-C to any of its threads (the pool's manager, a
     progress bar's); Python then answers it in the main thread only when that thread runs again.
     The driver waiting on its jobs must see it within a poll, not when the next job ends (a
-    collect's trial: seconds to minutes; an interrupted collect in CI ran on for over 60 s)."""
+    collect's trial: seconds to minutes)."""
     script = tmp_path / "drive.py"
     script.write_text('''
 import json, signal, sys, threading, time
